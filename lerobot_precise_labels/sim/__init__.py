@@ -1,0 +1,1 @@
+"""Simulation: the painted-gripper scenes, the camera rig and scripted demonstrations."""

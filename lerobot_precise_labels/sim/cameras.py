@@ -1,0 +1,103 @@
+"""Camera calibration and rendering in OpenCV conventions.
+
+Conventions (used everywhere in the project and written into datasets):
+- Images have row 0 at the top (MuJoCo's OpenGL read-out is bottom-up; we flip it).
+- ``K`` is the 3x3 pinhole intrinsic matrix for pixel centres at integer coordinates,
+  ``u = fx * x / z + cx`` with ``cx = (W - 1) / 2``.
+- The extrinsic is the 4x4 camera-to-world transform whose camera axes are OpenCV's:
+  x right, y down, z forward (MuJoCo cameras look along -z with y up).
+- Depth is metric z-depth along the optical axis, in metres (not distance along the ray).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+# MuJoCo camera axes (x right, y up, -z forward) -> OpenCV camera axes (x right, y down, z forward)
+_MUJOCO_TO_OPENCV = np.diag([1.0, -1.0, -1.0])
+
+
+def intrinsic_matrix(sim, camera_name: str, height_px: int, width_px: int) -> np.ndarray:
+    """Pinhole K of a MuJoCo camera at the given image size (square pixels, vertical fovy)."""
+    cam_id = sim.model.camera_name2id(camera_name)
+    fovy_rad = np.deg2rad(float(sim.model.cam_fovy[cam_id]))
+    f_px = 0.5 * height_px / np.tan(fovy_rad / 2.0)
+    return np.array(
+        [[f_px, 0.0, (width_px - 1) / 2.0], [0.0, f_px, (height_px - 1) / 2.0], [0.0, 0.0, 1.0]]
+    )
+
+
+def camera_to_world(sim, camera_name: str) -> np.ndarray:
+    """4x4 camera-to-world transform (OpenCV camera axes) at the current simulator state."""
+    cam_id = sim.model.camera_name2id(camera_name)
+    T = np.eye(4)
+    T[:3, :3] = np.asarray(sim.data.cam_xmat[cam_id]).reshape(3, 3) @ _MUJOCO_TO_OPENCV
+    T[:3, 3] = sim.data.cam_xpos[cam_id]
+    return T
+
+
+def metric_depth_m(sim, zbuffer: np.ndarray) -> np.ndarray:
+    """OpenGL depth buffer in [0, 1] -> metric z-depth in metres (same formula as robosuite)."""
+    extent = sim.model.stat.extent
+    near = sim.model.vis.map.znear * extent
+    far = sim.model.vis.map.zfar * extent
+    return (near / (1.0 - zbuffer * (1.0 - near / far))).astype(np.float32)
+
+
+@dataclass
+class RgbdFrame:
+    rgb: np.ndarray  # (H, W, 3) uint8, row 0 at the top
+    depth_m: np.ndarray  # (H, W) float32 metres
+    K: np.ndarray  # (3, 3)
+    camera_to_world: np.ndarray  # (4, 4), OpenCV axes
+
+
+def render_rgbd(sim, camera_name: str, height_px: int, width_px: int) -> RgbdFrame:
+    """One RGB + metric depth render (a single pass: colour and depth come from the same draw)."""
+    rgb, zbuf = sim.render(camera_name=camera_name, height=height_px, width=width_px, depth=True)
+    return RgbdFrame(
+        rgb=np.ascontiguousarray(rgb[::-1]),
+        depth_m=np.ascontiguousarray(metric_depth_m(sim, zbuf[::-1])),
+        K=intrinsic_matrix(sim, camera_name, height_px, width_px),
+        camera_to_world=camera_to_world(sim, camera_name),
+    )
+
+
+def render_rgb(sim, camera_name: str, height_px: int, width_px: int) -> np.ndarray:
+    rgb = sim.render(camera_name=camera_name, height=height_px, width=width_px, depth=False)
+    return np.ascontiguousarray(rgb[::-1])
+
+
+def render_geom_segmentation(sim, camera_name: str, height_px: int, width_px: int) -> np.ndarray:
+    """(H, W) int geom id per pixel (-1 where no geom), row 0 at the top."""
+    import mujoco
+
+    seg = sim.render(camera_name=camera_name, height=height_px, width=width_px, segmentation=True)
+    seg = seg[::-1]
+    geom_ids = np.where(seg[..., 0] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 1], -1)
+    return np.ascontiguousarray(geom_ids)
+
+
+def project_points(points_world_m: np.ndarray, K: np.ndarray, camera_to_world_T: np.ndarray):
+    """World points (N, 3) -> pixel coordinates (N, 2) as (u = column, v = row) and depths (N,)."""
+    world_to_camera = np.linalg.inv(camera_to_world_T)
+    p = points_world_m @ world_to_camera[:3, :3].T + world_to_camera[:3, 3]
+    uv = (p[:, :2] / p[:, 2:3]) @ K[:2, :2].T + K[:2, 2]
+    return uv, p[:, 2]
+
+
+def backproject_depth(depth_m: np.ndarray, K: np.ndarray, camera_to_world_T: np.ndarray,
+                      mask: np.ndarray | None = None) -> np.ndarray:
+    """Metric depth (H, W) -> world points (N, 3) for the pixels in ``mask`` (all if None)."""
+    h, w = depth_m.shape
+    v, u = np.mgrid[0:h, 0:w]
+    keep = np.isfinite(depth_m) & (depth_m > 0)
+    if mask is not None:
+        keep &= mask
+    z = depth_m[keep]
+    x = (u[keep] - K[0, 2]) * z / K[0, 0]
+    y = (v[keep] - K[1, 2]) * z / K[1, 1]
+    p_cam = np.stack([x, y, z], axis=1)
+    return p_cam @ camera_to_world_T[:3, :3].T + camera_to_world_T[:3, 3]

@@ -1,0 +1,94 @@
+"""Is the tool's colour unique in the scene? Checked against the simulator's segmentation.
+
+Segmenting the tool by colour only works if nothing else in view has that colour. This check
+renders every rig camera, takes the geom-id segmentation render as truth, and counts the
+non-gripper pixels whose colour falls in the tool's colour range. Pixels on the gripper's
+silhouette (within ``edge_band_px`` of a gripper pixel) are not counted: multisampled
+rendering blends the tool's colour into its neighbours there, which is a property of the
+tool's own outline, not a clash with another object.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lerobot_precise_labels.sim.cameras import render_geom_segmentation, render_rgb
+from lerobot_precise_labels.sim.ground_truth import gripper_geom_ids
+from lerobot_precise_labels.sim.paint import HsvColourRange
+
+
+class ToolColourClash(AssertionError):
+    """Raised when scene pixels other than the gripper's fall in the tool's colour range."""
+
+
+@dataclass
+class CameraColourReport:
+    camera: str
+    tool_pixels: int
+    tool_pixels_in_range: int
+    clashing_pixels: int
+    clashing_geoms: dict[str, int] = field(default_factory=dict)
+
+
+def _dilate(mask: np.ndarray, radius_px: int) -> np.ndarray:
+    out = mask.copy()
+    for dy in range(-radius_px, radius_px + 1):
+        for dx in range(-radius_px, radius_px + 1):
+            out |= np.roll(np.roll(mask, dy, axis=0), dx, axis=1)
+    return out
+
+
+def colour_report(env, colour_range: HsvColourRange, cameras: list[str] | None = None,
+                  height_px: int | None = None, width_px: int | None = None,
+                  edge_band_px: int = 1) -> list[CameraColourReport]:
+    """Per-camera counts at the env's current state."""
+    sim = env.sim
+    rig = env.rig
+    cameras = cameras or [*rig.reconstruction_camera_names, *rig.policy_cameras]
+    tool_ids = np.array(sorted(gripper_geom_ids(sim)))
+    reports = []
+    for cam in cameras:
+        if cam in rig.reconstruction_camera_names:
+            h, w = height_px or rig.reconstruction_height_px, width_px or rig.reconstruction_width_px
+        else:
+            h, w = height_px or rig.policy_height_px, width_px or rig.policy_width_px
+        rgb = render_rgb(sim, cam, h, w)
+        seg = render_geom_segmentation(sim, cam, h, w)
+        tool = np.isin(seg, tool_ids)
+        in_range = colour_range.contains(rgb)
+        clash = in_range & ~_dilate(tool, edge_band_px)
+        owners = Counter(
+            (sim.model.geom_id2name(int(g)) or f"geom#{int(g)}") if g >= 0 else "background"
+            for g in seg[clash]
+        )
+        reports.append(
+            CameraColourReport(
+                camera=cam,
+                tool_pixels=int(tool.sum()),
+                tool_pixels_in_range=int((tool & in_range).sum()),
+                clashing_pixels=int(clash.sum()),
+                clashing_geoms=dict(owners.most_common(5)),
+            )
+        )
+    return reports
+
+
+def check_tool_colour_unique(env, colour_range: HsvColourRange | None = None, **kwargs) -> list[CameraColourReport]:
+    """Raise :class:`ToolColourClash` naming cameras and geoms if any scene pixel clashes."""
+    colour_range = colour_range or HsvColourRange.around_rgba(env.tool_rgba)
+    reports = colour_report(env, colour_range, **kwargs)
+    bad = [r for r in reports if r.clashing_pixels > 0]
+    if bad:
+        lines = [
+            f"  camera {r.camera}: {r.clashing_pixels} non-gripper pixels in the tool's colour range "
+            f"(hue {colour_range.hue_centre_deg:.0f}+-{colour_range.hue_tolerance_deg:.0f} deg); "
+            f"owners: {r.clashing_geoms}"
+            for r in bad
+        ]
+        raise ToolColourClash(
+            f"tool colour rgba={tuple(env.tool_rgba)} is not unique in {type(env).__name__}:\n" + "\n".join(lines)
+        )
+    return reports

@@ -1,0 +1,1 @@
+"""Scripted waypoint demonstrators, one per task, working on both arms."""

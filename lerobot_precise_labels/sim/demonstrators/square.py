@@ -1,0 +1,61 @@
+"""Square (NutAssemblySquare / Square D0): grasp the square nut by its handle and drop it
+over the square peg.
+
+The nut's hole is square, so the nut only needs to be aligned with the peg modulo 90 deg; the
+demonstrator turns it to the nearest such yaw while carrying it.
+"""
+
+import numpy as np
+
+from lerobot_precise_labels.sim.demonstrators.base import (
+    GRIP_OPEN,
+    WaypointDemonstrator,
+    nearest_equivalent_yaw,
+    yaw_of,
+)
+
+HANDLE_OFFSET_M = 0.054  # handle centre along the nut's local x
+
+
+def _rot_z(angle_rad: float) -> np.ndarray:
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+class SquareDemonstrator(WaypointDemonstrator):
+    nut_body = "SquareNut_main"
+    peg_body = "peg1"
+
+    def plan(self):
+        nut_pos, nut_rot = self.body_pose(self.nut_body)
+        handle = nut_pos + nut_rot[:, 0] * HANDLE_OFFSET_M
+        # Fingers close across the handle: the tool's closing axis is the nut's local y.
+        yield from self.grasp_box_from_above(
+            self.nut_body, grasp_height_m=0.0, symmetry_rad=np.pi, yaw_offset_rad=np.pi / 2,
+            grasp_point=handle,
+        )
+        yield from self.move_to(self._cmd_pos + np.array([0.0, 0.0, 0.12]), duration_s=1.0)
+
+        # Carry: rotate the held nut about the world z axis to the nearest peg-aligned yaw.
+        peg_pos, _ = self.body_pose(self.peg_body)
+        peg_top_z = peg_pos[2] + 0.1
+        nut_pos, nut_rot = self.body_pose(self.nut_body)
+        nut_yaw = yaw_of(nut_rot)
+        turn = nearest_equivalent_yaw(0.0, nut_yaw, np.pi / 2) - nut_yaw  # nut_yaw + turn = k * 90 deg
+        tool_from_nut = self._cmd_pos - nut_pos
+        carry_rot = _rot_z(turn) @ self._cmd_rot
+        offset = _rot_z(turn) @ tool_from_nut
+        above_z = peg_top_z + 0.04 + (self._cmd_pos[2] - nut_pos[2])
+        above = np.array([peg_pos[0] + offset[0], peg_pos[1] + offset[1], above_z])
+        yield from self.move_to(above, carry_rot, duration_s=2.0)
+        yield from self.hold(0.2)
+
+        # Look again and correct the residual misalignment before lowering.
+        nut_pos, _ = self.body_pose(self.nut_body)
+        correction = np.array([peg_pos[0] - nut_pos[0], peg_pos[1] - nut_pos[1], 0.0])
+        yield from self.move_to(self._cmd_pos + correction, duration_s=0.5, settle_tol_m=0.002)
+        lower_z = self._cmd_pos[2] - (nut_pos[2] - (peg_top_z - 0.08))
+        yield from self.move_to(np.array([*self._cmd_pos[:2], lower_z]), duration_s=1.2, max_settle_steps=10)
+        yield from self.set_gripper(GRIP_OPEN, 0.4)
+        yield from self.move_to(self._cmd_pos + np.array([0.0, 0.0, 0.1]), duration_s=0.8)
+        yield from self.hold(0.3)

@@ -1,0 +1,27 @@
+"""Stack: pick the red cube (cubeA) and put it on the green cube (cubeB), then let go."""
+
+import numpy as np
+
+from lerobot_precise_labels.sim.demonstrators.base import GRIP_OPEN, WaypointDemonstrator
+
+CUBE_A_HALF_M = 0.02
+CUBE_B_HALF_M = 0.025
+
+
+class StackDemonstrator(WaypointDemonstrator):
+    def plan(self):
+        yield from self.grasp_box_from_above("cubeA_main", grasp_height_m=0.0, symmetry_rad=np.pi / 2)
+        yield from self.move_to(self._cmd_pos + np.array([0.0, 0.0, 0.1]), duration_s=0.9)
+        # Where the grasp really holds cubeA, measured now (the grasp may have slipped).
+        a_pos, _ = self.body_pose("cubeA_main")
+        offset = self._cmd_pos - a_pos  # commanded tool minus cube centre
+        b_pos, _ = self.body_pose("cubeB_main")
+        place_centre = b_pos + np.array([0.0, 0.0, CUBE_B_HALF_M + CUBE_A_HALF_M + 0.004])
+        above = place_centre + offset + np.array([0.0, 0.0, self.style.approach_height_m * 0.6])
+        yield from self.move_to(above, duration_s=1.5)
+        a_pos, _ = self.body_pose("cubeA_main")
+        offset[:2] = (self._cmd_pos - a_pos)[:2]
+        yield from self.move_to(place_centre + offset, duration_s=1.0, settle_tol_m=0.003)
+        yield from self.set_gripper(GRIP_OPEN, float(self.rng.uniform(0.4, 0.6)))
+        yield from self.move_to(self._cmd_pos + np.array([0.0, 0.0, 0.08]), duration_s=0.8)
+        yield from self.hold(0.3)

@@ -1,0 +1,80 @@
+"""robosuite 1.5 environments with the painted gripper and the calibrated camera rig.
+
+Each supported task gets a subclass of its robosuite environment (``PreciseLift``,
+``PreciseStack``, ``PreciseNutAssemblySquare``, ...). robosuite's ``EnvMeta`` registers every
+subclass by class name, so once :mod:`lerobot_precise_labels` is imported,
+``robosuite.make(env_name, **env_kwargs)`` with the ``env_args`` stored in our HDF5 files
+rebuilds the same scene: task, robot, painted gripper and every camera. That is the
+robomimic contract, which lets robomimic's own tools read our files.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+
+from robosuite.environments.manipulation.lift import Lift
+from robosuite.environments.manipulation.nut_assembly import NutAssemblySquare
+from robosuite.environments.manipulation.stack import Stack
+
+from lerobot_precise_labels.sim.paint import DEFAULT_TOOL_RGBA, paint_gripper_geoms
+from lerobot_precise_labels.sim.rig import RigConfig
+
+
+class PreciseRigMixin:
+    """Adds ``tool_rgba`` and ``rig`` constructor arguments to a robosuite manipulation env.
+
+    Both are plain JSON values (a list of 4 floats and a :class:`RigConfig` dict) so that
+    they can be stored in ``env_args``.
+    """
+
+    def __init__(self, *args, tool_rgba=DEFAULT_TOOL_RGBA, rig: dict | None = None, **kwargs):
+        # Set before robosuite's __init__, which builds the model through _load_model().
+        self.tool_rgba = tuple(float(c) for c in tool_rgba)
+        if len(self.tool_rgba) != 4:
+            raise ValueError(f"tool_rgba must have 4 values (r, g, b, a), got {tool_rgba!r}")
+        self.rig = rig if isinstance(rig, RigConfig) else RigConfig.from_dict(rig)
+        self.painted_geom_names: list[str] = []
+        super().__init__(*args, **kwargs)
+
+    def _load_model(self):
+        super()._load_model()
+        gripper = self.robots[0].gripper["right"]
+        root = self.model.worldbody.find(f".//body[@name='{gripper.root_body}']")
+        if root is None:
+            raise RuntimeError(f"gripper root body {gripper.root_body!r} not found in the task model")
+        self.painted_geom_names = paint_gripper_geoms(root, self.tool_rgba)
+
+        wrist = self.rig.wrist_camera
+        root.append(
+            ET.Element(
+                "camera",
+                name=wrist.name,
+                mode="fixed",
+                pos=" ".join(f"{v:g}" for v in wrist.pos_m),
+                quat=" ".join(f"{v:g}" for v in wrist.quat_wxyz),
+                fovy=f"{wrist.fovy_deg:g}",
+            )
+        )
+        for cam in self.rig.reconstruction_cameras:
+            self.model.worldbody.append(
+                ET.Element(
+                    "camera",
+                    name=cam.name,
+                    mode="fixed",
+                    pos=" ".join(f"{v:g}" for v in cam.pos_m),
+                    xyaxes=" ".join(f"{v:.6f}" for v in cam.xyaxes()),
+                    fovy=f"{cam.fovy_deg:g}",
+                )
+            )
+
+
+class PreciseLift(PreciseRigMixin, Lift):
+    """robosuite Lift with the painted gripper and the rig."""
+
+
+class PreciseStack(PreciseRigMixin, Stack):
+    """robosuite Stack (= MimicGen Stack D0 reset ranges) with the painted gripper and the rig."""
+
+
+class PreciseNutAssemblySquare(PreciseRigMixin, NutAssemblySquare):
+    """robosuite NutAssemblySquare (= MimicGen Square D0) with the painted gripper and the rig."""

@@ -1,0 +1,108 @@
+"""The calibrated camera rig: fixed external RGB-D cameras plus the two policy views.
+
+The rig is pure configuration (dataclasses that serialise to JSON), so it can travel inside
+robomimic's ``env_args`` and rebuild exactly the same cameras in any process. The cameras are
+inserted into the MuJoCo model by :mod:`lerobot_precise_labels.sim.envs`.
+
+Design choices (why the defaults are what they are):
+- Reconstruction cameras sit on a ring around the table at two heights and look at the
+  middle of the workspace, so the tool is seen from the front, both sides and from above
+  the robot's shoulders wherever the tasks take it. The arena's own ``birdview`` sees the
+  tool nearly edge-on and tiny, so it is not part of the default rig.
+- The wrist camera hangs off the *gripper* body, not the arm: robosuite's
+  ``robot0_eye_in_hand`` is attached to the arm's ``right_hand`` body, whose frame differs
+  between IIWA and Panda, so only a gripper-mounted camera gives the same view on both.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class FixedCameraSpec:
+    """A fixed world camera given by where it is and what it looks at (metres, world frame)."""
+
+    name: str
+    pos_m: tuple[float, float, float]
+    lookat_m: tuple[float, float, float]
+    fovy_deg: float = 45.0
+
+    def xyaxes(self) -> list[float]:
+        """MuJoCo ``xyaxes`` (camera x = image right, camera y = image up, looks along -z)."""
+        forward = np.asarray(self.lookat_m, float) - np.asarray(self.pos_m, float)
+        forward /= np.linalg.norm(forward)
+        right = np.cross(forward, [0.0, 0.0, 1.0])
+        if np.linalg.norm(right) < 1e-6:  # looking straight down: pick image right = -y
+            right = np.array([0.0, -1.0, 0.0])
+        right /= np.linalg.norm(right)
+        up = np.cross(right, forward)
+        return [*right.tolist(), *up.tolist()]
+
+
+@dataclass
+class WristCameraSpec:
+    """A camera rigidly attached to the gripper's root body (pose in that body's frame)."""
+
+    name: str = "wrist"
+    # Same pose relative to the Panda gripper as robosuite's Panda `eye_in_hand` camera
+    # (0.05 m along the hand's x, looking along the approach axis), re-expressed in the
+    # gripper body frame (rotated -90 deg about z from the hand): see docs/rig.md.
+    pos_m: tuple[float, float, float] = (0.0, 0.05, 0.0)
+    quat_wxyz: tuple[float, float, float, float] = (0.0, 0.0, 1.0, 0.0)
+    fovy_deg: float = 75.0
+
+
+def default_reconstruction_cameras() -> list[FixedCameraSpec]:
+    """Four cameras around the workspace (table centre at the world origin, top at z=0.8 m)."""
+    target = (0.0, 0.0, 0.92)
+    return [
+        FixedCameraSpec("rig_front_left", (0.85, 0.55, 1.40), target, 50.0),
+        FixedCameraSpec("rig_front_right", (0.85, -0.55, 1.40), target, 50.0),
+        FixedCameraSpec("rig_back_left", (-0.30, 0.85, 1.55), target, 50.0),
+        FixedCameraSpec("rig_back_right", (-0.30, -0.85, 1.55), target, 50.0),
+    ]
+
+
+@dataclass
+class RigConfig:
+    """Every camera that records a demonstration, and the image sizes it records at."""
+
+    reconstruction_cameras: list[FixedCameraSpec] = field(default_factory=default_reconstruction_cameras)
+    reconstruction_height_px: int = 256
+    reconstruction_width_px: int = 256
+    wrist_camera: WristCameraSpec = field(default_factory=WristCameraSpec)
+    # Policy views of the reference setup: the arena's agentview and our wrist camera, RGB.
+    policy_cameras: tuple[str, ...] = ("agentview", "wrist")
+    policy_height_px: int = 84
+    policy_width_px: int = 84
+
+    @property
+    def reconstruction_camera_names(self) -> list[str]:
+        return [c.name for c in self.reconstruction_cameras]
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> "RigConfig":
+        if d is None:
+            return cls()
+        d = dict(d)
+        d["reconstruction_cameras"] = [
+            FixedCameraSpec(
+                name=c["name"], pos_m=tuple(c["pos_m"]), lookat_m=tuple(c["lookat_m"]), fovy_deg=c["fovy_deg"]
+            )
+            for c in d.get("reconstruction_cameras", [dataclasses.asdict(c) for c in default_reconstruction_cameras()])
+        ]
+        if "wrist_camera" in d:
+            w = d["wrist_camera"]
+            d["wrist_camera"] = WristCameraSpec(
+                name=w["name"], pos_m=tuple(w["pos_m"]), quat_wxyz=tuple(w["quat_wxyz"]), fovy_deg=w["fovy_deg"]
+            )
+        if "policy_cameras" in d:
+            d["policy_cameras"] = tuple(d["policy_cameras"])
+        return cls(**d)
