@@ -10,11 +10,13 @@ import numpy as np
 from lerobot_precise_labels.sim.demonstrators.base import (
     GRIP_OPEN,
     WaypointDemonstrator,
-    nearest_equivalent_yaw,
     yaw_of,
 )
 
-HANDLE_OFFSET_M = 0.054  # handle centre along the nut's local x
+# The handle spans 0.029..0.079 m along the nut's local x and the ring's outer edge is at
+# 0.044 m; grasping at 0.062 m keeps the fingers clear of the ring (at the handle centre,
+# 0.054 m, a finger can land on the ring bar and the grasp slips).
+HANDLE_GRASP_OFFSET_M = 0.062
 
 
 def _rot_z(angle_rad: float) -> np.ndarray:
@@ -26,9 +28,23 @@ class SquareDemonstrator(WaypointDemonstrator):
     nut_body = "SquareNut_main"
     peg_body = "peg1"
 
+    @staticmethod
+    def _carry_turn(nut_yaw_rad: float) -> float:
+        """Smallest turn that aligns the nut with the peg (yaw = k * 90 deg) without the handle
+        pointing away from the robot (+x), where the tool would sit at the edge of the arm's reach."""
+        best = None
+        for k in range(4):
+            aligned = k * np.pi / 2
+            if np.cos(aligned) > 0.5:  # handle along +x: out of comfortable reach
+                continue
+            turn = (aligned - nut_yaw_rad + np.pi) % (2 * np.pi) - np.pi
+            if best is None or abs(turn) < abs(best):
+                best = turn
+        return float(best)
+
     def plan(self):
         nut_pos, nut_rot = self.body_pose(self.nut_body)
-        handle = nut_pos + nut_rot[:, 0] * HANDLE_OFFSET_M
+        handle = nut_pos + nut_rot[:, 0] * HANDLE_GRASP_OFFSET_M
         # Fingers close across the handle: the tool's closing axis is the nut's local y.
         yield from self.grasp_box_from_above(
             self.nut_body, grasp_height_m=0.0, symmetry_rad=np.pi, yaw_offset_rad=np.pi / 2,
@@ -41,19 +57,23 @@ class SquareDemonstrator(WaypointDemonstrator):
         peg_top_z = peg_pos[2] + 0.1
         nut_pos, nut_rot = self.body_pose(self.nut_body)
         nut_yaw = yaw_of(nut_rot)
-        turn = nearest_equivalent_yaw(0.0, nut_yaw, np.pi / 2) - nut_yaw  # nut_yaw + turn = k * 90 deg
+        turn = self._carry_turn(nut_yaw)
         tool_from_nut = self._cmd_pos - nut_pos
         carry_rot = _rot_z(turn) @ self._cmd_rot
         offset = _rot_z(turn) @ tool_from_nut
         above_z = peg_top_z + 0.04 + (self._cmd_pos[2] - nut_pos[2])
         above = np.array([peg_pos[0] + offset[0], peg_pos[1] + offset[1], above_z])
         yield from self.move_to(above, carry_rot, duration_s=2.0)
-        yield from self.hold(0.2)
-
-        # Look again and correct the residual misalignment before lowering.
+        # Look again and correct: the nut hangs from its handle and swings while carried, so
+        # let it settle and re-centre it over the peg, first high, then just above the peg top.
+        yield from self.hold(0.4)
+        for clearance_m in (0.04, 0.04, 0.012):
+            nut_pos, _ = self.body_pose(self.nut_body)
+            correction = np.array([peg_pos[0] - nut_pos[0], peg_pos[1] - nut_pos[1], 0.0])
+            correction[2] = (peg_top_z + clearance_m) - nut_pos[2]
+            yield from self.move_to(self._cmd_pos + correction, duration_s=0.5, settle_tol_m=0.002)
+            yield from self.hold(0.25)
         nut_pos, _ = self.body_pose(self.nut_body)
-        correction = np.array([peg_pos[0] - nut_pos[0], peg_pos[1] - nut_pos[1], 0.0])
-        yield from self.move_to(self._cmd_pos + correction, duration_s=0.5, settle_tol_m=0.002)
         lower_z = self._cmd_pos[2] - (nut_pos[2] - (peg_top_z - 0.08))
         yield from self.move_to(np.array([*self._cmd_pos[:2], lower_z]), duration_s=1.2, max_settle_steps=10)
         yield from self.set_gripper(GRIP_OPEN, 0.4)

@@ -1,0 +1,41 @@
+"""`lerobot-precise-labels <subcommand> --key=value ...` (draccus configs, LeRobot-style flags)."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+
+import draccus
+
+
+def _generate(argv: list[str]) -> None:
+    from lerobot_precise_labels.sim.generate import GenerateConfig, generate
+
+    cfg = draccus.parse(config_class=GenerateConfig, args=argv)
+    print(generate(cfg).to_json())
+
+
+SUBCOMMANDS: dict[str, tuple[Callable[[list[str]], None], str]] = {
+    "generate": (_generate, "scripted demonstrations of a task on iiwa or panda -> robomimic HDF5"),
+}
+
+
+def main(argv: list[str] | None = None) -> None:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print("usage: lerobot-precise-labels <subcommand> [--key=value ...]\n\nsubcommands:")
+        for name, (_, doc) in SUBCOMMANDS.items():
+            print(f"  {name:12s} {doc}")
+        print("\n`lerobot-precise-labels <subcommand> --help` lists a subcommand's options.")
+        return
+    name, rest = argv[0], argv[1:]
+    if name not in SUBCOMMANDS:
+        sys.exit(f"unknown subcommand {name!r}; choose one of: {', '.join(SUBCOMMANDS)}")
+    try:
+        SUBCOMMANDS[name][0](rest)
+    except (FileExistsError, ValueError, KeyError, RuntimeError, OSError) as e:
+        sys.exit(f"lerobot-precise-labels {name}: error: {e}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""File formats: robomimic/MimicGen HDF5 demonstrations."""

@@ -1,0 +1,127 @@
+"""`lerobot-precise-labels generate`: scripted demonstrations -> robomimic-format HDF5.
+
+Attempts are numbered; attempt k always uses the same seeds (derived from ``seed`` and k), so
+the file's content does not depend on the number of workers or on interruptions: workers run
+attempts in parallel, and the main process stores them strictly in attempt order.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from tqdm import tqdm
+
+from lerobot_precise_labels.io.robomimic_hdf5 import DemoFileWriter
+from lerobot_precise_labels.sim.episode import run_attempt
+from lerobot_precise_labels.sim.factory import env_args as make_env_args
+from lerobot_precise_labels.sim.factory import make_env_from_args
+from lerobot_precise_labels.sim.paint import DEFAULT_TOOL_RGBA
+from lerobot_precise_labels.sim.rig import RigConfig
+from lerobot_precise_labels.sim.tasks import get_task
+
+
+@dataclass
+class GenerateConfig:
+    """Scripted demonstrations of one task on one arm."""
+
+    task: str = "lift"
+    # "iiwa" plays the human demonstrator, "panda" gives robot teleoperation demos (TD)
+    robot: str = "iiwa"
+    episodes: int = 10  # successful episodes to write
+    seed: int = 0
+    output: Path = Path("runs/lift_iiwa.hdf5")
+    resume: bool = False  # continue an interrupted (or extend a finished) file
+    workers: int = 1  # simulator processes
+    max_attempts: int | None = None  # default: 2 * episodes + 20
+    tool_rgba: list[float] = field(default_factory=lambda: list(DEFAULT_TOOL_RGBA))
+    reconstruction_size_px: int = 256  # height = width of the reconstruction cameras
+
+    def scene_args(self) -> dict:
+        rig = RigConfig(
+            reconstruction_height_px=self.reconstruction_size_px,
+            reconstruction_width_px=self.reconstruction_size_px,
+        )
+        return make_env_args(self.task, self.robot, tool_rgba=self.tool_rgba, rig=rig, render=True)
+
+
+@dataclass
+class GenerateSummary:
+    output: str
+    task: str
+    robot: str
+    episodes: int
+    attempts: int
+    failed_attempts: int
+    success_rate: float
+    frames: int
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self))
+
+
+# -- worker side ---------------------------------------------------------------------------
+_WORKER = {}
+
+
+def _worker_init(args: dict, task: str, seed: int) -> None:
+    sim_args = json.loads(json.dumps(args))
+    sim_args["env_kwargs"]["has_offscreen_renderer"] = False  # generation needs physics only
+    env = make_env_from_args(sim_args)
+    _WORKER.update(env=env, task=task, seed=seed, model_xml=env.sim.model.get_xml())
+
+
+def _worker_attempt(attempt_index: int):
+    record = run_attempt(_WORKER["env"], _WORKER["task"], _WORKER["seed"], attempt_index)
+    return record, (_WORKER["model_xml"] if record.success else None)
+
+
+def generate(cfg: GenerateConfig, show_progress: bool = True) -> GenerateSummary:
+    spec = get_task(cfg.task)
+    args = cfg.scene_args()
+    generation = {"task": spec.task_id, "robot": cfg.robot.lower(), "seed": cfg.seed}
+    writer = DemoFileWriter(cfg.output, args, generation, resume=cfg.resume)
+    max_attempts = cfg.max_attempts if cfg.max_attempts is not None else 2 * cfg.episodes + 20
+    pending = range(writer.next_attempt, max_attempts)
+    bar = tqdm(total=cfg.episodes, initial=min(writer.num_demos, cfg.episodes), desc=f"{spec.task_id}/{cfg.robot}",
+               unit="ep", disable=not show_progress)
+    pool = None
+    try:
+        if writer.num_demos < cfg.episodes:
+            if cfg.workers > 1:
+                pool = mp.get_context("spawn").Pool(cfg.workers, _worker_init, (args, spec.task_id, cfg.seed))
+                results = pool.imap(_worker_attempt, pending)
+            else:
+                _worker_init(args, spec.task_id, cfg.seed)
+                results = map(_worker_attempt, pending)
+            for record, model_xml in results:
+                writer.record_attempt(record, model_xml)
+                bar.update(int(record.success))
+                bar.set_postfix(failed=writer.progress["failed_attempts"])
+                if writer.num_demos >= cfg.episodes:
+                    break
+    except BaseException:
+        writer.close()
+        raise
+    finally:
+        bar.close()
+        if pool is not None:
+            pool.terminate()
+    progress = dict(writer.progress)
+    if writer.num_demos < cfg.episodes:
+        writer.close()
+        raise RuntimeError(
+            f"only {writer.num_demos}/{cfg.episodes} successful episodes after {max_attempts} attempts "
+            f"for {spec.task_id} on {cfg.robot}; partial file kept at {writer.partial} (raise --max_attempts "
+            f"and pass --resume=true)"
+        )
+    frames = int(writer.f["data"].attrs["total"])
+    out = writer.finish()
+    attempts = progress["next_attempt"]
+    return GenerateSummary(
+        output=str(out), task=spec.task_id, robot=cfg.robot, episodes=progress["num_demos"], attempts=attempts,
+        failed_attempts=progress["failed_attempts"],
+        success_rate=(attempts - progress["failed_attempts"]) / max(attempts, 1), frames=frames,
+    )
