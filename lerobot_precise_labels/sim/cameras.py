@@ -46,6 +46,16 @@ def metric_depth_m(sim, zbuffer: np.ndarray) -> np.ndarray:
     return (near / (1.0 - zbuffer * (1.0 - near / far))).astype(np.float32)
 
 
+def _make_render_context_current(sim) -> None:
+    """robosuite's offscreen renderer does not re-bind its GL context before drawing; with two
+    scenes alive in one process the second would draw with the first one's context (wrong
+    images, silently). Bind this sim's context first."""
+    ctx = sim._render_context_offscreen
+    if ctx is None:
+        raise RuntimeError("this scene was built without an offscreen renderer (make_env(..., render=True))")
+    ctx.gl_ctx.make_current()
+
+
 @dataclass
 class RgbdFrame:
     rgb: np.ndarray  # (H, W, 3) uint8, row 0 at the top
@@ -56,6 +66,7 @@ class RgbdFrame:
 
 def render_rgbd(sim, camera_name: str, height_px: int, width_px: int) -> RgbdFrame:
     """One RGB + metric depth render (a single pass: colour and depth come from the same draw)."""
+    _make_render_context_current(sim)
     rgb, zbuf = sim.render(camera_name=camera_name, height=height_px, width=width_px, depth=True)
     return RgbdFrame(
         rgb=np.ascontiguousarray(rgb[::-1]),
@@ -66,6 +77,7 @@ def render_rgbd(sim, camera_name: str, height_px: int, width_px: int) -> RgbdFra
 
 
 def render_rgb(sim, camera_name: str, height_px: int, width_px: int) -> np.ndarray:
+    _make_render_context_current(sim)
     rgb = sim.render(camera_name=camera_name, height=height_px, width=width_px, depth=False)
     return np.ascontiguousarray(rgb[::-1])
 
@@ -74,6 +86,7 @@ def render_geom_segmentation(sim, camera_name: str, height_px: int, width_px: in
     """(H, W) int geom id per pixel (-1 where no geom), row 0 at the top."""
     import mujoco
 
+    _make_render_context_current(sim)
     seg = sim.render(camera_name=camera_name, height=height_px, width=width_px, segmentation=True)
     seg = seg[::-1]
     geom_ids = np.where(seg[..., 0] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 1], -1)
