@@ -54,7 +54,15 @@ def run_attempt(env, task: str, base_seed: int, attempt_index: int) -> EpisodeRe
     spec = get_task(task)
     scene_seed, demo_seed = attempt_seeds(base_seed, attempt_index)
     reseed_scene(env, scene_seed)
-    obs = env.reset()
+    # A soft reset keeps solver/controller state from the previous episode, so attempt k would
+    # depend on what ran before it (measured: 15 mm apart after one Lift episode). A hard reset
+    # rebuilds the sim and makes every attempt a function of its seeds alone (~0.05 s).
+    soft = env.hard_reset
+    env.hard_reset = True
+    try:
+        obs = env.reset()
+    finally:
+        env.hard_reset = soft
     demonstrator = spec.demonstrator(env, np.random.default_rng(demo_seed))
     states, actions, rewards = [], [], []
     obs_log: dict[str, list] = {k: [] for k in (*ROBOSUITE_OBS_KEYS, "tool_pos_m", "tool_quat_xyzw", "tool_opening_m")}
