@@ -15,8 +15,21 @@ def _generate(argv: list[str]) -> None:
     print(generate(cfg).to_json())
 
 
+def _summarise(argv: list[str]) -> None:
+    import json
+
+    from lerobot_precise_labels.sim.summary import SummariseConfig, render_snapshot, summarise_file
+
+    cfg = draccus.parse(config_class=SummariseConfig, args=argv)
+    summary = summarise_file(cfg.input)
+    if cfg.snapshot is not None:
+        summary["snapshot"] = str(render_snapshot(cfg.input, cfg.snapshot, cfg.snapshot_frame))
+    print(json.dumps(summary))
+
+
 SUBCOMMANDS: dict[str, tuple[Callable[[list[str]], None], str]] = {
     "generate": (_generate, "scripted demonstrations of a task on iiwa or panda -> robomimic HDF5"),
+    "summarise": (_summarise, "what a generated file holds (JSON), optionally a PNG of every rig camera"),
 }
 
 

@@ -58,12 +58,12 @@ class WristCameraSpec:
 
 def default_reconstruction_cameras() -> list[FixedCameraSpec]:
     """Four cameras around the workspace (table centre at the world origin, top at z=0.8 m)."""
-    target = (0.0, 0.0, 0.92)
+    target = (0.02, 0.0, 0.95)
     return [
-        FixedCameraSpec("rig_front_left", (0.85, 0.55, 1.40), target, 50.0),
-        FixedCameraSpec("rig_front_right", (0.85, -0.55, 1.40), target, 50.0),
-        FixedCameraSpec("rig_back_left", (-0.30, 0.85, 1.55), target, 50.0),
-        FixedCameraSpec("rig_back_right", (-0.30, -0.85, 1.55), target, 50.0),
+        FixedCameraSpec("rig_front_left", (0.72, 0.45, 1.35), target, 50.0),
+        FixedCameraSpec("rig_front_right", (0.72, -0.45, 1.35), target, 50.0),
+        FixedCameraSpec("rig_back_left", (-0.20, 0.72, 1.45), target, 50.0),
+        FixedCameraSpec("rig_back_right", (-0.20, -0.72, 1.45), target, 50.0),
     ]
 
 
