@@ -1,0 +1,79 @@
+"""Simulation speed on this machine, as JSON: control steps per second (physics + controller,
+the cost of `generate`) and RGB-D renders per second per camera (the cost of re-rendering a
+demonstration for conversion), each as the median of repeated timed blocks.
+
+    uv run python benchmarks/generate.py [--task=lift] [--robot=iiwa] [--repeats=5]
+
+The baseline in the same run is a bare MuJoCo `mj_step` loop on the same compiled model, so
+`control_step_vs_bare_physics` says what robosuite's controller and bookkeeping add.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+
+import numpy as np
+
+
+def _median_rate(fn, count: int, repeats: int) -> float:
+    rates = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(count):
+            fn()
+        rates.append(count / (time.perf_counter() - t0))
+    return statistics.median(rates)
+
+
+def main() -> None:
+    import mujoco
+
+    from lerobot_precise_labels.sim.cameras import render_rgbd
+    from lerobot_precise_labels.sim.factory import make_env
+    from lerobot_precise_labels.sim.ground_truth import tool_state
+
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--task", default="lift")
+    p.add_argument("--robot", default="iiwa")
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--steps", type=int, default=100)
+    p.add_argument("--renders", type=int, default=10)
+    a = p.parse_args()
+
+    env = make_env(a.task, a.robot, render=True)
+    env.reset()
+    hold = np.concatenate([tool_state(env.sim).pos_m, [np.pi, 0.0, 0.0], [-1.0]])
+    step_hz = _median_rate(lambda: env.step(hold), a.steps, a.repeats)
+    substeps = int(round(1.0 / (env.control_freq * env.model_timestep)))
+    model, data = env.sim.model._model, env.sim.data._data
+    bare_hz = _median_rate(lambda: [mujoco.mj_step(model, data) for _ in range(substeps)], a.steps, a.repeats)
+
+    rig = env.rig
+    renders = {}
+    for cam in rig.reconstruction_camera_names:
+        renders[cam] = _median_rate(
+            lambda c=cam: render_rgbd(env.sim, c, rig.reconstruction_height_px, rig.reconstruction_width_px),
+            a.renders, a.repeats,
+        )
+    for cam in rig.policy_cameras:
+        renders[cam] = _median_rate(
+            lambda c=cam: render_rgbd(env.sim, c, rig.policy_height_px, rig.policy_width_px), a.renders, a.repeats
+        )
+    env.close()
+    print(json.dumps({
+        "benchmark": "generate",
+        "task": a.task, "robot": a.robot, "repeats": a.repeats,
+        "control_steps_per_s": round(step_hz, 1),
+        "bare_physics_control_steps_per_s": round(bare_hz, 1),
+        "control_step_vs_bare_physics": round(bare_hz / step_hz, 2),
+        "rgbd_renders_per_s": {k: round(v, 1) for k, v in renders.items()},
+        "reconstruction_resolution_px": [rig.reconstruction_height_px, rig.reconstruction_width_px],
+        "policy_resolution_px": [rig.policy_height_px, rig.policy_width_px],
+    }, indent=1))
+
+
+if __name__ == "__main__":
+    main()
