@@ -3,12 +3,11 @@ absolute world-frame action means the same tool pose on either arm."""
 
 import numpy as np
 import pytest
-import robosuite
 from scipy.spatial.transform import Rotation
 
 from conftest import ROBOTS, TASKS, scene
 from lerobot_precise_labels.sim.demonstrators.base import top_down_rotation
-from lerobot_precise_labels.sim.factory import env_args
+from lerobot_precise_labels.sim.factory import env_args, make_env_from_args
 from lerobot_precise_labels.sim.ground_truth import tool_state
 from lerobot_precise_labels.sim.paint import DEFAULT_TOOL_RGBA
 from lerobot_precise_labels.sim.tasks import available_tasks, get_task
@@ -34,9 +33,9 @@ def test_scene_builds_with_painted_gripper_and_cameras(task, robot):
 
 
 def test_paint_survives_hard_reset():
-    env = robosuite.make(**{"env_name": env_args("lift", "panda")["env_name"]},
-                         **{**env_args("lift", "panda", tool_rgba=(0.1, 0.2, 0.9, 1.0), render=False)["env_kwargs"],
-                            "hard_reset": True})
+    args = env_args("lift", "panda", tool_rgba=(0.1, 0.2, 0.9, 1.0), render=False)
+    args["env_kwargs"]["hard_reset"] = True  # robosuite rebuilds the whole sim at every reset
+    env = make_env_from_args(args)
     for _ in range(2):
         env.reset()
         gid = env.sim.model.geom_name2id("gripper0_right_hand_visual")

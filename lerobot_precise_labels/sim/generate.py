@@ -39,6 +39,16 @@ class GenerateConfig:
     tool_rgba: list[float] = field(default_factory=lambda: list(DEFAULT_TOOL_RGBA))
     reconstruction_size_px: int = 256  # height = width of the reconstruction cameras
 
+    def __post_init__(self):
+        if self.episodes < 1:
+            raise ValueError(f"--episodes must be >= 1, got {self.episodes}")
+        if self.workers < 1:
+            raise ValueError(f"--workers must be >= 1, got {self.workers}")
+        if self.max_attempts is not None and self.max_attempts < 1:
+            raise ValueError(f"--max_attempts must be >= 1, got {self.max_attempts}")
+        if self.output.suffix not in (".hdf5", ".h5"):
+            raise ValueError(f"--output must end in .hdf5 or .h5, got {self.output}")
+
     def scene_args(self) -> dict:
         rig = RigConfig(
             reconstruction_height_px=self.reconstruction_size_px,
