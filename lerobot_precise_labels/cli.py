@@ -27,8 +27,21 @@ def _summarise(argv: list[str]) -> None:
     print(json.dumps(summary))
 
 
+def _check_colour(argv: list[str]) -> None:
+    import json
+
+    from lerobot_precise_labels.sim.colour_check import ColourCheckConfig, run_colour_check
+
+    result = run_colour_check(draccus.parse(config_class=ColourCheckConfig, args=argv))
+    print(json.dumps(result))
+    if not result["unique"]:
+        bad = [f"{r['task']}/{r['robot']}/seed {r['seed']}: {r['clashes']}" for r in result["results"] if r["clashes"]]
+        sys.exit("tool colour is not unique:\n  " + "\n  ".join(bad))
+
+
 SUBCOMMANDS: dict[str, tuple[Callable[[list[str]], None], str]] = {
     "generate": (_generate, "scripted demonstrations of a task on iiwa or panda -> robomimic HDF5"),
+    "check-colour": (_check_colour, "fail if any non-gripper pixel in any task falls in the tool's colour range"),
     "summarise": (_summarise, "what a generated file holds (JSON), optionally a PNG of every rig camera"),
 }
 

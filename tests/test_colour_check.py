@@ -28,3 +28,17 @@ def test_clashing_tool_colour_fails_clearly():
     reports = colour_report(env, HsvColourRange.around_rgba((1.0, 0.0, 0.0, 1.0)))
     assert sum(r.clashing_pixels for r in reports) > 50
     env.close()
+
+
+def test_cli_check_colour_exit_code_follows_the_verdict():
+    import json
+    import subprocess
+    import sys
+
+    base = [sys.executable, "-m", "lerobot_precise_labels.cli", "check-colour", "--tasks=[lift]", "--robots=[iiwa]",
+            "--seeds=[0]"]
+    ok = subprocess.run(base, capture_output=True, text=True, timeout=300)
+    assert ok.returncode == 0, ok.stderr[-1500:]
+    assert json.loads(ok.stdout.strip().splitlines()[-1])["unique"] is True
+    bad = subprocess.run([*base, "--tool_rgba=[1,0,0,1]"], capture_output=True, text=True, timeout=300)
+    assert bad.returncode != 0 and "lift/iiwa/seed 0" in bad.stderr and "cube" in bad.stderr

@@ -20,6 +20,42 @@ from lerobot_precise_labels.sim.ground_truth import gripper_geom_ids
 from lerobot_precise_labels.sim.paint import HsvColourRange
 
 
+@dataclass
+class ColourCheckConfig:
+    """`lerobot-precise-labels check-colour`: is the tool colour unique in these scenes?"""
+
+    tasks: list[str] = field(default_factory=lambda: ["lift", "stack", "square"])
+    robots: list[str] = field(default_factory=lambda: ["iiwa", "panda"])
+    tool_rgba: list[float] = field(default_factory=lambda: [1.0, 0.0, 1.0, 1.0])
+    hue_tolerance_deg: float = 20.0
+    seeds: list[int] = field(default_factory=lambda: [0, 1])  # scene resets checked per pair
+
+
+def run_colour_check(cfg: ColourCheckConfig) -> dict:
+    """Check every (task, robot, seed); returns per-scene results, clashes listed, never raises."""
+    from lerobot_precise_labels.sim.episode import reseed_scene
+    from lerobot_precise_labels.sim.factory import make_env
+
+    colour_range = HsvColourRange.around_rgba(cfg.tool_rgba, hue_tolerance_deg=cfg.hue_tolerance_deg)
+    results = []
+    for task in cfg.tasks:
+        for robot in cfg.robots:
+            env = make_env(task, robot, tool_rgba=cfg.tool_rgba)
+            for seed in cfg.seeds:
+                reseed_scene(env, seed)
+                env.reset()
+                reports = colour_report(env, colour_range)
+                results.append({
+                    "task": task, "robot": robot, "seed": seed,
+                    "clashing_pixels": sum(r.clashing_pixels for r in reports),
+                    "clashes": {r.camera: r.clashing_geoms for r in reports if r.clashing_pixels},
+                    "tool_pixels": {r.camera: r.tool_pixels for r in reports},
+                })
+            env.close()
+    return {"tool_rgba": list(cfg.tool_rgba), "unique": all(r["clashing_pixels"] == 0 for r in results),
+            "results": results}
+
+
 class ToolColourClash(AssertionError):
     """Raised when scene pixels other than the gripper's fall in the tool's colour range."""
 
