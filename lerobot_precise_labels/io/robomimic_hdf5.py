@@ -22,8 +22,6 @@ import os
 from pathlib import Path
 
 import h5py
-import numpy as np
-
 from lerobot_precise_labels.sim.episode import EpisodeRecord
 
 PROGRESS_ATTR = "precise_labels"
@@ -126,18 +124,6 @@ class DemoFileWriter:
             self.f.close()
 
 
-def read_env_args(path: Path) -> dict:
-    with h5py.File(path, "r") as f:
-        return json.loads(f["data"].attrs["env_args"])
-
-
 def demo_names(f: h5py.File) -> list[str]:
+    """The file's demo groups in numeric order (demo_2 before demo_10)."""
     return sorted((k for k in f["data"].keys() if k.startswith("demo_")), key=lambda k: int(k.split("_")[1]))
-
-
-def load_demo_arrays(path: Path, demo: str) -> dict[str, np.ndarray]:
-    with h5py.File(path, "r") as f:
-        g = f["data"][demo]
-        out = {k: g[k][()] for k in ("states", "actions", "rewards", "dones")}
-        out.update({f"obs/{k}": g["obs"][k][()] for k in g["obs"].keys()})
-        return out

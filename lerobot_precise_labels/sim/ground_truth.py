@@ -14,7 +14,6 @@ from scipy.spatial.transform import Rotation
 
 GRIP_SITE = "gripper0_right_grip_site"
 FINGER_JOINTS = ("gripper0_right_finger_joint1", "gripper0_right_finger_joint2")
-MAX_OPENING_M = 0.08
 
 
 @dataclass
