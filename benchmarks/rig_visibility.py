@@ -22,7 +22,9 @@ def measure(task: str, robot: str, stride: int, min_pixels: int) -> dict:
     from lerobot_precise_labels.sim.factory import make_env
     from lerobot_precise_labels.sim.ground_truth import gripper_geom_ids
 
-    record = run_attempt(make_env(task, robot, render=False), task, 0, 0)
+    physics_env = make_env(task, robot, render=False)
+    record = run_attempt(physics_env, task, 0, 0)
+    physics_env.close()
     env = make_env(task, robot, render=True)
     env.reset()
     ids = np.array(sorted(gripper_geom_ids(env.sim)))

@@ -3,6 +3,7 @@ back-projects onto the gripper's mesh surface."""
 
 import numpy as np
 import pytest
+from scipy.ndimage import binary_erosion
 
 from conftest import ROBOTS, scene
 from lerobot_precise_labels.sim.cameras import (
@@ -52,7 +53,7 @@ def test_backprojected_gripper_pixels_lie_on_mesh_surface(robot):
         seg = render_geom_segmentation(env.sim, cam, SIZE_PX, SIZE_PX)
         tool = np.isin(seg, ids)
         # interior pixels only: silhouette pixels straddle the background in depth
-        interior = tool & np.roll(tool, 1, 0) & np.roll(tool, -1, 0) & np.roll(tool, 1, 1) & np.roll(tool, -1, 1)
+        interior = binary_erosion(tool)
         points = backproject_depth(frame.depth_m, frame.K, frame.camera_to_world, interior)
         assert len(points) > 100, cam
         d_mm = distance_to_gripper_surface_m(env.sim, points) * 1000

@@ -14,6 +14,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.ndimage import binary_dilation
 
 from lerobot_precise_labels.sim.cameras import render_geom_segmentation, render_rgb
 from lerobot_precise_labels.sim.ground_truth import gripper_geom_ids
@@ -69,14 +70,6 @@ class CameraColourReport:
     clashing_geoms: dict[str, int] = field(default_factory=dict)
 
 
-def _dilate(mask: np.ndarray, radius_px: int) -> np.ndarray:
-    out = mask.copy()
-    for dy in range(-radius_px, radius_px + 1):
-        for dx in range(-radius_px, radius_px + 1):
-            out |= np.roll(np.roll(mask, dy, axis=0), dx, axis=1)
-    return out
-
-
 def colour_report(env, colour_range: HsvColourRange, cameras: list[str] | None = None,
                   height_px: int | None = None, width_px: int | None = None,
                   edge_band_px: int = 1) -> list[CameraColourReport]:
@@ -95,7 +88,8 @@ def colour_report(env, colour_range: HsvColourRange, cameras: list[str] | None =
         seg = render_geom_segmentation(sim, cam, h, w)
         tool = np.isin(seg, tool_ids)
         in_range = colour_range.contains(rgb)
-        clash = in_range & ~_dilate(tool, edge_band_px)
+        near_tool = binary_dilation(tool, structure=np.ones((3, 3), bool), iterations=edge_band_px) if edge_band_px else tool
+        clash = in_range & ~near_tool
         owners = Counter(
             (sim.model.geom_id2name(int(g)) or f"geom#{int(g)}") if g >= 0 else "background"
             for g in seg[clash]

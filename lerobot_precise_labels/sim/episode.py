@@ -55,8 +55,9 @@ def run_attempt(env, task: str, base_seed: int, attempt_index: int) -> EpisodeRe
     scene_seed, demo_seed = attempt_seeds(base_seed, attempt_index)
     reseed_scene(env, scene_seed)
     # A soft reset keeps solver/controller state from the previous episode, so attempt k would
-    # depend on what ran before it (measured: 15 mm apart after one Lift episode). A hard reset
-    # rebuilds the sim and makes every attempt a function of its seeds alone (~0.05 s).
+    # depend on what ran before it. A hard reset rebuilds the sim and makes every attempt a
+    # function of its seeds alone (tests/test_generate.py: resumed and 2-worker files equal
+    # a straight run bit for bit).
     soft = env.hard_reset
     env.hard_reset = True
     try:

@@ -119,6 +119,8 @@ def generate(cfg: GenerateConfig, show_progress: bool = True) -> GenerateSummary
         bar.close()
         if pool is not None:
             pool.terminate()
+        elif "env" in _WORKER:  # the in-process "worker" of --workers=1
+            _WORKER.pop("env").close()
     progress = dict(writer.progress)
     if writer.num_demos < cfg.episodes:
         writer.close()
