@@ -39,8 +39,17 @@ def _check_colour(argv: list[str]) -> None:
         sys.exit("tool colour is not unique:\n  " + "\n  ".join(bad))
 
 
+def _convert(argv: list[str]) -> None:
+    import json
+
+    from lerobot_precise_labels.conversion.convert import ConvertConfig, convert
+
+    print(json.dumps(convert(draccus.parse(config_class=ConvertConfig, args=argv))))
+
+
 SUBCOMMANDS: dict[str, tuple[Callable[[list[str]], None], str]] = {
     "generate": (_generate, "scripted demonstrations of a task on iiwa or panda -> robomimic HDF5"),
+    "convert": (_convert, "replay a demonstration file in the rig -> LeRobot v3 dataset with calibrated RGB-D"),
     "check-colour": (_check_colour, "fail if any non-gripper pixel in any task falls in the tool's colour range"),
     "summarise": (_summarise, "what a generated file holds (JSON), optionally a PNG of every rig camera"),
 }

@@ -51,6 +51,14 @@ def available_tasks() -> list[str]:
     return sorted(_TASKS)
 
 
+def task_for_source_env(env_name: str) -> TaskSpec | None:
+    """The task whose robosuite/robomimic/MimicGen env names include ``env_name`` (or None)."""
+    for spec in _TASKS.values():
+        if env_name in spec.source_env_names:
+            return spec
+    return None
+
+
 def _register_builtin_tasks() -> None:
     from lerobot_precise_labels.sim.demonstrators.lift import LiftDemonstrator
     from lerobot_precise_labels.sim.demonstrators.square import SquareDemonstrator

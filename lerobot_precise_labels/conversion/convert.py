@@ -1,0 +1,201 @@
+"""`lerobot-precise-labels convert`: a demonstration file -> a LeRobot v3 dataset with RGB-D.
+
+Output is built in ``<output_root>.partial/`` (one finished one-episode shard per episode,
+then their aggregate) and moved to ``output_root`` only when complete, so a dataset is never
+half-written; ``--resume=true`` keeps the finished shards of an interrupted run.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing as mp
+import os
+import shutil
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from lerobot_precise_labels.conversion.render_episode import EpisodeJob, _scene, convert_episode
+from lerobot_precise_labels.conversion.schema import ROLE_CODES, build_features, calibration_entry
+from lerobot_precise_labels.conversion.sources import ConversionInputError, SourceFile, open_source
+from lerobot_precise_labels.sim.cameras import camera_to_world, intrinsic_matrix
+from lerobot_precise_labels.sim.factory import CONTROL_FREQ_HZ, make_env_from_args
+from lerobot_precise_labels.sim.ground_truth import tool_state
+
+SIDECAR = "meta/precise_labels.json"
+CONVERTER_VERSION = 1
+
+
+@dataclass
+class ConvertConfig:
+    """Convert robomimic/MimicGen/`generate` HDF5 into a LeRobot dataset with calibrated RGB-D."""
+
+    input: Path = Path("runs/lift_iiwa.hdf5")
+    output_root: Path = Path("data/lift_iiwa")
+    repo_id: str = "local/lift_iiwa"
+    role: str = "hd"  # "hd" (human demonstrations, labelled later) or "td" (robot teleoperation)
+    workers: int = 1
+    resume: bool = False
+    max_episodes: int | None = None  # convert only the first N demos
+    depth_codec: str = "lossless"  # "lossless" (HEVC 12-bit lossless) or "lossy" (HEVC 12-bit, depth_crf)
+    depth_crf: int = 12
+    depth_min_m: float = 0.1  # quantiser range: depths outside are clipped
+    depth_max_m: float = 3.0
+    reconstruction_size_px: int | None = None  # rig size for files without our rig (default 256)
+
+    def __post_init__(self):
+        if self.role not in ROLE_CODES:
+            raise ValueError(f"--role must be one of {sorted(ROLE_CODES)}, got {self.role!r}")
+        if self.depth_codec not in ("lossless", "lossy"):
+            raise ValueError(f"--depth_codec must be 'lossless' or 'lossy', got {self.depth_codec!r}")
+        if self.workers < 1:
+            raise ValueError(f"--workers must be >= 1, got {self.workers}")
+        if not 0 < self.depth_min_m < self.depth_max_m:
+            raise ValueError(f"need 0 < depth_min_m < depth_max_m, got {self.depth_min_m}, {self.depth_max_m}")
+
+    def depth_encoder(self) -> dict:
+        enc = {"depth_min": self.depth_min_m, "depth_max": self.depth_max_m}
+        if self.depth_codec == "lossy":
+            enc.update(extra_options={}, crf=self.depth_crf)
+        return enc
+
+
+def _file_digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def scene_calibration(scene_args: dict) -> tuple[dict, int]:
+    """Per-camera calibration of our scene and its state dimension 1 + nq + nv."""
+    args = json.loads(json.dumps(scene_args))
+    args["env_kwargs"]["has_offscreen_renderer"] = False
+    env = make_env_from_args(args)
+    env.reset()
+    sim, rig = env.sim, env.rig
+    cal = {}
+    for cam in rig.reconstruction_camera_names:
+        cal[cam] = calibration_entry(intrinsic_matrix(sim, cam, rig.reconstruction_height_px, rig.reconstruction_width_px),
+                                     rig.reconstruction_height_px, rig.reconstruction_width_px,
+                                     camera_to_world=camera_to_world(sim, cam))
+    tool_T = tool_state(sim).matrix()
+    for cam in rig.policy_cameras:
+        K = intrinsic_matrix(sim, cam, rig.policy_height_px, rig.policy_width_px)
+        body = sim.model.cam_bodyid[sim.model.camera_name2id(cam)]
+        if body == 0:  # fixed in the world
+            cal[cam] = calibration_entry(K, rig.policy_height_px, rig.policy_width_px,
+                                         camera_to_world=camera_to_world(sim, cam))
+        else:  # rides on the gripper: constant in the tool frame
+            cal[cam] = calibration_entry(K, rig.policy_height_px, rig.policy_width_px,
+                                         camera_to_tool=np.linalg.inv(tool_T) @ camera_to_world(sim, cam))
+    state_dim = 1 + sim.model.nq + sim.model.nv
+    env.close()
+    return cal, state_dim
+
+
+def _stream_sizes(root: Path, frames: int) -> dict:
+    sizes = {}
+    videos = root / "videos"
+    if videos.exists():
+        for key_dir in sorted(p for p in videos.iterdir() if p.is_dir()):
+            total = sum(f.stat().st_size for f in key_dir.rglob("*.mp4"))
+            sizes[key_dir.name] = round(total / max(frames, 1), 1)
+    sizes["data (parquet: state, action, audit)"] = round(
+        sum(f.stat().st_size for f in (root / "data").rglob("*.parquet")) / max(frames, 1), 1)
+    return sizes
+
+
+def convert(cfg: ConvertConfig, show_progress: bool = True) -> dict:
+    from lerobot.datasets.aggregate import aggregate_datasets
+
+    out = Path(cfg.output_root)
+    partial = out.with_name(out.name + ".partial")
+    if out.exists():
+        raise FileExistsError(f"{out} exists; choose another --output_root or remove it")
+    # Validate the whole input before anything is written.
+    probe = open_source(cfg.input, reconstruction_size_px=cfg.reconstruction_size_px)
+    calibration, state_dim = scene_calibration(probe.scene_args)
+    source: SourceFile = open_source(cfg.input, state_dim=state_dim, reconstruction_size_px=cfg.reconstruction_size_px)
+    demos = source.demos[: cfg.max_episodes] if cfg.max_episodes else source.demos
+    features = build_features(source.rig, calibration)
+    fps = int(source.scene_args["env_kwargs"].get("control_freq", CONTROL_FREQ_HZ))
+    job_record = {
+        "converter_version": CONVERTER_VERSION, "input": str(Path(cfg.input).resolve()),
+        "input_sha256": _file_digest(Path(cfg.input)), "config": json.loads(json.dumps(asdict(cfg), default=str)),
+    }
+    job_record["config"].pop("resume"), job_record["config"].pop("workers")
+
+    if partial.exists() and not cfg.resume:
+        raise FileExistsError(f"{partial} holds an interrupted conversion; pass --resume=true or delete it")
+    shards = partial / "episodes"
+    if partial.exists():
+        previous = json.loads((partial / "job.json").read_text()) if (partial / "job.json").exists() else None
+        if previous != job_record:
+            raise ValueError(f"cannot resume {partial}: it was started with a different input or configuration")
+        shutil.rmtree(partial / "dataset", ignore_errors=True)  # an unfinished aggregate
+    else:
+        shards.mkdir(parents=True)
+        (partial / "job.json").write_text(json.dumps(job_record, indent=1))
+
+    jobs = [
+        EpisodeJob(
+            source_path=str(cfg.input), demo=demo, scene_args=source.scene_args, robot=source.robot, role=cfg.role,
+            instruction=source.task.instruction, features=features, fps=fps,
+            shard_dir=str(shards / f"episode_{i:06d}"), depth_encoder=cfg.depth_encoder(),
+            parallel_encoding=cfg.workers == 1,
+        )
+        for i, demo in enumerate(demos)
+    ]
+    todo = [j for j in jobs if not Path(j.shard_dir).exists()]
+    bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc=f"convert {Path(cfg.input).name}", unit="ep",
+               disable=not show_progress)
+    try:
+        if cfg.workers > 1 and len(todo) > 1:
+            with mp.get_context("spawn").Pool(min(cfg.workers, len(todo))) as pool:
+                for _ in pool.imap_unordered(convert_episode, todo):
+                    bar.update(1)
+        else:
+            for job in todo:
+                convert_episode(job)
+                bar.update(1)
+    finally:
+        bar.close()
+        for env in _SCENES_in_process():
+            env.close()
+
+    dataset_dir = partial / "dataset"
+    aggregate_datasets(
+        repo_ids=[f"shard/{Path(j.shard_dir).name}" for j in jobs], aggr_repo_id=cfg.repo_id,
+        roots=[Path(j.shard_dir) for j in jobs], aggr_root=dataset_dir,
+    )
+    frames = int(sum(d.num_samples for d in demos))
+    sidecar = {
+        "converter_version": CONVERTER_VERSION, "role": cfg.role, "labelled": False,
+        "task": source.task.task_id, "instruction": source.task.instruction, "robot": source.robot,
+        "source_file": str(Path(cfg.input).resolve()), "source_sha256": job_record["input_sha256"],
+        "source_env_name": source.source_env_name, "scene_env_args": source.scene_args,
+        "action_kinds": sorted({d.action_kind for d in demos}), "depth_encoder": cfg.depth_encoder(),
+        "episodes": len(demos), "frames": frames,
+    }
+    (dataset_dir / SIDECAR).write_text(json.dumps(sidecar, indent=1))
+    sizes = _stream_sizes(dataset_dir, frames)
+    os.replace(dataset_dir, out)
+    shutil.rmtree(partial)
+    return {"output_root": str(out), "repo_id": cfg.repo_id, "episodes": len(demos), "frames": frames,
+            "role": cfg.role, "task": source.task.task_id, "robot": source.robot, "bytes_per_frame": sizes}
+
+
+def _SCENES_in_process():
+    from lerobot_precise_labels.conversion import render_episode
+
+    envs = list(render_episode._SCENES.values())
+    render_episode._SCENES.clear()
+    return envs
+
+
+__all__ = ["ConvertConfig", "ConversionInputError", "convert", "_scene"]

@@ -1,0 +1,48 @@
+"""Rotation representations shared by conversion, labelling and the policy's state/action.
+
+The 6D representation is the first two *columns* of the rotation matrix,
+``[R[:, 0], R[:, 1]]`` (Zhou et al., 2019): continuous, unlike quaternions or rotation
+vectors, which is why the policy's state and action use it. Decoding re-orthonormalises with
+Gram-Schmidt, so a network's slightly-off output still maps to a rotation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+
+def rot6d_from_matrix(rot: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) -> (..., 6): first column then second column."""
+    rot = np.asarray(rot)
+    return np.concatenate([rot[..., :, 0], rot[..., :, 1]], axis=-1)
+
+
+def matrix_from_rot6d(r6: np.ndarray) -> np.ndarray:
+    """(..., 6) -> (..., 3, 3) by Gram-Schmidt on the two stored columns."""
+    r6 = np.asarray(r6, dtype=np.float64)
+    a, b = r6[..., :3], r6[..., 3:6]
+    x = a / np.linalg.norm(a, axis=-1, keepdims=True)
+    b = b - np.sum(x * b, axis=-1, keepdims=True) * x
+    y = b / np.linalg.norm(b, axis=-1, keepdims=True)
+    z = np.cross(x, y)
+    return np.stack([x, y, z], axis=-1)
+
+
+def rot6d_from_rotvec(rotvec: np.ndarray) -> np.ndarray:
+    return rot6d_from_matrix(Rotation.from_rotvec(np.asarray(rotvec, dtype=np.float64)).as_matrix())
+
+
+def rot6d_from_quat_xyzw(quat_xyzw: np.ndarray) -> np.ndarray:
+    return rot6d_from_matrix(Rotation.from_quat(np.asarray(quat_xyzw, dtype=np.float64)).as_matrix())
+
+
+def rotvec_from_rot6d(r6: np.ndarray) -> np.ndarray:
+    return Rotation.from_matrix(matrix_from_rot6d(r6)).as_rotvec()
+
+
+def rotation_angle_deg(rot_a: np.ndarray, rot_b: np.ndarray) -> np.ndarray:
+    """Angle of the relative rotation between two (..., 3, 3) rotations, in degrees."""
+    rel = np.swapaxes(rot_a, -1, -2) @ rot_b
+    cos = (np.trace(rel, axis1=-2, axis2=-1) - 1.0) / 2.0
+    return np.rad2deg(np.arccos(np.clip(cos, -1.0, 1.0)))
