@@ -47,13 +47,22 @@ def metric_depth_m(sim, zbuffer: np.ndarray) -> np.ndarray:
 
 
 def _make_render_context_current(sim) -> None:
-    """robosuite's offscreen renderer does not re-bind its GL context before drawing; with two
+    """Bind this sim's GL context and set the rig's render options.
+
+    robosuite's offscreen renderer does not re-bind its GL context before drawing; with two
     scenes alive in one process the second would draw with the first one's context (wrong
-    images, silently). Bind this sim's context first."""
+    images, silently). Mirror reflections (the arena's glossy table and floor) are switched
+    off: a real RGB-D camera does not see the tool mirrored in a matte table, a reflection
+    would put tool-coloured pixels where there is no tool, and it costs an extra scene pass
+    (about a quarter of the render time on CPU).
+    """
+    import mujoco
+
     ctx = sim._render_context_offscreen
     if ctx is None:
         raise RuntimeError("this scene was built without an offscreen renderer (make_env(..., render=True))")
     ctx.gl_ctx.make_current()
+    ctx.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
 
 
 @dataclass
