@@ -83,3 +83,31 @@ def test_wrist_camera_is_fixed_to_the_tool_on_both_arms():
         tool = tool_state(env.sim)
         rel[robot] = np.linalg.inv(tool.matrix()) @ camera_to_world(env.sim, "wrist")
     np.testing.assert_allclose(rel["iiwa"], rel["panda"], atol=1e-6)
+
+
+def test_renders_survive_the_collection_of_a_dropped_render_context():
+    """A hard reset drops the scene's render context; robosuite frees a dying context's GPU
+    resources in whatever GL context is current, so without our fix collecting it destroyed
+    the live context's textures and every later render of the scene came out wrong."""
+    import gc
+
+    from lerobot_precise_labels.sim.factory import make_env
+
+    def gripper_pixels(env):
+        ids = np.array(sorted(gripper_geom_ids(env.sim)))
+        return [int(np.isin(render_geom_segmentation(env.sim, cam, 96, 96), ids).sum())
+                for cam in env.rig.reconstruction_camera_names]
+
+    gc.disable()  # keep the dropped context alive until we collect it on purpose
+    try:
+        env = make_env("lift", "panda")
+        env.hard_reset = True
+        env.reset()  # rebuilds the sim: the first render context becomes garbage
+        before = gripper_pixels(env)
+        gc.collect()
+        after = gripper_pixels(env)
+    finally:
+        gc.enable()
+    assert min(before) > 30
+    assert after == before
+    env.close()

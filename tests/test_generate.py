@@ -141,3 +141,25 @@ def test_cli_reports_bad_task_clearly(tmp_path):
         capture_output=True, text=True, timeout=300,
     )
     assert proc.returncode != 0 and "unknown task 'coffee_d9'" in proc.stderr
+
+
+def test_model_file_is_the_attempts_own_scene(lift_file):
+    """Hard resets re-sample Lift's cube size: each demo's model_file must hold its own cube."""
+    from lerobot_precise_labels.conversion.scene_sync import recorded_geom_sizes
+    from lerobot_precise_labels.sim.episode import reseed_scene
+    from lerobot_precise_labels.sim.factory import make_env_from_args
+
+    with h5py.File(lift_file, "r") as f:
+        env_args = json.loads(f["data"].attrs["env_args"])
+        demos = [(int(f["data"][d].attrs["scene_seed"]), f["data"][d].attrs["model_file"]) for d in demo_names(f)]
+    env = make_env_from_args({**env_args, "env_kwargs": {**env_args["env_kwargs"], "has_offscreen_renderer": False}})
+    sizes = []
+    for scene_seed, model_xml in demos:
+        reseed_scene(env, scene_seed)
+        env.hard_reset = True
+        env.reset()
+        recorded = recorded_geom_sizes(model_xml)["cube_g0"]
+        np.testing.assert_allclose(env.sim.model.geom_size[env.sim.model.geom_name2id("cube_g0")], recorded, atol=1e-7)  # XML keeps ~7 digits
+        sizes.append(recorded)
+    assert not np.allclose(sizes[0], sizes[1]), "two attempts drew the same cube: the check proves nothing"
+    env.close()

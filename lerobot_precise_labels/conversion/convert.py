@@ -47,6 +47,7 @@ class ConvertConfig:
     reconstruction_size_px: int | None = None  # rig size for files without our rig (default 256)
 
     def __post_init__(self):
+        self.input, self.output_root = Path(self.input), Path(self.output_root)
         if self.role not in ROLE_CODES:
             raise ValueError(f"--role must be one of {sorted(ROLE_CODES)}, got {self.role!r}")
         if self.depth_codec not in ("lossless", "lossy"):

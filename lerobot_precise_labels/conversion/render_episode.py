@@ -31,6 +31,7 @@ from lerobot_precise_labels.conversion.schema import (
     rgb_key,
     state_vector,
 )
+from lerobot_precise_labels.conversion.scene_sync import apply_recorded_geom_sizes
 from lerobot_precise_labels.conversion.sources import SourceDemo, load_demo
 from lerobot_precise_labels.sim.cameras import render_rgb, render_rgbd
 from lerobot_precise_labels.sim.ground_truth import tool_state
@@ -82,7 +83,8 @@ def convert_episode(job: EpisodeJob) -> str:
 
     env = _scene(job.scene_args)
     sim, rig = env.sim, env.rig
-    states, actions = load_demo(Path(job.source_path), job.demo)
+    states, actions, model_xml = load_demo(Path(job.source_path), job.demo)
+    apply_recorded_geom_sizes(sim, model_xml)
     shard_dir = Path(job.shard_dir)
     tmp_dir = shard_dir.with_name(shard_dir.name + ".tmp")
     shutil.rmtree(tmp_dir, ignore_errors=True)

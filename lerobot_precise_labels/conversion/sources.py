@@ -166,9 +166,12 @@ def _validate_demo(path: Path, data: h5py.Group, name: str, index: int, state_di
     return SourceDemo(name=name, index=index, num_samples=n, action_kind=kind)
 
 
-def load_demo(path: Path, demo: SourceDemo) -> tuple[np.ndarray, np.ndarray]:
-    """(states, actions) of one demo; actions are the absolute ones when the file has them."""
+def load_demo(path: Path, demo: SourceDemo) -> tuple[np.ndarray, np.ndarray, str]:
+    """(states, actions, model_file XML) of one demo; actions are the absolute ones if present."""
     with h5py.File(path, "r") as f:
         g = f["data"][demo.name]
         actions = g["actions_abs"][()] if "actions_abs" in g else g["actions"][()]
-        return g["states"][()], actions[:, :7]
+        model_xml = g.attrs.get("model_file", "")
+        if isinstance(model_xml, bytes):
+            model_xml = model_xml.decode()
+        return g["states"][()], actions[:, :7], str(model_xml)

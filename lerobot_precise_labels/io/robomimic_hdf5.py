@@ -89,14 +89,14 @@ class DemoFileWriter:
         self.f["data"].attrs[PROGRESS_ATTR] = json.dumps(self.progress)
         self.f.flush()
 
-    def record_attempt(self, episode: EpisodeRecord, model_xml: str | None) -> None:
+    def record_attempt(self, episode: EpisodeRecord) -> None:
         """Store a successful episode (or count a failed one), then commit the progress."""
         if episode.attempt_index != self.next_attempt:
             raise RuntimeError(f"attempt {episode.attempt_index} out of order; expected {self.next_attempt}")
         if episode.success:
             g = self.f["data"].create_group(f"demo_{self.num_demos}")
             g.attrs["num_samples"] = episode.num_samples
-            g.attrs["model_file"] = model_xml or ""
+            g.attrs["model_file"] = episode.model_xml
             g.attrs["attempt_index"] = episode.attempt_index
             g.attrs["scene_seed"] = episode.scene_seed
             g.attrs["demo_seed"] = episode.demo_seed

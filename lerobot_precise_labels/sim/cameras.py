@@ -11,6 +11,8 @@ Conventions (used everywhere in the project and written into datasets):
 
 from __future__ import annotations
 
+import gc
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,23 +48,35 @@ def metric_depth_m(sim, zbuffer: np.ndarray) -> np.ndarray:
     return (near / (1.0 - zbuffer * (1.0 - near / far))).astype(np.float32)
 
 
-def _make_render_context_current(sim) -> None:
-    """Bind this sim's GL context and set the rig's render options.
+@contextmanager
+def _bound_render_context(sim):
+    """Bind this sim's GL context, with the rig's render options, for one render.
 
-    robosuite's offscreen renderer does not re-bind its GL context before drawing; with two
-    scenes alive in one process the second would draw with the first one's context (wrong
-    images, silently). Mirror reflections (the arena's glossy table and floor) are switched
-    off: a real RGB-D camera does not see the tool mirrored in a matte table, a reflection
-    would put tool-coloured pixels where there is no tool, and it costs an extra scene pass
-    (about a quarter of the render time on CPU).
+    - robosuite's offscreen renderer does not re-bind its GL context before drawing; with two
+      scenes alive in one process the second would draw with the first one's context.
+    - A render context dropped by a hard reset is freed by the garbage collector whenever it
+      runs, and its ``free()`` calls ``eglReleaseThread``, which unbinds whatever context is
+      current: if that happens between binding and reading pixels the image is garbage.
+      The collector is therefore paused for the duration of the render.
+    - Mirror reflections (the arena's glossy table and floor) are switched off: a real RGB-D
+      camera does not see the tool mirrored in a matte table, a reflection would put
+      tool-coloured pixels where there is no tool, and the extra pass costs about a quarter
+      of the render time on CPU.
     """
     import mujoco
 
     ctx = sim._render_context_offscreen
     if ctx is None:
         raise RuntimeError("this scene was built without an offscreen renderer (make_env(..., render=True))")
-    ctx.gl_ctx.make_current()
-    ctx.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        ctx.gl_ctx.make_current()
+        ctx.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
 
 
 @dataclass
@@ -75,8 +89,8 @@ class RgbdFrame:
 
 def render_rgbd(sim, camera_name: str, height_px: int, width_px: int) -> RgbdFrame:
     """One RGB + metric depth render (a single pass: colour and depth come from the same draw)."""
-    _make_render_context_current(sim)
-    rgb, zbuf = sim.render(camera_name=camera_name, height=height_px, width=width_px, depth=True)
+    with _bound_render_context(sim):
+        rgb, zbuf = sim.render(camera_name=camera_name, height=height_px, width=width_px, depth=True)
     return RgbdFrame(
         rgb=np.ascontiguousarray(rgb[::-1]),
         depth_m=np.ascontiguousarray(metric_depth_m(sim, zbuf[::-1])),
@@ -86,8 +100,8 @@ def render_rgbd(sim, camera_name: str, height_px: int, width_px: int) -> RgbdFra
 
 
 def render_rgb(sim, camera_name: str, height_px: int, width_px: int) -> np.ndarray:
-    _make_render_context_current(sim)
-    rgb = sim.render(camera_name=camera_name, height=height_px, width=width_px, depth=False)
+    with _bound_render_context(sim):
+        rgb = sim.render(camera_name=camera_name, height=height_px, width=width_px, depth=False)
     return np.ascontiguousarray(rgb[::-1])
 
 
@@ -95,8 +109,8 @@ def render_geom_segmentation(sim, camera_name: str, height_px: int, width_px: in
     """(H, W) int geom id per pixel (-1 where no geom), row 0 at the top."""
     import mujoco
 
-    _make_render_context_current(sim)
-    seg = sim.render(camera_name=camera_name, height=height_px, width=width_px, segmentation=True)
+    with _bound_render_context(sim):
+        seg = sim.render(camera_name=camera_name, height=height_px, width=width_px, segmentation=True)
     seg = seg[::-1]
     geom_ids = np.where(seg[..., 0] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 1], -1)
     return np.ascontiguousarray(geom_ids)

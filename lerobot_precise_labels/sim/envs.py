@@ -16,6 +16,7 @@ from robosuite.environments.manipulation.lift import Lift
 from robosuite.environments.manipulation.nut_assembly import NutAssemblySquare
 from robosuite.environments.manipulation.stack import Stack
 
+import lerobot_precise_labels.sim.robosuite_fixes  # noqa: F401  (must precede any rendering)
 from lerobot_precise_labels.sim.paint import DEFAULT_TOOL_RGBA, paint_gripper_geoms
 from lerobot_precise_labels.sim.rig import RigConfig
 

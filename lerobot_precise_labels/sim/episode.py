@@ -43,6 +43,9 @@ class EpisodeRecord:
     rewards: np.ndarray  # (T,)
     dones: np.ndarray  # (T,)
     obs: dict[str, np.ndarray] = field(default_factory=dict)
+    # Compiled MJCF of this attempt's scene (hard resets re-sample object sizes, e.g. Lift's
+    # cube), recorded for successful attempts only.
+    model_xml: str = ""
 
     @property
     def num_samples(self) -> int:
@@ -85,6 +88,7 @@ def run_attempt(env, task: str, base_seed: int, attempt_index: int) -> EpisodeRe
         obs, reward, _, _ = env.step(action)
         rewards.append(reward)
     success = bool(env._check_success()) and len(actions) > 0
+    model_xml = env.sim.model.get_xml() if success else ""
     dones = np.zeros(len(actions), dtype=np.int64)
     if len(dones):
         dones[-1] = 1
@@ -98,4 +102,5 @@ def run_attempt(env, task: str, base_seed: int, attempt_index: int) -> EpisodeRe
         rewards=np.asarray(rewards, dtype=np.float64),
         dones=dones,
         obs={k: np.asarray(v, dtype=np.float64) for k, v in obs_log.items()},
+        model_xml=model_xml,
     )

@@ -40,6 +40,7 @@ class GenerateConfig:
     reconstruction_size_px: int = 256  # height = width of the reconstruction cameras
 
     def __post_init__(self):
+        self.output = Path(self.output)
         if self.episodes < 1:
             raise ValueError(f"--episodes must be >= 1, got {self.episodes}")
         if self.workers < 1:
@@ -80,12 +81,11 @@ def _worker_init(args: dict, task: str, seed: int) -> None:
     sim_args = json.loads(json.dumps(args))
     sim_args["env_kwargs"]["has_offscreen_renderer"] = False  # generation needs physics only
     env = make_env_from_args(sim_args)
-    _WORKER.update(env=env, task=task, seed=seed, model_xml=env.sim.model.get_xml())
+    _WORKER.update(env=env, task=task, seed=seed)
 
 
 def _worker_attempt(attempt_index: int):
-    record = run_attempt(_WORKER["env"], _WORKER["task"], _WORKER["seed"], attempt_index)
-    return record, (_WORKER["model_xml"] if record.success else None)
+    return run_attempt(_WORKER["env"], _WORKER["task"], _WORKER["seed"], attempt_index)
 
 
 def generate(cfg: GenerateConfig, show_progress: bool = True) -> GenerateSummary:
@@ -106,8 +106,8 @@ def generate(cfg: GenerateConfig, show_progress: bool = True) -> GenerateSummary
             else:
                 _worker_init(args, spec.task_id, cfg.seed)
                 results = map(_worker_attempt, pending)
-            for record, model_xml in results:
-                writer.record_attempt(record, model_xml)
+            for record in results:
+                writer.record_attempt(record)
                 bar.update(int(record.success))
                 bar.set_postfix(failed=writer.progress["failed_attempts"])
                 if writer.num_demos >= cfg.episodes:
