@@ -1,5 +1,5 @@
 # Set-up and entry points. On a fresh Debian 12 machine (root):
-#   make quickstart   # installs everything, then generates and summarises a few Lift demos
+#   make quickstart   # installs everything, then generates, summarises and converts a few Lift demos
 #   make test         # installs everything, then runs the test suite
 SHELL := /bin/bash
 PYTHON ?= python3
@@ -27,14 +27,19 @@ venv:
 	$(UV) sync --frozen $(UV_PYTHON)
 
 quickstart: setup
-	$(RUN) lerobot-precise-labels generate --task=lift --robot=iiwa --episodes=3 --seed=0 \
+	$(RUN) lerobot-precise-labels generate --task=lift --robot=iiwa --episodes=2 --seed=0 \
 		--output=$(QUICKSTART_DIR)/lift_iiwa.hdf5 --workers=2 --resume=true
-	$(RUN) lerobot-precise-labels generate --task=lift --robot=panda --episodes=3 --seed=0 \
+	$(RUN) lerobot-precise-labels generate --task=lift --robot=panda --episodes=2 --seed=0 \
 		--output=$(QUICKSTART_DIR)/lift_panda.hdf5 --workers=2 --resume=true
 	$(RUN) lerobot-precise-labels summarise --input=$(QUICKSTART_DIR)/lift_iiwa.hdf5 \
 		--snapshot=$(QUICKSTART_DIR)/lift_iiwa_rig.png
 	$(RUN) lerobot-precise-labels summarise --input=$(QUICKSTART_DIR)/lift_panda.hdf5 \
 		--snapshot=$(QUICKSTART_DIR)/lift_panda_rig.png
+	rm -rf $(QUICKSTART_DIR)/lift_hd $(QUICKSTART_DIR)/lift_td
+	$(RUN) lerobot-precise-labels convert --input=$(QUICKSTART_DIR)/lift_iiwa.hdf5 \
+		--output_root=$(QUICKSTART_DIR)/lift_hd --repo_id=local/lift_hd --role=hd --workers=2 --resume=true
+	$(RUN) lerobot-precise-labels convert --input=$(QUICKSTART_DIR)/lift_panda.hdf5 \
+		--output_root=$(QUICKSTART_DIR)/lift_td --repo_id=local/lift_td --role=td --workers=2 --resume=true
 
 test: setup
 	$(RUN) pytest -q
@@ -43,6 +48,7 @@ benchmarks: setup
 	$(RUN) python benchmarks/generate.py
 	$(RUN) python benchmarks/demo_success.py --attempts=20
 	$(RUN) python benchmarks/rig_visibility.py
+	$(RUN) python benchmarks/convert.py
 
 clean:
 	rm -rf runs .pytest_cache
