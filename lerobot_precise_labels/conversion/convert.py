@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from lerobot_precise_labels.conversion.render_episode import EpisodeJob, _scene, convert_episode
+from lerobot_precise_labels.conversion.render_episode import EpisodeJob, close_scenes, convert_episode
 from lerobot_precise_labels.conversion.schema import ROLE_CODES, build_features, calibration_entry
-from lerobot_precise_labels.conversion.sources import ConversionInputError, SourceFile, open_source
+from lerobot_precise_labels.conversion.sources import SourceFile, open_source
 from lerobot_precise_labels.sim.cameras import camera_to_world, intrinsic_matrix
 from lerobot_precise_labels.sim.factory import CONTROL_FREQ_HZ, make_env_from_args
 from lerobot_precise_labels.sim.ground_truth import tool_state
@@ -118,10 +118,17 @@ def convert(cfg: ConvertConfig, show_progress: bool = True) -> dict:
     partial = out.with_name(out.name + ".partial")
     if out.exists():
         raise FileExistsError(f"{out} exists; choose another --output_root or remove it")
-    # Validate the whole input before anything is written.
-    probe = open_source(cfg.input, reconstruction_size_px=cfg.reconstruction_size_px)
-    calibration, state_dim = scene_calibration(probe.scene_args)
-    source: SourceFile = open_source(cfg.input, state_dim=state_dim, reconstruction_size_px=cfg.reconstruction_size_px)
+    # Validate the whole input before anything is written; the scene is built once, to learn
+    # its state width and to calibrate its cameras.
+    calibration: dict = {}
+
+    def calibrate(scene_args: dict) -> int:
+        cal, state_dim = scene_calibration(scene_args)
+        calibration.update(cal)
+        return state_dim
+
+    source: SourceFile = open_source(cfg.input, scene_state_dim=calibrate,
+                                     reconstruction_size_px=cfg.reconstruction_size_px)
     demos = source.demos[: cfg.max_episodes] if cfg.max_episodes else source.demos
     features = build_features(source.rig, calibration)
     fps = int(source.scene_args["env_kwargs"].get("control_freq", CONTROL_FREQ_HZ))
@@ -129,7 +136,8 @@ def convert(cfg: ConvertConfig, show_progress: bool = True) -> dict:
         "converter_version": CONVERTER_VERSION, "input": str(Path(cfg.input).resolve()),
         "input_sha256": _file_digest(Path(cfg.input)), "config": json.loads(json.dumps(asdict(cfg), default=str)),
     }
-    job_record["config"].pop("resume"), job_record["config"].pop("workers")
+    for how_not_what in ("resume", "workers"):  # may differ between an interrupted run and its resume
+        job_record["config"].pop(how_not_what)
 
     if partial.exists() and not cfg.resume:
         raise FileExistsError(f"{partial} holds an interrupted conversion; pass --resume=true or delete it")
@@ -166,8 +174,7 @@ def convert(cfg: ConvertConfig, show_progress: bool = True) -> dict:
                 bar.update(1)
     finally:
         bar.close()
-        for env in _SCENES_in_process():
-            env.close()
+        close_scenes()
 
     dataset_dir = partial / "dataset"
     aggregate_datasets(
@@ -190,13 +197,3 @@ def convert(cfg: ConvertConfig, show_progress: bool = True) -> dict:
     return {"output_root": str(out), "repo_id": cfg.repo_id, "episodes": len(demos), "frames": frames,
             "role": cfg.role, "task": source.task.task_id, "robot": source.robot, "bytes_per_frame": sizes}
 
-
-def _SCENES_in_process():
-    from lerobot_precise_labels.conversion import render_episode
-
-    envs = list(render_episode._SCENES.values())
-    render_episode._SCENES.clear()
-    return envs
-
-
-__all__ = ["ConvertConfig", "ConversionInputError", "convert", "_scene"]

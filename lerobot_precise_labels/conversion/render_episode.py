@@ -69,6 +69,12 @@ def _scene(scene_args: dict):
     return _SCENES[key]
 
 
+def close_scenes() -> None:
+    """Close the scenes this process built (the in-process worker of ``--workers=1``)."""
+    while _SCENES:
+        _SCENES.popitem()[1].close()
+
+
 def commanded_actions(states_tool: np.ndarray, actions: np.ndarray, kind: str) -> np.ndarray:
     """(T, 10) commanded targets: the file's absolute actions, or the next reached pose."""
     if kind == "absolute":

@@ -20,6 +20,7 @@ taken as the tool pose reached at t+1, with the file's gripper channel.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -83,8 +84,13 @@ def demo_order(data: h5py.Group) -> list[str]:
         return sorted(names)
 
 
-def open_source(path: Path, state_dim: int | None = None, reconstruction_size_px: int | None = None) -> SourceFile:
-    """Open and validate a file. ``state_dim`` = 1 + nq + nv of our scene (checked if given)."""
+def open_source(path: Path, scene_state_dim: Callable[[dict], int] | None = None,
+                reconstruction_size_px: int | None = None) -> SourceFile:
+    """Open and validate a file in one pass.
+
+    ``scene_state_dim(scene_args)`` returns 1 + nq + nv of the scene the demos will be replayed
+    in; when given, every demo's state width is checked against it.
+    """
     path = Path(path)
     if not path.is_file():
         raise ConversionInputError(f"{path}: no such file")
@@ -118,6 +124,7 @@ def open_source(path: Path, state_dim: int | None = None, reconstruction_size_px
             if reconstruction_size_px:
                 rig.reconstruction_height_px = rig.reconstruction_width_px = reconstruction_size_px
             scene_args = our_env_args(task.task_id, robot, rig=rig)
+        state_dim = scene_state_dim(scene_args) if scene_state_dim is not None else None
         absolute = _is_absolute_controller(env_kwargs)
         names = demo_order(data)
         if not names:
