@@ -228,15 +228,27 @@ def test_robomimic_and_mimicgen_layouts(sources, tmp_path):
     a3, s4 = ds[3]["action"].numpy(), ds[4]["audit.true_state"].numpy()
     np.testing.assert_allclose(a3[:9], s4[:9], atol=1e-6)  # delta actions: target = pose reached at t+1
 
-    # MimicGen Stack_D0-style names on a 1.4-era file (its model_file is never loaded)
-    mimicgen = _shorten(sources["iiwa"], tmp_path / "mimicgen.hdf5", demos=1, env_name="Lift", env_version="1.4.1",
-                        add_actions_abs=True)
+    # MimicGen Stack_D0: a 1.4-era file (unloadable model_file, no rig of ours, actions_abs, datagen_info)
+    stack_full = tmp_path / "stack_full.hdf5"
+    generate(GenerateConfig(task="stack", robot="panda", episodes=1, seed=2, output=stack_full,
+                            reconstruction_size_px=64), show_progress=False)
+    with h5py.File(stack_full, "r") as f:
+        kwargs = json.loads(f["data"].attrs["env_args"])["env_kwargs"]
+    mimicgen_kwargs = {k: v for k, v in kwargs.items() if k not in ("rig", "tool_rgba", "controller_configs")}
+    mimicgen = _shorten(stack_full, tmp_path / "mimicgen_stack_d0.hdf5", demos=1, env_name="Stack_D0",
+                        env_version="1.4.1", add_actions_abs=True)
     with h5py.File(mimicgen, "a") as f:
-        f["data/demo_0"].attrs["model_file"] = "<mujoco model='base'><worldbody/></mujoco>"  # 1.4-era, unloadable
+        args = json.loads(f["data"].attrs["env_args"])
+        args["env_kwargs"] = {**mimicgen_kwargs, "robots": ["Panda"]}
+        f["data"].attrs["env_args"] = json.dumps(args)
+        f["data/demo_0"].attrs["model_file"] = "<mujoco model='base'><worldbody/></mujoco>"  # 1.4-era
         f["data/demo_0"].create_dataset("datagen_info/eef_pose", data=np.zeros((FRAMES, 4, 4)))
-    summary = convert(ConvertConfig(input=mimicgen, output_root=tmp_path / "mg", repo_id="local/mg",
+    summary = convert(ConvertConfig(input=mimicgen, output_root=tmp_path / "mg", repo_id="local/mg", role="td",
                                     reconstruction_size_px=64), show_progress=False)
-    assert summary["robot"] == "iiwa" and summary["frames"] == FRAMES
+    assert summary["task"] == "stack" and summary["robot"] == "panda" and summary["frames"] == FRAMES
+    mg = _load(tmp_path / "mg", "local/mg")
+    assert mg[0]["task"] == "Pick up the red cube and stack it on the green cube."
+    assert json.loads((tmp_path / "mg" / SIDECAR).read_text())["action_kinds"] == ["absolute"]
 
 
 def _bad(kind, src, dst):
