@@ -1,0 +1,1 @@
+"""Labelling: estimate the painted gripper's pose and opening from fused RGB-D, per frame."""

@@ -1,0 +1,137 @@
+"""Label one episode: per-frame tool pose and opening -> state, action and quality columns.
+
+``observation.state[t]`` = estimated pose + opening at t; ``action[t]`` = estimated pose at
+t+1 + a gripper command derived from the estimated opening; the last frame repeats.
+
+Gripper command rule (the person's intent, read off the fingers): at frame t the command is
+*close* (+1) when the fingers close over the next ``lookahead`` frames, or when they are held
+short of fully open and are not opening; otherwise *open* (-1). A gripper that holds an
+object stays short of fully open, so holding reads as close; releasing reads as open as soon
+as the fingers start to part.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lerobot_precise_labels.conversion.schema import depth_key, read_calibration, rgb_key
+from lerobot_precise_labels.geometry import rot6d_from_matrix
+from lerobot_precise_labels.labelling.gripper_model import MAX_OPENING_M, panda_gripper_model
+from lerobot_precise_labels.labelling.observe import CameraFrame, fuse_tool_points
+from lerobot_precise_labels.labelling.tracker import GripperTracker, TrackerConfig
+from lerobot_precise_labels.sim.paint import DEFAULT_TOOL_RGBA, HsvColourRange
+
+
+class LabellingError(ValueError):
+    """An episode or dataset that cannot be labelled; the message says which and why."""
+
+
+@dataclass
+class LabellerConfig:
+    tool_rgba: tuple[float, float, float, float] = DEFAULT_TOOL_RGBA
+    hue_tolerance_deg: float = 20.0
+    min_saturation: float = 0.45
+    min_value: float = 0.15
+    erode_px: int = 0
+    model_spacing_m: float = 0.002
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    gripper_lookahead_frames: int = 2
+    gripper_open_margin_m: float = 0.004  # "fully open" = within this of the maximum opening
+    gripper_motion_m: float = 0.001  # smaller changes over the lookahead are "not moving"
+
+    def colour_range(self) -> HsvColourRange:
+        return HsvColourRange.around_rgba(self.tool_rgba, hue_tolerance_deg=self.hue_tolerance_deg,
+                                          min_saturation=self.min_saturation, min_value=self.min_value)
+
+
+@dataclass
+class EpisodeLabels:
+    state: np.ndarray  # (T, 10) float32
+    action: np.ndarray  # (T, 10) float32
+    fitness: np.ndarray  # (T,)
+    rmse_m: np.ndarray  # (T,)
+    num_points: np.ndarray  # (T,)
+    reinitialised: np.ndarray  # (T,) bool
+    flagged: np.ndarray  # (T,) bool: no trustworthy estimate; the state repeats the nearest good one
+
+
+def gripper_commands(opening_m: np.ndarray, lookahead: int = 2, open_margin_m: float = 0.004,
+                     motion_m: float = 0.001) -> np.ndarray:
+    """-1 (open) / +1 (close) per frame from an opening trajectory; see the module docstring."""
+    o = np.asarray(opening_m, dtype=np.float64)
+    future = np.concatenate([o[lookahead:], np.repeat(o[-1:], lookahead)]) if lookahead else o
+    change = future - o
+    closing = change < -motion_m
+    held_short = (future < MAX_OPENING_M - open_margin_m) & ~(change > motion_m)
+    return np.where(closing | held_short, 1.0, -1.0)
+
+
+def label_episode(frames: Iterable[list[CameraFrame]], config: LabellerConfig | None = None,
+                  episode_name: str = "episode") -> EpisodeLabels:
+    cfg = config or LabellerConfig()
+    colour = cfg.colour_range()
+    tracker = GripperTracker(panda_gripper_model(cfg.model_spacing_m), cfg.tracker)
+    estimates = [tracker.update(fuse_tool_points(views, colour, erode_px=cfg.erode_px)) for views in frames]
+    if not estimates:
+        raise LabellingError(f"{episode_name}: no frames")
+    good = np.array([not e.flagged for e in estimates])
+    if not good.any():
+        most = max(e.num_points for e in estimates)
+        raise LabellingError(
+            f"{episode_name}: the tool was never found (at most {most} points of its colour "
+            f"rgba={tuple(cfg.tool_rgba)} in a frame; need {cfg.tracker.min_tool_points} and a good fit)"
+        )
+    # Flagged frames repeat the nearest good estimate (and stay flagged in the quality columns).
+    good_idx = np.flatnonzero(good)
+    nearest = good_idx[np.clip(np.searchsorted(good_idx, np.arange(len(estimates))), 0, len(good_idx) - 1)]
+    poses = np.stack([estimates[i].world_from_tool for i in nearest])
+    opening = np.array([estimates[i].opening_m for i in nearest])
+    pose9 = np.concatenate([poses[:, :3, 3], rot6d_from_matrix(poses[:, :3, :3])], axis=1)
+    state = np.concatenate([pose9, opening[:, None]], axis=1).astype(np.float32)
+    next_pose = np.concatenate([pose9[1:], pose9[-1:]], axis=0)
+    grip = gripper_commands(opening, cfg.gripper_lookahead_frames, cfg.gripper_open_margin_m, cfg.gripper_motion_m)
+    action = np.concatenate([next_pose, grip[:, None]], axis=1).astype(np.float32)
+    return EpisodeLabels(
+        state=state, action=action,
+        fitness=np.array([e.fitness for e in estimates], dtype=np.float32),
+        rmse_m=np.array([e.rmse_m for e in estimates], dtype=np.float32),
+        num_points=np.array([e.num_points for e in estimates], dtype=np.int64),
+        reinitialised=np.array([e.reinitialised for e in estimates]),
+        flagged=~good,
+    )
+
+
+def dataset_camera_frames(dataset, episode_index: int, frame_indices: Iterable[int] | None = None):
+    """Yield each frame's reconstruction views (RGB, depth in m, calibration) from a dataset.
+
+    ``dataset`` must be a LeRobotDataset opened with ``depth_output_unit="m"``.
+    """
+    feats = dataset.meta.features
+    cams = [k.split(".", 2)[2] for k in feats if k.startswith("observation.depth.")]
+    if not cams:
+        raise LabellingError(f"{dataset.root}: no depth features (observation.depth.*); convert with our converter")
+    calibration = {}
+    for cam in cams:
+        if rgb_key(cam) not in feats or "calibration" not in (feats[rgb_key(cam)].get("info") or {}):
+            raise LabellingError(f"{dataset.root}: camera {cam!r} has no RGB feature with calibration")
+        K, T = read_calibration(feats, cam)
+        if T is None:
+            raise LabellingError(f"{dataset.root}: camera {cam!r} is not world-mounted (no camera_to_world)")
+        calibration[cam] = (K, T)
+    if dataset.depth_output_unit != "m":
+        raise LabellingError("open the dataset with depth_output_unit='m' (millimetre read-back is rounded)")
+    ep = dataset.meta.episodes[episode_index]
+    start, stop = int(ep["dataset_from_index"]), int(ep["dataset_to_index"])
+    for i in (range(stop - start) if frame_indices is None else frame_indices):
+        item = dataset[start + i]
+        yield [
+            CameraFrame(
+                rgb=(item[rgb_key(c)].permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8),
+                depth_m=item[depth_key(c)].numpy()[0],
+                K=calibration[c][0], camera_to_world=calibration[c][1],
+            )
+            for c in cams
+        ]

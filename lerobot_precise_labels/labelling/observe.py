@@ -1,0 +1,78 @@
+"""From one frame of calibrated RGB-D to the painted tool's points in the world.
+
+Per camera: keep pixels whose colour is in the tool's HSV range and whose depth is valid and
+back-project them with the stored K and camera-to-world. The mask is not eroded by default
+(``erode_px=0``): at 256 px the fingers are only a few pixels wide and erosion removes them,
+and with them the opening. Silhouette pixels (colour blended with the background, depth of
+one or the other) stay and bias the position slightly; removing them without losing the
+fingers is open work (see docs/labelling.md). The views are fused, cropped to the workspace, and the largest spatial
+cluster is kept (stray tool-coloured specks elsewhere are dropped).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import binary_erosion
+
+from lerobot_precise_labels.sim.cameras import backproject_depth
+from lerobot_precise_labels.sim.paint import HsvColourRange
+
+
+@dataclass
+class CameraFrame:
+    rgb: np.ndarray  # (H, W, 3) uint8
+    depth_m: np.ndarray  # (H, W) float metres
+    K: np.ndarray
+    camera_to_world: np.ndarray
+
+
+def tool_points_from_camera(frame: CameraFrame, colour: HsvColourRange, erode_px: int,
+                            depth_range_m: tuple[float, float]) -> np.ndarray:
+    mask = colour.contains(frame.rgb)
+    mask &= (frame.depth_m > depth_range_m[0]) & (frame.depth_m < depth_range_m[1])
+    if erode_px:
+        mask = binary_erosion(mask, iterations=erode_px)
+    return backproject_depth(frame.depth_m, frame.K, frame.camera_to_world, mask)
+
+
+def largest_cluster(points: np.ndarray, eps_m: float, min_points: int = 10) -> np.ndarray:
+    """Points of the largest DBSCAN cluster (Open3D)."""
+    import open3d as o3d
+
+    if len(points) < min_points:
+        return points
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    labels = np.asarray(pcd.cluster_dbscan(eps=eps_m, min_points=min_points, print_progress=False))
+    if labels.max() < 0:
+        return points[:0]
+    biggest = np.bincount(labels[labels >= 0]).argmax()
+    return points[labels == biggest]
+
+
+def fuse_tool_points(frames: list[CameraFrame], colour: HsvColourRange, *, erode_px: int = 0,
+                     depth_range_m=(0.1, 2.99), workspace_min_m=(-0.8, -0.8, 0.7),
+                     workspace_max_m=(0.8, 0.8, 1.8), cluster_eps_m: float = 0.01,
+                     cluster_voxel_m: float = 0.004) -> np.ndarray:
+    """World-frame tool points of one frame (all cameras), largest cluster only."""
+    parts = [tool_points_from_camera(f, colour, erode_px, depth_range_m) for f in frames]
+    pts = np.concatenate(parts) if parts else np.zeros((0, 3))
+    keep = np.all((pts >= workspace_min_m) & (pts <= workspace_max_m), axis=1)
+    pts = pts[keep]
+    if len(pts) == 0:
+        return pts
+    # cluster on a voxel-downsampled copy (fast), then keep every point near the winning voxels
+    import open3d as o3d
+
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+    down = np.asarray(pcd.voxel_down_sample(cluster_voxel_m).points)
+    cluster = largest_cluster(down, cluster_eps_m, min_points=3)
+    if len(cluster) == 0:
+        return pts[:0]
+    lo, hi = cluster.min(0) - cluster_eps_m, cluster.max(0) + cluster_eps_m
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(cluster).query(pts, distance_upper_bound=cluster_voxel_m * 2)
+    inside = np.all((pts >= lo) & (pts <= hi), axis=1) & np.isfinite(d)
+    return pts[inside]

@@ -1,0 +1,203 @@
+"""Frame-to-frame registration of the gripper model to the observed tool points.
+
+Direction matters: the *observed* points are registered onto the model (scene -> model, then
+inverted). The model includes surfaces no camera sees; registering the model onto the scene
+lets those unseen surfaces drag the fit (measured before this project: 8.1 mm vs 1.6 mm
+median). Point-to-plane ICP uses the model's mesh normals.
+
+Per frame: ICP seeded by the previous pose, alternating with a
+one-degree-of-freedom fit of the opening (the fingers slide along the tool x axis). When the
+fit is poor (fitness or RMSE), a global registration (FPFH + RANSAC) re-initialises, then ICP.
+A frame that stays poor is flagged. The half-turn symmetry about the approach axis is resolved
+by continuity with the previous pose, and on the first frame (or after a loss with no
+history) by the convention that the tool's x axis points to world +y or sideways, which is
+where both arms start.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from lerobot_precise_labels.labelling.gripper_model import MAX_OPENING_M, GripperModel
+
+_HALF_TURN_Z = np.diag([-1.0, -1.0, 1.0])
+
+
+@dataclass
+class TrackerConfig:
+    icp_max_correspondence_m: float = 0.008
+    icp_max_iterations: int = 30
+    opening_iterations: int = 2
+    min_finger_points: int = 20
+    opening_truncation_m: float = 0.005
+    min_tool_points: int = 60
+    fitness_min: float = 0.97  # fraction of observed points within the correspondence distance
+    rmse_max_m: float = 0.002
+    global_voxel_m: float = 0.005
+    ransac_iterations: int = 100000
+    seed: int = 0
+
+
+@dataclass
+class FrameEstimate:
+    world_from_tool: np.ndarray | None  # 4x4
+    opening_m: float
+    fitness: float
+    rmse_m: float
+    num_points: int
+    reinitialised: bool
+    flagged: bool
+
+
+def _invert(T: np.ndarray) -> np.ndarray:
+    R, t = T[:3, :3], T[:3, 3]
+    out = np.eye(4)
+    out[:3, :3] = R.T
+    out[:3, 3] = -R.T @ t
+    return out
+
+
+class GripperTracker:
+    def __init__(self, model: GripperModel, config: TrackerConfig | None = None):
+        self.model = model
+        self.cfg = config or TrackerConfig()
+        self._finger1_tree = cKDTree(model.finger1_points_closed)
+        self._finger2_tree = cKDTree(model.finger2_points_closed)
+        self.reset()
+
+    def reset(self) -> None:
+        self._prev: np.ndarray | None = None  # world_from_tool of the last good frame
+        self._opening = 0.04
+
+    # -- pieces ----------------------------------------------------------------------------
+    def _icp(self, points_world: np.ndarray, tool_from_world_init: np.ndarray, opening_m: float,
+             max_correspondence_m: float | None = None):
+        import open3d as o3d
+
+        reg = o3d.pipelines.registration
+        model_pts, model_nrm = self.model.points(opening_m)
+        target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(model_pts))
+        target.normals = o3d.utility.Vector3dVector(model_nrm)
+        source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points_world))
+        result = reg.registration_icp(
+            source, target, max_correspondence_m or self.cfg.icp_max_correspondence_m, tool_from_world_init,
+            reg.TransformationEstimationPointToPlane(),
+            reg.ICPConvergenceCriteria(max_iteration=self.cfg.icp_max_iterations),
+        )
+        return np.asarray(result.transformation), float(result.fitness), float(result.inlier_rmse)
+
+    def _opening_cost(self, finger_pts: np.ndarray, opening_m: float) -> float:
+        """Mean truncated distance of finger-region points to the nearer finger at an opening."""
+        shift = 0.5 * opening_m * self.model.finger1_axis
+        d1, _ = self._finger1_tree.query(finger_pts - shift)
+        d2, _ = self._finger2_tree.query(finger_pts + shift)
+        return float(np.mean(np.minimum(np.minimum(d1, d2), self.cfg.opening_truncation_m)))
+
+    def _fit_opening(self, points_tool: np.ndarray, opening_m: float, full_range: bool = False) -> float:
+        """The opening that best explains the points below the hand (a 1-D search, then refined).
+
+        Nearest-neighbour updates alone have a narrow basin (points on a finger's inner face
+        match its outer face when the guess is 20 mm off), so candidates on a grid are scored
+        first: around the previous opening, or over the whole range after a loss.
+        """
+        finger_pts = points_tool[points_tool[:, 2] > self.model.finger_region_min_z]
+        if len(finger_pts) < self.cfg.min_finger_points:
+            return opening_m  # too little of the fingers seen: keep the opening
+        if full_range:
+            grid = np.arange(0.0, MAX_OPENING_M + 1e-9, 0.002)
+        else:
+            grid = np.clip(opening_m + np.arange(-0.016, 0.0161, 0.002), 0.0, MAX_OPENING_M)
+        costs = [self._opening_cost(finger_pts, w) for w in grid]
+        w = float(grid[int(np.argmin(costs))])
+        for step in (0.001, 0.0005, 0.00025):  # golden-free local refinement
+            candidates = np.clip([w - step, w, w + step], 0.0, MAX_OPENING_M)
+            w = float(candidates[int(np.argmin([self._opening_cost(finger_pts, c) for c in candidates]))])
+        return w
+
+    def _global(self, points_world: np.ndarray, opening_m: float) -> np.ndarray:
+        """tool_from_world from FPFH + RANSAC (observed -> model)."""
+        import open3d as o3d
+
+        reg = o3d.pipelines.registration
+        o3d.utility.random.seed(self.cfg.seed)
+        v = self.cfg.global_voxel_m
+        model_pts, _ = self.model.points(opening_m)
+
+        def prep(pts):
+            pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts)).voxel_down_sample(v)
+            pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2 * v, max_nn=30))
+            feat = reg.compute_fpfh_feature(pcd, o3d.geometry.KDTreeSearchParamHybrid(radius=5 * v, max_nn=100))
+            return pcd, feat
+
+        src, src_f = prep(points_world)
+        tgt, tgt_f = prep(model_pts)
+        result = reg.registration_ransac_based_on_feature_matching(
+            src, tgt, src_f, tgt_f, True, 1.5 * v, reg.TransformationEstimationPointToPoint(False), 3,
+            [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9), reg.CorrespondenceCheckerBasedOnDistance(1.5 * v)],
+            reg.RANSACConvergenceCriteria(self.cfg.ransac_iterations, 0.999),
+        )
+        return np.asarray(result.transformation)
+
+    def _resolve_symmetry(self, world_from_tool: np.ndarray) -> np.ndarray:
+        flipped = world_from_tool.copy()
+        flipped[:3, :3] = world_from_tool[:3, :3] @ _HALF_TURN_Z
+        if self._prev is not None:
+            def angle(T):
+                c = (np.trace(self._prev[:3, :3].T @ T[:3, :3]) - 1) / 2
+                return np.arccos(np.clip(c, -1, 1))
+            return world_from_tool if angle(world_from_tool) <= angle(flipped) else flipped
+        return world_from_tool if world_from_tool[1, 0] >= 0 else flipped
+
+    def _good(self, fitness: float, rmse: float) -> bool:
+        return fitness >= self.cfg.fitness_min and rmse <= self.cfg.rmse_max_m
+
+    def _reinitialise(self, points_world):
+        """Global registration, then a coarse-to-fine ICP over a grid of openings."""
+        best = None
+        for opening in np.linspace(0.0, MAX_OPENING_M, 9):
+            tool_from_world = self._global(points_world, opening)
+            for corr in (0.03, 0.015):
+                tool_from_world, fitness, rmse = self._icp(points_world, tool_from_world, opening, corr)
+            candidate = self._refine(points_world, tool_from_world, opening)
+            if best is None or (candidate[2], -candidate[3]) > (best[2], -best[3]):
+                best = candidate
+            if self._good(best[2], best[3]):
+                break
+        return best
+
+    def _refine(self, points_world, tool_from_world, opening):
+        """Alternate the opening (fast-changing, fitted first from the current pose) and ICP."""
+        fitness, rmse = 0.0, np.inf
+        for _ in range(self.cfg.opening_iterations):
+            pts_tool = points_world @ tool_from_world[:3, :3].T + tool_from_world[:3, 3]
+            opening = self._fit_opening(pts_tool, opening)
+            tool_from_world, fitness, rmse = self._icp(points_world, tool_from_world, opening)
+        pts_tool = points_world @ tool_from_world[:3, :3].T + tool_from_world[:3, 3]
+        opening = self._fit_opening(pts_tool, opening)
+        return tool_from_world, opening, fitness, rmse
+
+    # -- per frame ---------------------------------------------------------------------------
+    def update(self, points_world: np.ndarray, force_reinit: bool = False) -> FrameEstimate:
+        n = len(points_world)
+        if n < self.cfg.min_tool_points:
+            self._prev = None  # lost: the next frame re-initialises
+            return FrameEstimate(None, self._opening, 0.0, float("inf"), n, False, True)
+        reinit = force_reinit or self._prev is None
+        result = None
+        if not reinit:
+            result = self._refine(points_world, _invert(self._prev), self._opening)
+            if not self._good(result[2], result[3]):
+                reinit = True
+        if reinit:
+            candidate = self._reinitialise(points_world)
+            if result is None or candidate[2] > result[2]:
+                result = candidate
+        tool_from_world, opening, fitness, rmse = result
+        world_from_tool = self._resolve_symmetry(_invert(tool_from_world))
+        good = self._good(fitness, rmse)
+        self._prev = world_from_tool if good else None
+        self._opening = opening
+        return FrameEstimate(world_from_tool, opening, fitness, rmse, n, reinit, not good)
