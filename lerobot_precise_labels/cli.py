@@ -47,9 +47,29 @@ def _convert(argv: list[str]) -> None:
     print(json.dumps(convert(draccus.parse(config_class=ConvertConfig, args=argv))))
 
 
+def _label(argv: list[str]) -> None:
+    import json
+
+    from lerobot_precise_labels.labelling.transform import LabelConfig, label_dataset
+
+    print(json.dumps(label_dataset(draccus.parse(config_class=LabelConfig, args=argv))))
+
+
+def _eval_labels(argv: list[str]) -> None:
+    import json
+
+    from lerobot_precise_labels.labelling.evaluate import EvalLabelsConfig, eval_labels, format_report
+
+    cfg = draccus.parse(config_class=EvalLabelsConfig, args=argv)
+    report = eval_labels(cfg)
+    print(json.dumps(report) if cfg.json else format_report(report))
+
+
 SUBCOMMANDS: dict[str, tuple[Callable[[list[str]], None], str]] = {
     "generate": (_generate, "scripted demonstrations of a task on iiwa or panda -> robomimic HDF5"),
     "convert": (_convert, "replay a demonstration file in the rig -> LeRobot v3 dataset with calibrated RGB-D"),
+    "label": (_label, "estimate tool pose + opening from RGB-D for every frame -> new labelled dataset"),
+    "eval-labels": (_eval_labels, "label errors vs ground truth (median/p95/max), gripper agreement, plots"),
     "check-colour": (_check_colour, "fail if any non-gripper pixel in any task falls in the tool's colour range"),
     "summarise": (_summarise, "what a generated file holds (JSON), optionally a PNG of every rig camera"),
 }

@@ -45,6 +45,11 @@ class ConvertConfig:
     depth_min_m: float = 0.1  # quantiser range: depths outside are clipped
     depth_max_m: float = 3.0
     reconstruction_size_px: int | None = None  # rig size for files without our rig (default 256)
+    # RGB video: H.264 with full-resolution chroma. LeRobot's default (AV1, yuv420p) halves the
+    # chroma resolution, which washes the tool's colour out of the few-pixel-wide fingers.
+    rgb_codec: str = "h264"
+    rgb_pix_fmt: str = "yuv444p"
+    rgb_crf: int = 18
 
     def __post_init__(self):
         self.input, self.output_root = Path(self.input), Path(self.output_root)
@@ -56,6 +61,13 @@ class ConvertConfig:
             raise ValueError(f"--workers must be >= 1, got {self.workers}")
         if not 0 < self.depth_min_m < self.depth_max_m:
             raise ValueError(f"need 0 < depth_min_m < depth_max_m, got {self.depth_min_m}, {self.depth_max_m}")
+        from lerobot.configs.video import DepthEncoderConfig, RGBEncoderConfig
+
+        RGBEncoderConfig(**self.rgb_encoder())  # invalid codec options fail here, before any work
+        DepthEncoderConfig(**self.depth_encoder())
+
+    def rgb_encoder(self) -> dict:
+        return {"vcodec": self.rgb_codec, "pix_fmt": self.rgb_pix_fmt, "crf": self.rgb_crf}
 
     def depth_encoder(self) -> dict:
         enc = {"depth_min": self.depth_min_m, "depth_max": self.depth_max_m}
@@ -155,7 +167,7 @@ def convert(cfg: ConvertConfig, show_progress: bool = True) -> dict:
         EpisodeJob(
             source_path=str(cfg.input), demo=demo, scene_args=source.scene_args, robot=source.robot, role=cfg.role,
             instruction=source.task.instruction, features=features, fps=fps,
-            shard_dir=str(shards / f"episode_{i:06d}"), depth_encoder=cfg.depth_encoder(),
+            shard_dir=str(shards / f"episode_{i:06d}"), depth_encoder=cfg.depth_encoder(), rgb_encoder=cfg.rgb_encoder(),
             parallel_encoding=cfg.workers == 1,
         )
         for i, demo in enumerate(demos)
@@ -183,11 +195,12 @@ def convert(cfg: ConvertConfig, show_progress: bool = True) -> dict:
     )
     frames = int(sum(d.num_samples for d in demos))
     sidecar = {
-        "converter_version": CONVERTER_VERSION, "role": cfg.role, "labelled": False,
+        "converter_version": CONVERTER_VERSION, "repo_id": cfg.repo_id, "role": cfg.role, "labelled": False,
         "task": source.task.task_id, "instruction": source.task.instruction, "robot": source.robot,
         "source_file": str(Path(cfg.input).resolve()), "source_sha256": job_record["input_sha256"],
         "source_env_name": source.source_env_name, "scene_env_args": source.scene_args,
         "action_kinds": sorted({d.action_kind for d in demos}), "depth_encoder": cfg.depth_encoder(),
+        "rgb_encoder": cfg.rgb_encoder(),
         "episodes": len(demos), "frames": frames,
     }
     (dataset_dir / SIDECAR).write_text(json.dumps(sidecar, indent=1))

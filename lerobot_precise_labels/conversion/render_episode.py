@@ -49,6 +49,7 @@ class EpisodeJob:
     fps: int
     shard_dir: str  # final location of the one-episode dataset
     depth_encoder: dict  # DepthEncoderConfig kwargs
+    rgb_encoder: dict  # RGBEncoderConfig kwargs
     parallel_encoding: bool
 
 
@@ -84,7 +85,7 @@ def commanded_actions(states_tool: np.ndarray, actions: np.ndarray, kind: str) -
 
 
 def convert_episode(job: EpisodeJob) -> str:
-    from lerobot.configs.video import DepthEncoderConfig
+    from lerobot.configs.video import DepthEncoderConfig, RGBEncoderConfig
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     env = _scene(job.scene_args)
@@ -114,6 +115,7 @@ def convert_episode(job: EpisodeJob) -> str:
     ds = LeRobotDataset.create(
         repo_id=f"shard/{shard_dir.name}", fps=job.fps, features=job.features, root=tmp_dir,
         robot_type=ROBOT_TYPE, use_videos=True, depth_encoder=DepthEncoderConfig(**job.depth_encoder),
+        rgb_encoder=RGBEncoderConfig(**job.rgb_encoder),
     )
     for t, frame in enumerate(frames):
         frame[STATE_KEY] = true_states[t]  # TD: proprioception; HD: placeholder until labelled

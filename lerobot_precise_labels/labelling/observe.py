@@ -54,25 +54,25 @@ def largest_cluster(points: np.ndarray, eps_m: float, min_points: int = 10) -> n
 def fuse_tool_points(frames: list[CameraFrame], colour: HsvColourRange, *, erode_px: int = 0,
                      depth_range_m=(0.1, 2.99), workspace_min_m=(-0.8, -0.8, 0.7),
                      workspace_max_m=(0.8, 0.8, 1.8), cluster_eps_m: float = 0.01,
-                     cluster_voxel_m: float = 0.004) -> np.ndarray:
-    """World-frame tool points of one frame (all cameras), largest cluster only."""
+                     cluster_voxel_m: float = 0.004, tool_radius_m: float = 0.13) -> np.ndarray:
+    """World-frame tool points of one frame (all cameras).
+
+    The largest cluster anchors the tool; every point within ``tool_radius_m`` of its centre is
+    kept, not only the cluster itself: when the base of the fingers is hidden, the visible
+    finger tips form clusters of their own, and dropping them would lose the opening. Specks
+    of the tool's colour farther away are dropped.
+    """
     parts = [tool_points_from_camera(f, colour, erode_px, depth_range_m) for f in frames]
     pts = np.concatenate(parts) if parts else np.zeros((0, 3))
     keep = np.all((pts >= workspace_min_m) & (pts <= workspace_max_m), axis=1)
     pts = pts[keep]
     if len(pts) == 0:
         return pts
-    # cluster on a voxel-downsampled copy (fast), then keep every point near the winning voxels
     import open3d as o3d
 
-    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
-    down = np.asarray(pcd.voxel_down_sample(cluster_voxel_m).points)
-    cluster = largest_cluster(down, cluster_eps_m, min_points=3)
-    if len(cluster) == 0:
+    down = np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts)).voxel_down_sample(cluster_voxel_m).points)
+    anchor = largest_cluster(down, cluster_eps_m, min_points=3)
+    if len(anchor) == 0:
         return pts[:0]
-    lo, hi = cluster.min(0) - cluster_eps_m, cluster.max(0) + cluster_eps_m
-    from scipy.spatial import cKDTree
-
-    d, _ = cKDTree(cluster).query(pts, distance_upper_bound=cluster_voxel_m * 2)
-    inside = np.all((pts >= lo) & (pts <= hi), axis=1) & np.isfinite(d)
-    return pts[inside]
+    centre = anchor.mean(axis=0)
+    return pts[np.linalg.norm(pts - centre, axis=1) <= tool_radius_m]

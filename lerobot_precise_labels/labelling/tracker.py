@@ -110,7 +110,8 @@ class GripperTracker:
             grid = np.arange(0.0, MAX_OPENING_M + 1e-9, 0.002)
         else:
             grid = np.clip(opening_m + np.arange(-0.016, 0.0161, 0.002), 0.0, MAX_OPENING_M)
-        costs = [self._opening_cost(finger_pts, w) for w in grid]
+        # ties (e.g. every candidate truncated) keep the opening closest to the current one
+        costs = np.array([self._opening_cost(finger_pts, w) for w in grid]) + 1e-3 * np.abs(grid - opening_m)
         w = float(grid[int(np.argmin(costs))])
         for step in (0.001, 0.0005, 0.00025):  # golden-free local refinement
             candidates = np.clip([w - step, w, w + step], 0.0, MAX_OPENING_M)

@@ -56,6 +56,16 @@ class PreciseRigMixin:
                 fovy=f"{wrist.fovy_deg:g}",
             )
         )
+        # No multisampling: with MSAA, MuJoCo's resolved depth comes from one sub-pixel sample
+        # while colour is the average of all, so depth sits a fraction of a pixel off the pixel
+        # centre K assumes and silhouette pixels get blended colours with unblended depth.
+        visual = self.model.root.find("visual")
+        if visual is None:
+            visual = ET.SubElement(self.model.root, "visual")
+        quality = visual.find("quality")
+        if quality is None:
+            quality = ET.SubElement(visual, "quality")
+        quality.set("offsamples", "0")
         for cam in self.rig.reconstruction_cameras:
             self.model.worldbody.append(
                 ET.Element(

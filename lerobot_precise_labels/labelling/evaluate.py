@@ -1,0 +1,153 @@
+"""`lerobot-precise-labels eval-labels`: labels vs the ground truth kept in ``audit.*``.
+
+Prints position (mm), rotation (deg) and opening (mm) errors as median / p95 / max over the
+frames that were not flagged, the gripper-command agreement with the commanded gripper, and
+the counts of flagged and re-initialised frames (and flagged frames are also scored, so a
+loss never hides). Figures: error over time per episode, and the estimated gripper model
+drawn over a reconstruction camera's image for a few frames.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lerobot_precise_labels.conversion.schema import AUDIT_COMMANDED_ACTION, AUDIT_TRUE_STATE, read_calibration, rgb_key
+from lerobot_precise_labels.geometry import matrix_from_rot6d, rotation_angle_deg
+
+
+@dataclass
+class EvalLabelsConfig:
+    root: Path = Path("data/lift_iiwa_labelled")
+    json: bool = False  # print only the JSON
+    figures_dir: Path | None = None  # default: <root>/../<name>_eval
+    overlay_frames: int = 4  # frames drawn with the estimated model over the image
+
+
+def _stats(x: np.ndarray) -> dict:
+    if len(x) == 0:
+        return {"median": None, "p95": None, "max": None}
+    return {"median": round(float(np.median(x)), 4), "p95": round(float(np.percentile(x, 95)), 4),
+            "max": round(float(np.max(x)), 4)}
+
+
+def _columns(dataset) -> dict[str, np.ndarray]:
+    table = dataset.hf_dataset.with_format("numpy")
+    cols = {k: np.asarray(table[k]) for k in ("observation.state", "action", AUDIT_TRUE_STATE,
+                                              AUDIT_COMMANDED_ACTION, "episode_index", "frame_index")}
+    for k in ("label.flagged", "label.reinitialised"):
+        cols[k] = np.asarray(table[k]).reshape(-1) if k in dataset.meta.features else np.zeros(len(cols["action"]))
+    return cols
+
+
+def evaluate(root: Path) -> tuple[dict, dict]:
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    if not (Path(root) / "meta" / "info.json").exists():
+        raise FileNotFoundError(f"{root}: not a LeRobot dataset (no meta/info.json)")
+    dataset = LeRobotDataset(f"local/{Path(root).name}", root=root)
+    if AUDIT_TRUE_STATE not in dataset.meta.features:
+        raise ValueError(f"{root}: no ground truth ({AUDIT_TRUE_STATE}) to compare the labels with")
+    c = _columns(dataset)
+    est, true = c["observation.state"], c[AUDIT_TRUE_STATE]
+    pos_mm = np.linalg.norm(est[:, :3] - true[:, :3], axis=1) * 1000
+    rot_deg = rotation_angle_deg(matrix_from_rot6d(est[:, 3:9]), matrix_from_rot6d(true[:, 3:9]))
+    open_mm = np.abs(est[:, 9] - true[:, 9]) * 1000
+    flagged = c["label.flagged"].astype(bool)
+    ok = ~flagged
+    agree = np.sign(c["action"][:, 9]) == np.sign(c[AUDIT_COMMANDED_ACTION][:, 9])
+    report = {
+        "root": str(root), "episodes": int(dataset.meta.total_episodes), "frames": int(len(est)),
+        "position_error_mm": _stats(pos_mm[ok]), "rotation_error_deg": _stats(rot_deg[ok]),
+        "opening_error_mm": _stats(open_mm[ok]),
+        "gripper_command_agreement": round(float(agree.mean()), 4),
+        "flagged_frames": int(flagged.sum()), "reinitialised_frames": int(c["label.reinitialised"].sum()),
+        "flagged_frames_position_error_mm": _stats(pos_mm[flagged]),
+        "unflagged_frames_over_10mm": int((pos_mm[ok] > 10).sum()),
+    }
+    series = {"episode": c["episode_index"].reshape(-1), "frame": c["frame_index"].reshape(-1), "pos_mm": pos_mm,
+              "rot_deg": rot_deg, "open_mm": open_mm, "flagged": flagged, "dataset": dataset}
+    return report, series
+
+
+def plot_errors(series: dict, png: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    for ep in np.unique(series["episode"]):
+        sel = series["episode"] == ep
+        for ax, key, label in zip(axes, ("pos_mm", "rot_deg", "open_mm"),
+                                  ("position error (mm)", "rotation error (deg)", "opening error (mm)")):
+            ax.plot(series["frame"][sel], series[key][sel], lw=1, label=f"episode {ep}")
+            ax.set_ylabel(label)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, ncol=4)
+    axes[-1].set_xlabel("frame")
+    fig.suptitle("label error vs ground truth")
+    fig.tight_layout()
+    png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+    return png
+
+
+def plot_overlays(series: dict, png: Path, count: int = 4) -> Path:
+    """The estimated gripper model (green) and the true one (red dots) over camera images."""
+    from PIL import Image, ImageDraw
+
+    from lerobot_precise_labels.labelling.gripper_model import panda_gripper_model
+    from lerobot_precise_labels.sim.cameras import project_points
+
+    dataset = series["dataset"]
+    cams = [k.split(".", 2)[2] for k in dataset.meta.features if k.startswith("observation.depth.")]
+    cam = cams[0]
+    K, T = read_calibration(dataset.meta.features, cam)
+    model = panda_gripper_model(0.004)
+    idx = np.linspace(0, len(series["frame"]) - 1, count).astype(int)
+    tiles = []
+    for i in idx:
+        item = dataset[int(i)]
+        img = Image.fromarray((item[rgb_key(cam)].permute(1, 2, 0).numpy() * 255).astype(np.uint8)).convert("RGB")
+        draw = ImageDraw.Draw(img)
+        for key, colour, r in (("observation.state", (0, 255, 0), 0), (AUDIT_TRUE_STATE, (255, 0, 0), 0)):
+            s = item[key].numpy()
+            pts, _ = model.points(float(s[9]))
+            world = pts @ matrix_from_rot6d(s[3:9]).T + s[:3]
+            uv, z = project_points(world, K, T)
+            for u, v in uv[z > 0][::3]:
+                draw.point((float(u), float(v)), fill=colour)
+        draw.text((3, 3), f"ep {series['episode'][i]} f {series['frame'][i]}", fill=(255, 255, 255))
+        tiles.append(np.asarray(img))
+    png.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(np.concatenate(tiles, axis=1)).save(png)
+    return png
+
+
+def eval_labels(cfg: EvalLabelsConfig) -> dict:
+    root = Path(cfg.root)
+    report, series = evaluate(root)
+    figures = Path(cfg.figures_dir) if cfg.figures_dir else root.parent / f"{root.name}_eval"
+    report["figures"] = {
+        "errors_over_time": str(plot_errors(series, figures / "label_errors.png")),
+        "overlays": str(plot_overlays(series, figures / "label_overlays.png", cfg.overlay_frames)),
+    }
+    return report
+
+
+def format_report(report: dict) -> str:
+    lines = [f"labels of {report['root']}: {report['episodes']} episodes, {report['frames']} frames"]
+    for key, unit in (("position_error_mm", "mm"), ("rotation_error_deg", "deg"), ("opening_error_mm", "mm")):
+        s = report[key]
+        lines.append(f"  {key.split('_error')[0]:9s} median {s['median']} {unit}, p95 {s['p95']}, max {s['max']}")
+    lines.append(f"  gripper command agreement {report['gripper_command_agreement']:.1%}")
+    lines.append(f"  flagged frames {report['flagged_frames']}, re-initialised {report['reinitialised_frames']}, "
+                 f"unflagged frames over 10 mm {report['unflagged_frames_over_10mm']}")
+    lines.append(json.dumps(report))
+    return "\n".join(lines)

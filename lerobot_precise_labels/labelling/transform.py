@@ -1,0 +1,177 @@
+"""`lerobot-precise-labels label`: a converted dataset -> a new dataset with estimated labels.
+
+Each episode is labelled from the dataset alone (RGB-D and calibration; never the simulator),
+by ``workers`` processes, and its labels are saved under ``<output_root>.partial/labels/`` as
+soon as it is done (``.npz``, written to a temporary name and renamed), so ``--resume=true``
+continues an interrupted run at episode granularity. The new dataset is then written with
+LeRobot's own dataset tools: ``observation.state``, ``action`` and ``audit.state_source`` are
+replaced, per-frame quality columns ``label.*`` are added, statistics are recomputed, and
+the result is moved to ``output_root`` only when complete.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import shutil
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from lerobot_precise_labels.conversion.convert import SIDECAR
+from lerobot_precise_labels.conversion.schema import ACTION_KEY, ACTION_NAMES, STATE_KEY, STATE_NAMES, STATE_SOURCE_CODES
+from lerobot_precise_labels.labelling.episode import LabellerConfig, LabellingError, dataset_camera_frames, label_episode
+
+QUALITY_FEATURES = {
+    "label.fitness": ("float32", "fraction of the tool's points explained by the fitted model"),
+    "label.rmse_m": ("float32", "RMS distance of the explained points to the model (m)"),
+    "label.num_points": ("int64", "tool points fused from all cameras"),
+    "label.reinitialised": ("int64", "1 if global registration ran on this frame"),
+    "label.flagged": ("int64", "1 if no trustworthy fit: the label repeats the nearest good frame"),
+}
+LABEL_SUMMARY = "meta/label_summary.json"
+
+
+@dataclass
+class LabelConfig:
+    """Estimate gripper poses and openings for every episode of a converted dataset."""
+
+    input_root: Path = Path("data/lift_iiwa")
+    output_root: Path = Path("data/lift_iiwa_labelled")
+    repo_id: str | None = None  # default: the input's repo id + "_labelled"
+    workers: int = 1
+    resume: bool = False
+    labeller: LabellerConfig = field(default_factory=LabellerConfig)
+
+    def __post_init__(self):
+        self.input_root, self.output_root = Path(self.input_root), Path(self.output_root)
+        if self.workers < 1:
+            raise ValueError(f"--workers must be >= 1, got {self.workers}")
+
+
+def _open(root: Path):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    info = json.loads((root / "meta" / "info.json").read_text()) if (root / "meta" / "info.json").exists() else None
+    if info is None:
+        raise LabellingError(f"{root}: not a LeRobot dataset (no meta/info.json)")
+    sidecar = json.loads((root / SIDECAR).read_text()) if (root / SIDECAR).exists() else {}
+    repo_id = sidecar.get("repo_id") or f"local/{root.name}"
+    return LeRobotDataset(repo_id, root=root, depth_output_unit="m"), sidecar
+
+
+_WORKER: dict = {}
+
+
+def _label_one(job: tuple[str, int, dict, str]) -> int:
+    root, episode, labeller_dict, out_file = job
+    if _WORKER.get("root") != root:
+        _WORKER.update(root=root, dataset=_open(Path(root))[0])
+    labeller = _labeller_from_dict(labeller_dict)
+    labels = label_episode(dataset_camera_frames(_WORKER["dataset"], episode), labeller,
+                           episode_name=f"{root}: episode {episode}")
+    tmp = out_file + ".tmp.npz"
+    np.savez(tmp, **asdict(labels))
+    os.replace(tmp, out_file)
+    return episode
+
+
+def _labeller_from_dict(d: dict) -> LabellerConfig:
+    from lerobot_precise_labels.labelling.tracker import TrackerConfig
+
+    d = dict(d)
+    d["tracker"] = TrackerConfig(**d["tracker"])
+    d["tool_rgba"] = tuple(d["tool_rgba"])
+    return LabellerConfig(**d)
+
+
+def label_dataset(cfg: LabelConfig, show_progress: bool = True) -> dict:
+    from lerobot.datasets.dataset_tools import add_features, recompute_stats, remove_feature
+
+    out = cfg.output_root
+    partial = out.with_name(out.name + ".partial")
+    if out.exists():
+        raise FileExistsError(f"{out} exists; choose another --output_root or remove it")
+    dataset, sidecar = _open(cfg.input_root)
+    labeller = cfg.labeller
+    if sidecar.get("scene_env_args"):  # the tool colour the demonstration was painted with
+        labeller.tool_rgba = tuple(sidecar["scene_env_args"]["env_kwargs"].get("tool_rgba", labeller.tool_rgba))
+    next(dataset_camera_frames(dataset, 0, [0]))  # fail fast: depth, calibration, units
+    job_record = {"input_root": str(cfg.input_root.resolve()), "labeller": asdict(labeller)}
+    if partial.exists() and not cfg.resume:
+        raise FileExistsError(f"{partial} holds an interrupted labelling run; pass --resume=true or delete it")
+    labels_dir = partial / "labels"
+    if partial.exists():
+        if json.loads((partial / "job.json").read_text()) != json.loads(json.dumps(job_record)):
+            raise ValueError(f"cannot resume {partial}: it was started with another input or labeller configuration")
+        for stale in ("stage", "dataset"):
+            shutil.rmtree(partial / stale, ignore_errors=True)
+    else:
+        labels_dir.mkdir(parents=True)
+        (partial / "job.json").write_text(json.dumps(job_record, indent=1))
+
+    n_eps = dataset.meta.total_episodes
+    files = [labels_dir / f"episode_{e:06d}.npz" for e in range(n_eps)]
+    todo = [(str(cfg.input_root), e, asdict(labeller), str(files[e])) for e in range(n_eps) if not files[e].exists()]
+    bar = tqdm(total=n_eps, initial=n_eps - len(todo), desc=f"label {cfg.input_root.name}", unit="ep",
+               disable=not show_progress)
+    try:
+        if cfg.workers > 1 and len(todo) > 1:
+            with mp.get_context("spawn").Pool(min(cfg.workers, len(todo))) as pool:
+                for _ in pool.imap_unordered(_label_one, todo):
+                    bar.update(1)
+        else:
+            for job in todo:
+                _label_one(job)
+                bar.update(1)
+    finally:
+        bar.close()
+        _WORKER.clear()
+
+    per_episode = [dict(np.load(f)) for f in files]
+    cat = {k: np.concatenate([p[k] for p in per_episode]) for k in per_episode[0]}
+    n = len(cat["state"])
+    if n != dataset.meta.total_frames:
+        raise RuntimeError(f"labels cover {n} frames, the dataset has {dataset.meta.total_frames}")
+    repo_id = cfg.repo_id or f"{dataset.repo_id}_labelled"
+    stage = remove_feature(dataset, [STATE_KEY, ACTION_KEY, "audit.state_source"], output_dir=partial / "stage",
+                           repo_id=repo_id)
+    one = {"shape": (1,), "names": None}
+    new = {
+        STATE_KEY: (cat["state"].astype(np.float32), {"dtype": "float32", "shape": (10,), "names": STATE_NAMES}),
+        ACTION_KEY: (cat["action"].astype(np.float32), {"dtype": "float32", "shape": (10,), "names": ACTION_NAMES}),
+        "audit.state_source": (np.full((n, 1), STATE_SOURCE_CODES["estimated"], dtype=np.int64),
+                               {"dtype": "int64", **one, "info": {"codes": dict(STATE_SOURCE_CODES)}}),
+    }
+    for key, (dtype, doc) in QUALITY_FEATURES.items():
+        column = key.split(".", 1)[1]
+        values = cat[column].astype(np.float32 if dtype == "float32" else np.int64).reshape(n, 1)
+        new[key] = (values, {"dtype": dtype, **one, "info": {"doc": doc}})
+    labelled = add_features(stage, new, output_dir=partial / "dataset", repo_id=repo_id)
+    recompute_stats(labelled)
+    shutil.rmtree(partial / "stage")
+
+    summary = episode_summary(per_episode)
+    (partial / "dataset" / LABEL_SUMMARY).write_text(json.dumps(summary, indent=1))
+    sidecar = {**sidecar, "labelled": True, "repo_id": repo_id,
+               "labelling": {"method": "colour segmentation, scene->model point-to-plane ICP with opening fit, "
+                                       "FPFH+RANSAC re-initialisation", "labeller": asdict(labeller),
+                             "source_dataset": str(cfg.input_root.resolve())}}
+    (partial / "dataset" / SIDECAR).write_text(json.dumps(sidecar, indent=1, default=str))
+    os.replace(partial / "dataset", out)
+    shutil.rmtree(partial)
+    return {"output_root": str(out), "repo_id": repo_id, "episodes": n_eps, "frames": n,
+            "flagged_frames": int(cat["flagged"].sum()), "reinitialised_frames": int(cat["reinitialised"].sum())}
+
+
+def episode_summary(per_episode: list[dict]) -> list[dict]:
+    return [
+        {"episode_index": i, "frames": int(len(p["state"])), "flagged_frames": int(p["flagged"].sum()),
+         "reinitialised_frames": int(p["reinitialised"].sum()),
+         "median_fitness": float(np.median(p["fitness"])), "median_rmse_mm": float(np.median(p["rmse_m"]) * 1000),
+         "min_tool_points": int(p["num_points"].min())}
+        for i, p in enumerate(per_episode)
+    ]
