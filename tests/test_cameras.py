@@ -3,7 +3,6 @@ back-projects onto the gripper's mesh surface."""
 
 import numpy as np
 import pytest
-from scipy.ndimage import binary_erosion
 
 from conftest import ROBOTS, scene
 from lerobot_precise_labels.sim.cameras import (
@@ -52,13 +51,13 @@ def test_backprojected_gripper_pixels_lie_on_mesh_surface(robot):
         frame = render_rgbd(env.sim, cam, SIZE_PX, SIZE_PX)
         seg = render_geom_segmentation(env.sim, cam, SIZE_PX, SIZE_PX)
         tool = np.isin(seg, ids)
-        # interior pixels only: silhouette pixels straddle the background in depth
-        interior = binary_erosion(tool)
-        points = backproject_depth(frame.depth_m, frame.K, frame.camera_to_world, interior)
+        # every gripper pixel, silhouette included: without multisampling, colour, segmentation
+        # and depth all come from the pixel centre that K describes (with MSAA: ~0.5 mm off)
+        points = backproject_depth(frame.depth_m, frame.K, frame.camera_to_world, tool)
         assert len(points) > 100, cam
         d_mm = distance_to_gripper_surface_m(env.sim, points) * 1000
-        assert np.median(d_mm) < 1.0, (cam, np.median(d_mm))
-        assert np.percentile(d_mm, 95) < 3.0, (cam, np.percentile(d_mm, 95))
+        assert np.median(d_mm) < 0.01, (cam, np.median(d_mm))
+        assert np.percentile(d_mm, 99) < 0.05, (cam, np.percentile(d_mm, 99))
 
 
 def test_depth_is_metric_and_upright():

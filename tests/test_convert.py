@@ -190,7 +190,7 @@ def test_gripper_geometry_from_read_back_depth(datasets, sources):
         pts = backproject_depth(item[depth_key(cam)].numpy()[0] / 1000.0, K, T, mask)
         assert len(pts) > 30, cam
         d_mm = distance_to_gripper_surface_m(env.sim, pts) * 1000
-        assert np.median(d_mm) < 2.0, (cam, float(np.median(d_mm)))
+        assert np.median(d_mm) < 0.5, (cam, float(np.median(d_mm)))  # the issue asks <= 2 mm
     env.close()
 
 

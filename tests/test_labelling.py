@@ -53,16 +53,18 @@ def test_labels_are_accurate(episode):
     pos, rot, opening = _errors(labels.state, truth)
     ok = ~labels.flagged
     assert ok.mean() >= 0.95
-    assert np.median(pos[ok]) <= 1.5 and np.percentile(pos[ok], 95) <= 3.0, (np.median(pos), np.percentile(pos, 95))
+    # the targets on clean depth: position <= 1 / 3 mm, rotation <= 0.5 / 1.5 deg
+    # (median / p95), opening median <= 1 mm; measured here ~0.03 mm, ~0.02 deg, ~0.1 mm
+    assert np.median(pos[ok]) <= 1.0 and np.percentile(pos[ok], 95) <= 3.0, (np.median(pos), np.percentile(pos, 95))
     assert np.median(rot[ok]) <= 0.5 and np.percentile(rot[ok], 95) <= 1.5, (np.median(rot), np.percentile(rot, 95))
-    assert np.median(opening[ok]) <= 1.5, np.median(opening)
+    assert np.median(opening[ok]) <= 1.0 and np.percentile(opening[ok], 95) <= 3.0, np.median(opening)
     assert pos[ok].max() < 5.0, "an unflagged frame is badly wrong"
     # the action is the next frame's estimated pose
     np.testing.assert_array_equal(labels.action[:-1, :9], labels.state[1:, :9])
     # the symmetric half-turn is resolved to the ground truth's convention (180 deg otherwise)
     assert rot.max() < 5.0
     agreement = np.mean(np.sign(labels.action[:, 9]) == np.sign(commanded[:, 9]))
-    assert agreement >= 0.9, agreement
+    assert agreement >= 0.95, agreement
 
 
 def test_tracking_recovers_after_a_jump(episode):
@@ -71,7 +73,7 @@ def test_tracking_recovers_after_a_jump(episode):
     labels = label_episode([frames[i] for i in order], LabellerConfig())
     pos, rot, _ = _errors(labels.state, truth[order])
     after = slice(21, None)
-    assert np.median(pos[after]) <= 1.5 and rot[after].max() < 5.0
+    assert np.median(pos[after]) <= 1.0 and rot[after].max() < 5.0
 
 
 def test_absent_colour_fails_clearly(episode):
@@ -94,3 +96,45 @@ def test_gripper_command_rule():
     assert list(cmd[:6]) == [-1] * 6  # opening / fully open
     assert list(cmd[6:13]) == [1] * 7  # closing (seen 2 frames ahead) and holding
     assert list(cmd[13:]) == [-1] * 7  # releasing: the command leads the fingers by the lookahead
+
+
+def test_label_command_writes_a_labelled_dataset_and_resumes(episode, tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    ds, _, truth, _ = episode
+    out = tmp_path / "labelled"
+    cmd = [sys.executable, "-m", "lerobot_precise_labels.cli", "label", f"--input_root={ds.root}",
+           f"--output_root={out}", "--repo_id=local/labelled"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert summary["frames"] == FRAMES and summary["episodes"] == 1
+    labelled = LeRobotDataset("local/labelled", root=out)
+    feats = labelled.meta.features
+    for key in ("label.fitness", "label.rmse_m", "label.num_points", "label.reinitialised", "label.flagged"):
+        assert key in feats
+    item = labelled[40]
+    assert int(item["audit.state_source"]) == 2
+    pos_mm = np.linalg.norm(item["observation.state"].numpy()[:3] - truth[40, :3]) * 1000
+    assert pos_mm < 1.0
+    # statistics describe the new labels, not the placeholders
+    mean = np.asarray(labelled.meta.stats["observation.state"]["mean"])
+    np.testing.assert_allclose(mean[:3], truth[:, :3].mean(axis=0), atol=1e-3)
+    sidecar = json.loads((out / "meta" / "precise_labels.json").read_text())
+    assert sidecar["labelled"] is True and "labelling" in sidecar
+    assert json.loads((out / "meta" / "label_summary.json").read_text())[0]["frames"] == FRAMES
+
+    # eval-labels reads it back and draws its figures
+    ev = subprocess.run([sys.executable, "-m", "lerobot_precise_labels.cli", "eval-labels", f"--root={out}", "--json=true",
+                         f"--figures_dir={tmp_path / 'fig'}"], capture_output=True, text=True, timeout=600)
+    assert ev.returncode == 0, ev.stderr[-2000:]
+    report = json.loads(ev.stdout.strip().splitlines()[-1])
+    assert report["position_error_mm"]["median"] < 1.0 and report["gripper_command_agreement"] >= 0.95
+    assert (tmp_path / "fig" / "label_errors.png").stat().st_size > 10_000
+    assert (tmp_path / "fig" / "label_overlays.png").stat().st_size > 10_000
+
+    # an existing output is refused; a dataset without depth is refused before anything is written
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert again.returncode != 0 and "exists" in again.stderr

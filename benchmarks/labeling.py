@@ -1,0 +1,99 @@
+"""Labelling accuracy and speed, reference pipeline vs ours, on the same episodes, as JSON.
+
+    uv run python benchmarks/labeling.py [--tasks=lift,stack,square] [--episodes=1] [--size_px=256]
+
+iiwa episodes are generated and converted in a temporary folder (default rig, clean depth),
+every frame's views are decoded once, then each pipeline labels the same frames in this
+process. Reported per pipeline: position (mm), rotation (deg) and opening (mm) errors as
+median / p95 / max, gripper-command agreement (ours only: the reference has no opening),
+flagged frames, and tracking frames per second (segmentation + registration, excluding video
+decoding, one process, both cores available to Open3D). Ratios are ours / reference.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _stats(x):
+    return {"median": round(float(np.median(x)), 4), "p95": round(float(np.percentile(x, 95)), 4),
+            "max": round(float(np.max(x)), 4)}
+
+
+def main() -> None:
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_precise_labels.conversion.convert import ConvertConfig, convert
+    from lerobot_precise_labels.geometry import matrix_from_rot6d, rotation_angle_deg
+    from lerobot_precise_labels.labelling.episode import LabellerConfig, dataset_camera_frames, gripper_commands
+    from lerobot_precise_labels.labelling.gripper_model import panda_gripper_model
+    from lerobot_precise_labels.labelling.observe import fuse_tool_points
+    from lerobot_precise_labels.labelling.reference import ReferenceTracker
+    from lerobot_precise_labels.labelling.tracker import GripperTracker
+    from lerobot_precise_labels.sim.generate import GenerateConfig, generate
+
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--tasks", default="lift,stack,square")
+    p.add_argument("--episodes", type=int, default=1)
+    p.add_argument("--size_px", type=int, default=256)
+    a = p.parse_args()
+    cfg = LabellerConfig()
+    colour = cfg.colour_range()
+    model = panda_gripper_model(cfg.model_spacing_m)
+    episodes = []  # (frames, truth, commanded gripper)
+    with tempfile.TemporaryDirectory() as tmp:
+        for task in a.tasks.split(","):
+            src = Path(tmp) / f"{task}.hdf5"
+            generate(GenerateConfig(task=task, robot="iiwa", episodes=a.episodes, seed=0, output=src, workers=2,
+                                    reconstruction_size_px=a.size_px), show_progress=False)
+            convert(ConvertConfig(input=src, output_root=Path(tmp) / task, repo_id=f"bench/{task}", workers=2),
+                    show_progress=False)
+            ds = LeRobotDataset(f"bench/{task}", root=Path(tmp) / task, depth_output_unit="m")
+            table = ds.hf_dataset.with_format("numpy")
+            truth_all, cmd_all = np.asarray(table["audit.true_state"]), np.asarray(table["audit.commanded_action"])
+            for e in range(ds.meta.total_episodes):
+                lo, hi = int(ds.meta.episodes[e]["dataset_from_index"]), int(ds.meta.episodes[e]["dataset_to_index"])
+                episodes.append((task, list(dataset_camera_frames(ds, e)), truth_all[lo:hi], cmd_all[lo:hi, 9]))
+
+    def run(make_tracker):
+        pos, rot, opn, agree, flagged, seconds, frames = [], [], [], [], 0, 0.0, 0
+        for _, views, truth, commanded in episodes:
+            tracker = make_tracker()
+            est = []
+            t0 = time.perf_counter()
+            for v in views:
+                est.append(tracker.update(fuse_tool_points(v, colour, erode_px=cfg.erode_px)))
+            seconds += time.perf_counter() - t0
+            frames += len(views)
+            flagged += sum(e.flagged for e in est)
+            T = np.stack([e.world_from_tool if e.world_from_tool is not None else np.eye(4) for e in est])
+            pos.append(np.linalg.norm(T[:, :3, 3] - truth[:, :3], axis=1) * 1000)
+            rot.append(rotation_angle_deg(T[:, :3, :3], matrix_from_rot6d(truth[:, 3:9])))
+            o = np.array([e.opening_m for e in est])
+            opn.append(np.abs(o - truth[:, 9]) * 1000)
+            agree.append(np.sign(gripper_commands(o, cfg.gripper_lookahead_frames)) == np.sign(commanded))
+        return {
+            "position_error_mm": _stats(np.concatenate(pos)), "rotation_error_deg": _stats(np.concatenate(rot)),
+            "opening_error_mm": _stats(np.concatenate(opn)),
+            "gripper_command_agreement": round(float(np.concatenate(agree).mean()), 4),
+            "flagged_frames": int(flagged), "frames": frames, "frames_per_s": round(frames / seconds, 2),
+        }
+
+    reference = run(lambda: ReferenceTracker(model))
+    ours = run(lambda: GripperTracker(model, cfg.tracker))
+    ratio = {k: round(ours[k]["median"] / max(reference[k]["median"], 1e-9), 4)
+             for k in ("position_error_mm", "rotation_error_deg", "opening_error_mm")}
+    ratio["frames_per_s"] = round(ours["frames_per_s"] / reference["frames_per_s"], 3)
+    print(json.dumps({"benchmark": "labeling", "tasks": a.tasks.split(","), "episodes_per_task": a.episodes,
+                      "reconstruction_size_px": a.size_px, "reference": reference, "ours": ours,
+                      "ratio_ours_over_reference_medians": ratio}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
