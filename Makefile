@@ -1,5 +1,5 @@
 # Set-up and entry points. On a fresh Debian 12 machine (root):
-#   make quickstart   # installs everything, then generates, summarises and converts a few Lift demos
+#   make quickstart   # installs everything, then generates, converts, labels and evaluates a few Lift demos
 #   make test         # installs everything, then runs the test suite
 SHELL := /bin/bash
 PYTHON ?= python3
@@ -40,6 +40,10 @@ quickstart: setup
 		--output_root=$(QUICKSTART_DIR)/lift_hd --repo_id=local/lift_hd --role=hd --workers=2 --resume=true
 	$(RUN) lerobot-precise-labels convert --input=$(QUICKSTART_DIR)/lift_panda.hdf5 \
 		--output_root=$(QUICKSTART_DIR)/lift_td --repo_id=local/lift_td --role=td --workers=2 --resume=true
+	rm -rf $(QUICKSTART_DIR)/lift_hd_labelled
+	$(RUN) lerobot-precise-labels label --input_root=$(QUICKSTART_DIR)/lift_hd \
+		--output_root=$(QUICKSTART_DIR)/lift_hd_labelled --workers=2
+	$(RUN) lerobot-precise-labels eval-labels --root=$(QUICKSTART_DIR)/lift_hd_labelled
 
 test: setup
 	$(RUN) pytest -q
@@ -49,6 +53,7 @@ benchmarks: setup
 	$(RUN) python benchmarks/demo_success.py --attempts=20
 	$(RUN) python benchmarks/rig_visibility.py
 	$(RUN) python benchmarks/convert.py
+	$(RUN) python benchmarks/labeling.py
 
 clean:
 	rm -rf runs .pytest_cache

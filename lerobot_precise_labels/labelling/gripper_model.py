@@ -40,11 +40,6 @@ class GripperModel:
         nrm = np.concatenate([self.hand_normals, self.finger1_normals, self.finger2_normals])
         return pts, nrm
 
-    def finger_mask(self) -> np.ndarray:
-        """Which rows of :meth:`points` belong to finger 1 (+1), finger 2 (-1) or the hand (0)."""
-        return np.concatenate([np.zeros(len(self.hand_points)), np.ones(len(self.finger1_points_closed)),
-                               -np.ones(len(self.finger2_points_closed))])
-
 
 def _sample_triangles(vertices: np.ndarray, faces: np.ndarray, spacing_m: float, rng) -> tuple[np.ndarray, np.ndarray]:
     tri = vertices[faces]
