@@ -67,6 +67,20 @@ def test_labels_are_accurate(episode):
     assert agreement >= 0.95, agreement
 
 
+def test_labels_survive_depth_noise(episode):
+    """Range-dependent noise (~1 mm at 1 m), dropped and flying pixels: median <= 3 mm (issue target)."""
+    from lerobot_precise_labels.labelling.depth_noise import DepthNoiseConfig
+
+    _, frames, truth, _ = episode
+    labels = label_episode(frames, LabellerConfig(depth_noise=DepthNoiseConfig(enabled=True, seed=1)))
+    pos, rot, opening = _errors(labels.state, truth)
+    assert labels.flagged.mean() <= 0.1
+    assert np.median(pos) <= 3.0 and np.median(rot) <= 1.0 and np.median(opening) <= 2.0
+    # the noise was really applied: the fit is measurably worse than on clean depth
+    clean = label_episode(frames[:20], LabellerConfig())
+    assert np.median(labels.rmse_m[:20]) > 1.2 * np.median(clean.rmse_m)
+
+
 def test_tracking_recovers_after_a_jump(episode):
     _, frames, truth, _ = episode
     order = list(range(0, 20)) + list(range(60, FRAMES))  # the tool jumps 40 frames ahead

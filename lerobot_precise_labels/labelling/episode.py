@@ -13,12 +13,13 @@ as the fingers start to part.
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from lerobot_precise_labels.conversion.schema import depth_key, read_calibration, rgb_key
 from lerobot_precise_labels.geometry import rot6d_from_matrix
+from lerobot_precise_labels.labelling.depth_noise import DepthNoiseConfig, add_depth_noise
 from lerobot_precise_labels.labelling.gripper_model import MAX_OPENING_M, panda_gripper_model
 from lerobot_precise_labels.labelling.observe import CameraFrame, fuse_tool_points
 from lerobot_precise_labels.labelling.tracker import GripperTracker, TrackerConfig
@@ -38,6 +39,8 @@ class LabellerConfig:
     erode_px: int = 0
     model_spacing_m: float = 0.002
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    # off by default; on, the clean depth is degraded before segmentation (robustness checks)
+    depth_noise: DepthNoiseConfig = field(default_factory=DepthNoiseConfig)
     gripper_lookahead_frames: int = 2
     gripper_open_margin_m: float = 0.004  # "fully open" = within this of the maximum opening
     gripper_motion_m: float = 0.001  # smaller changes over the lookahead are "not moving"
@@ -74,7 +77,14 @@ def label_episode(frames: Iterable[list[CameraFrame]], config: LabellerConfig | 
     cfg = config or LabellerConfig()
     colour = cfg.colour_range()
     tracker = GripperTracker(panda_gripper_model(cfg.model_spacing_m), cfg.tracker)
-    estimates = [tracker.update(fuse_tool_points(views, colour, erode_px=cfg.erode_px)) for views in frames]
+    noise_rng = np.random.default_rng(cfg.depth_noise.seed)
+
+    def degrade(views: list[CameraFrame]) -> list[CameraFrame]:
+        if not cfg.depth_noise.enabled:
+            return views
+        return [replace(v, depth_m=add_depth_noise(v.depth_m, cfg.depth_noise, noise_rng)) for v in views]
+
+    estimates = [tracker.update(fuse_tool_points(degrade(views), colour, erode_px=cfg.erode_px)) for views in frames]
     if not estimates:
         raise LabellingError(f"{episode_name}: no frames")
     good = np.array([not e.flagged for e in estimates])

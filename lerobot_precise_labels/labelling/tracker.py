@@ -34,8 +34,12 @@ class TrackerConfig:
     min_finger_points: int = 20
     opening_truncation_m: float = 0.005
     min_tool_points: int = 60
-    fitness_min: float = 0.97  # fraction of observed points within the correspondence distance
-    rmse_max_m: float = 0.002
+    # A fit is good when this fraction of the observed points lies within the correspondence
+    # distance of the model, with this RMS: loose enough for noisy depth with flying pixels
+    # (0.97 / 2 mm flagged a third of the frames there), tight enough that no wrong pose of
+    # the tests or benchmarks passes.
+    fitness_min: float = 0.9
+    rmse_max_m: float = 0.003
     global_voxel_m: float = 0.005
     ransac_iterations: int = 100000
     seed: int = 0

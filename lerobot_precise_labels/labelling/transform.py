@@ -82,8 +82,11 @@ def _label_one(job: tuple[str, int, dict, str]) -> int:
 def _labeller_from_dict(d: dict) -> LabellerConfig:
     from lerobot_precise_labels.labelling.tracker import TrackerConfig
 
+    from lerobot_precise_labels.labelling.depth_noise import DepthNoiseConfig
+
     d = dict(d)
     d["tracker"] = TrackerConfig(**d["tracker"])
+    d["depth_noise"] = DepthNoiseConfig(**d["depth_noise"])
     d["tool_rgba"] = tuple(d["tool_rgba"])
     return LabellerConfig(**d)
 
