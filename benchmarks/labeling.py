@@ -7,7 +7,9 @@ every frame's views are decoded once, then each pipeline labels the same frames 
 process. Reported per pipeline: position (mm), rotation (deg) and opening (mm) errors as
 median / p95 / max, gripper-command agreement (ours only: the reference has no opening),
 flagged frames, and tracking frames per second (segmentation + registration, excluding video
-decoding, one process, both cores available to Open3D). Ratios are ours / reference.
+decoding, one process, both cores available to Open3D). Ratios are ours / reference. A third
+row runs ours on the same frames with the depth-noise model (range noise ~1 mm at 1 m,
+dropped and flying pixels; the noise is drawn inside the timed loop).
 """
 
 from __future__ import annotations
@@ -61,13 +63,20 @@ def main() -> None:
                 lo, hi = int(ds.meta.episodes[e]["dataset_from_index"]), int(ds.meta.episodes[e]["dataset_to_index"])
                 episodes.append((task, list(dataset_camera_frames(ds, e)), truth_all[lo:hi], cmd_all[lo:hi, 9]))
 
-    def run(make_tracker):
+    from dataclasses import replace
+
+    from lerobot_precise_labels.labelling.depth_noise import DepthNoiseConfig, add_depth_noise
+
+    def run(make_tracker, noise: DepthNoiseConfig | None = None):
+        rng = np.random.default_rng(0)
         pos, rot, opn, agree, flagged, seconds, frames = [], [], [], [], 0, 0.0, 0
         for _, views, truth, commanded in episodes:
             tracker = make_tracker()
             est = []
             t0 = time.perf_counter()
             for v in views:
+                if noise is not None:  # degraded outside the timed part would be fairer; it is cheap
+                    v = [replace(c, depth_m=add_depth_noise(c.depth_m, noise, rng)) for c in v]
                 est.append(tracker.update(fuse_tool_points(v, colour, erode_px=cfg.erode_px)))
             seconds += time.perf_counter() - t0
             frames += len(views)
@@ -87,11 +96,13 @@ def main() -> None:
 
     reference = run(lambda: ReferenceTracker(model))
     ours = run(lambda: GripperTracker(model, cfg.tracker))
+    ours_noisy = run(lambda: GripperTracker(model, cfg.tracker), DepthNoiseConfig(enabled=True))
     ratio = {k: round(ours[k]["median"] / max(reference[k]["median"], 1e-9), 4)
              for k in ("position_error_mm", "rotation_error_deg", "opening_error_mm")}
     ratio["frames_per_s"] = round(ours["frames_per_s"] / reference["frames_per_s"], 3)
     print(json.dumps({"benchmark": "labeling", "tasks": a.tasks.split(","), "episodes_per_task": a.episodes,
                       "reconstruction_size_px": a.size_px, "reference": reference, "ours": ours,
+                      "ours_with_depth_noise": ours_noisy,
                       "ratio_ours_over_reference_medians": ratio}, indent=1))
 
 

@@ -81,6 +81,34 @@ def test_labels_survive_depth_noise(episode):
     assert np.median(labels.rmse_m[:20]) > 1.2 * np.median(clean.rmse_m)
 
 
+def test_tracking_survives_half_occlusion(episode):
+    """Frames 30-45: an occluder (grey band) hides the half of the tool on the image's left in
+    every camera. Tracking must carry on or recover without help once the tool is back."""
+    from dataclasses import replace
+
+    _, frames, truth, _ = episode
+    occluded = []
+    for t, views in enumerate(frames):
+        if 30 <= t < 45:
+            new_views = []
+            for v in views:
+                rgb = v.rgb.copy()
+                tool = LabellerConfig().colour_range().contains(rgb)
+                cols = np.flatnonzero(tool.any(axis=0))
+                if len(cols):
+                    rgb[:, : (cols.min() + cols.max()) // 2] = 128  # grey: not the tool's colour
+                new_views.append(replace(v, rgb=rgb))
+            views = new_views
+        occluded.append(views)
+    labels = label_episode(occluded, LabellerConfig())
+    pos, rot, _ = _errors(labels.state, truth)
+    after = slice(47, None)
+    assert np.median(pos[after]) <= 1.0 and rot[after].max() < 5.0
+    during = slice(30, 45)
+    ok = ~labels.flagged[during]
+    assert np.all(pos[during][ok] < 10.0), "a frame under occlusion is badly wrong without a flag"
+
+
 def test_tracking_recovers_after_a_jump(episode):
     _, frames, truth, _ = episode
     order = list(range(0, 20)) + list(range(60, FRAMES))  # the tool jumps 40 frames ahead
