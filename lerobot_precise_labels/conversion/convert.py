@@ -9,18 +9,17 @@ from __future__ import annotations
 
 import hashlib
 import json
-import multiprocessing as mp
 import os
 import shutil
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from lerobot_precise_labels.conversion.render_episode import EpisodeJob, close_scenes, convert_episode
 from lerobot_precise_labels.conversion.schema import ROLE_CODES, build_features, calibration_entry
 from lerobot_precise_labels.conversion.sources import SourceFile, open_source
+from lerobot_precise_labels.parallel import run_episode_jobs
 from lerobot_precise_labels.sim.cameras import camera_to_world, intrinsic_matrix
 from lerobot_precise_labels.sim.factory import CONTROL_FREQ_HZ, make_env_from_args
 from lerobot_precise_labels.sim.ground_truth import tool_state
@@ -173,20 +172,8 @@ def convert(cfg: ConvertConfig, show_progress: bool = True) -> dict:
         for i, demo in enumerate(demos)
     ]
     todo = [j for j in jobs if not Path(j.shard_dir).exists()]
-    bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc=f"convert {Path(cfg.input).name}", unit="ep",
-               disable=not show_progress)
-    try:
-        if cfg.workers > 1 and len(todo) > 1:
-            with mp.get_context("spawn").Pool(min(cfg.workers, len(todo))) as pool:
-                for _ in pool.imap_unordered(convert_episode, todo):
-                    bar.update(1)
-        else:
-            for job in todo:
-                convert_episode(job)
-                bar.update(1)
-    finally:
-        bar.close()
-        close_scenes()
+    run_episode_jobs(convert_episode, todo, total=len(jobs), desc=f"convert {Path(cfg.input).name}",
+                     workers=cfg.workers, show_progress=show_progress, cleanup=close_scenes)
 
     dataset_dir = partial / "dataset"
     aggregate_datasets(

@@ -12,18 +12,17 @@ the result is moved to ``output_root`` only when complete.
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
 import os
 import shutil
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from lerobot_precise_labels.conversion.convert import SIDECAR
 from lerobot_precise_labels.conversion.schema import ACTION_KEY, ACTION_NAMES, STATE_KEY, STATE_NAMES, STATE_SOURCE_CODES
 from lerobot_precise_labels.labelling.episode import LabellerConfig, LabellingError, dataset_camera_frames, label_episode
+from lerobot_precise_labels.parallel import run_episode_jobs
 
 QUALITY_FEATURES = {
     "label.fitness": ("float32", "fraction of the tool's points explained by the fitted model"),
@@ -119,20 +118,8 @@ def label_dataset(cfg: LabelConfig, show_progress: bool = True) -> dict:
     n_eps = dataset.meta.total_episodes
     files = [labels_dir / f"episode_{e:06d}.npz" for e in range(n_eps)]
     todo = [(str(cfg.input_root), e, asdict(labeller), str(files[e])) for e in range(n_eps) if not files[e].exists()]
-    bar = tqdm(total=n_eps, initial=n_eps - len(todo), desc=f"label {cfg.input_root.name}", unit="ep",
-               disable=not show_progress)
-    try:
-        if cfg.workers > 1 and len(todo) > 1:
-            with mp.get_context("spawn").Pool(min(cfg.workers, len(todo))) as pool:
-                for _ in pool.imap_unordered(_label_one, todo):
-                    bar.update(1)
-        else:
-            for job in todo:
-                _label_one(job)
-                bar.update(1)
-    finally:
-        bar.close()
-        _WORKER.clear()
+    run_episode_jobs(_label_one, todo, total=n_eps, desc=f"label {cfg.input_root.name}", workers=cfg.workers,
+                     show_progress=show_progress, cleanup=_WORKER.clear)
 
     per_episode = [dict(np.load(f)) for f in files]
     cat = {k: np.concatenate([p[k] for p in per_episode]) for k in per_episode[0]}
