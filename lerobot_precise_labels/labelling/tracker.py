@@ -100,24 +100,24 @@ class GripperTracker:
         d2, _ = self._finger2_tree.query(finger_pts + shift)
         return float(np.mean(np.minimum(np.minimum(d1, d2), self.cfg.opening_truncation_m)))
 
-    def _fit_opening(self, points_tool: np.ndarray, opening_m: float, search: bool = True) -> float:
+    def _fit_opening(self, points_tool: np.ndarray, opening_m: float, full_range: bool = False) -> float:
         """The opening that best explains the points below the hand (a 1-D search, then refined).
 
         Nearest-neighbour updates alone have a narrow basin (points on a finger's inner face
-        match its outer face when the guess is 20 mm off), so candidates within +-16 mm of the
-        previous opening are scored first (re-initialisation tries a grid of openings over the
-        whole range); ``search=False`` only refines locally, between the ICP rounds of one frame.
+        match its outer face when the guess is 20 mm off), so candidates on a grid are scored
+        first: around the previous opening, or over the whole range after a loss.
         """
         finger_pts = points_tool[points_tool[:, 2] > self.model.finger_region_min_z]
         if len(finger_pts) < self.cfg.min_finger_points:
             return opening_m  # too little of the fingers seen: keep the opening
-        w = opening_m
-        if search:
-            grid = np.clip(opening_m + np.arange(-0.016, 0.0161, 0.004), 0.0, MAX_OPENING_M)
-            # ties (e.g. every candidate truncated) keep the opening closest to the current one
-            costs = np.array([self._opening_cost(finger_pts, c) for c in grid]) + 1e-3 * np.abs(grid - opening_m)
-            w = float(grid[int(np.argmin(costs))])
-        for step in (0.002, 0.001, 0.0005, 0.00025):  # local refinement
+        if full_range:
+            grid = np.arange(0.0, MAX_OPENING_M + 1e-9, 0.002)
+        else:
+            grid = np.clip(opening_m + np.arange(-0.016, 0.0161, 0.002), 0.0, MAX_OPENING_M)
+        # ties (e.g. every candidate truncated) keep the opening closest to the current one
+        costs = np.array([self._opening_cost(finger_pts, w) for w in grid]) + 1e-3 * np.abs(grid - opening_m)
+        w = float(grid[int(np.argmin(costs))])
+        for step in (0.001, 0.0005, 0.00025):  # golden-free local refinement
             candidates = np.clip([w - step, w, w + step], 0.0, MAX_OPENING_M)
             w = float(candidates[int(np.argmin([self._opening_cost(finger_pts, c) for c in candidates]))])
         return w
@@ -176,12 +176,12 @@ class GripperTracker:
     def _refine(self, points_world, tool_from_world, opening):
         """Alternate the opening (fast-changing, fitted first from the current pose) and ICP."""
         fitness, rmse = 0.0, np.inf
-        for round_index in range(self.cfg.opening_iterations):
+        for _ in range(self.cfg.opening_iterations):
             pts_tool = points_world @ tool_from_world[:3, :3].T + tool_from_world[:3, 3]
-            opening = self._fit_opening(pts_tool, opening, search=round_index == 0)
+            opening = self._fit_opening(pts_tool, opening)
             tool_from_world, fitness, rmse = self._icp(points_world, tool_from_world, opening)
         pts_tool = points_world @ tool_from_world[:3, :3].T + tool_from_world[:3, 3]
-        opening = self._fit_opening(pts_tool, opening, search=False)
+        opening = self._fit_opening(pts_tool, opening)
         return tool_from_world, opening, fitness, rmse
 
     # -- per frame ---------------------------------------------------------------------------
