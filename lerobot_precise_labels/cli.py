@@ -50,9 +50,13 @@ def _convert(argv: list[str]) -> None:
 def _label(argv: list[str]) -> None:
     import json
 
+    from lerobot_precise_labels.hub import HubPushError
     from lerobot_precise_labels.labelling.transform import LabelConfig, label_dataset
 
-    print(json.dumps(label_dataset(draccus.parse(config_class=LabelConfig, args=argv))))
+    try:
+        print(json.dumps(label_dataset(draccus.parse(config_class=LabelConfig, args=argv))))
+    except HubPushError as e:
+        sys.exit(f"label: {e}")
 
 
 def _eval_labels(argv: list[str]) -> None:
@@ -65,11 +69,23 @@ def _eval_labels(argv: list[str]) -> None:
     print(json.dumps(report) if cfg.json else format_report(report))
 
 
+def _push(argv: list[str]) -> None:
+    import json
+
+    from lerobot_precise_labels.hub import HubPushError, PushConfig, push_dataset
+
+    try:
+        print(json.dumps(push_dataset(draccus.parse(config_class=PushConfig, args=argv))))
+    except HubPushError as e:
+        sys.exit(f"push failed: {e}")
+
+
 SUBCOMMANDS: dict[str, tuple[Callable[[list[str]], None], str]] = {
     "generate": (_generate, "scripted demonstrations of a task on iiwa or panda -> robomimic HDF5"),
     "convert": (_convert, "replay a demonstration file in the rig -> LeRobot v3 dataset with calibrated RGB-D"),
     "label": (_label, "estimate tool pose + opening from RGB-D for every frame -> new labelled dataset"),
     "eval-labels": (_eval_labels, "label errors vs ground truth (median/p95/max), gripper agreement, plots"),
+    "push": (_push, "push a labelled or mixed dataset to the Hugging Face Hub (LeRobot push_to_hub + card)"),
     "check-colour": (_check_colour, "fail if any non-gripper pixel in any task falls in the tool's colour range"),
     "summarise": (_summarise, "what a generated file holds (JSON), optionally a PNG of every rig camera"),
 }

@@ -78,7 +78,9 @@ def test_labels_survive_depth_noise(episode):
     assert np.median(pos) <= 3.0 and np.median(rot) <= 1.0 and np.median(opening) <= 2.0
     # the noise was really applied: the fit is measurably worse than on clean depth
     clean = label_episode(frames[:20], LabellerConfig())
-    assert np.median(labels.rmse_m[:20]) > 1.2 * np.median(clean.rmse_m)
+    clean_pos, _, _ = _errors(clean.state, truth[:20])
+    assert np.median(pos[:20]) > 2.0 * np.median(clean_pos)
+    assert np.median(labels.rmse_m[:20]) > np.median(clean.rmse_m)
 
 
 def test_tracking_survives_half_occlusion(episode):

@@ -10,6 +10,7 @@ drawn over a reconstruction camera's image for a few frames.
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,6 +19,8 @@ import numpy as np
 from lerobot_precise_labels.conversion.schema import AUDIT_COMMANDED_ACTION, AUDIT_TRUE_STATE, read_calibration, rgb_key
 from lerobot_precise_labels.geometry import matrix_from_rot6d, rotation_angle_deg
 
+ACCURACY_FILE = "meta/label_accuracy.json"
+
 
 @dataclass
 class EvalLabelsConfig:
@@ -25,6 +28,7 @@ class EvalLabelsConfig:
     json: bool = False  # print only the JSON
     figures_dir: Path | None = None  # default: <root>/../<name>_eval
     overlay_frames: int = 4  # frames drawn with the estimated model over the image
+    save: bool = True  # write the report into <root>/meta/label_accuracy.json (read by the dataset card)
 
 
 def _stats(x: np.ndarray) -> dict:
@@ -138,6 +142,11 @@ def eval_labels(cfg: EvalLabelsConfig) -> dict:
         "errors_over_time": str(plot_errors(series, figures / "label_errors.png")),
         "overlays": str(plot_overlays(series, figures / "label_overlays.png", cfg.overlay_frames)),
     }
+    if cfg.save:
+        out = root / ACCURACY_FILE
+        tmp = out.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(report, indent=1))
+        os.replace(tmp, out)
     return report
 
 

@@ -5,9 +5,9 @@ inverted). The model includes surfaces no camera sees; registering the model ont
 lets those unseen surfaces drag the fit (measured before this project: 8.1 mm vs 1.6 mm
 median). Point-to-plane ICP uses the model's mesh normals.
 
-Per frame: ICP seeded by the previous pose, alternating with a
-one-degree-of-freedom fit of the opening (the fingers slide along the tool x axis). When the
-fit is poor (fitness or RMSE), a global registration (FPFH + RANSAC) re-initialises, then ICP.
+Per frame: a wide 1-D search of the opening at the previous pose, then an articulated ICP
+(pose and opening together: the fingers slide along the tool x axis) seeded by the previous
+pose, on tabulated nearest model samples with Huber-weighted residuals. When the fit is poor (fitness or RMSE), a global registration (FPFH + RANSAC) re-initialises, then ICP.
 A frame that stays poor is flagged. The half-turn symmetry about the approach axis is resolved
 by continuity with the previous pose, and on the first frame (or after a loss with no
 history) by the convention that the tool's x axis points to world +y or sideways, which is
@@ -19,9 +19,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from lerobot_precise_labels.labelling.gripper_model import MAX_OPENING_M, GripperModel
+from lerobot_precise_labels.labelling.nearest_grid import NearestSampleGrid
 
 _HALF_TURN_Z = np.diag([-1.0, -1.0, 1.0])
 
@@ -30,7 +30,12 @@ _HALF_TURN_Z = np.diag([-1.0, -1.0, 1.0])
 class TrackerConfig:
     icp_max_correspondence_m: float = 0.008
     icp_max_iterations: int = 30
-    opening_iterations: int = 2
+    # ICP steps use at most this many observed points (evenly strided); quality uses all
+    icp_max_points: int = 2000
+    opening_damping: float = 1e-3
+    # Huber scale of the ICP residuals: 0.5 mm halved the position error under depth noise
+    # (flying pixels) and kept the opening's gripper-command agreement at 97.5%
+    huber_m: float = 0.0005
     min_finger_points: int = 20
     opening_truncation_m: float = 0.005
     min_tool_points: int = 60
@@ -40,6 +45,8 @@ class TrackerConfig:
     # the tests or benchmarks passes.
     fitness_min: float = 0.9
     rmse_max_m: float = 0.003
+    # nearest-sample look-up cells (see nearest_grid.py)
+    grid_cell_m: float = 0.001
     global_voxel_m: float = 0.005
     ransac_iterations: int = 100000
     seed: int = 0
@@ -56,6 +63,33 @@ class FrameEstimate:
     flagged: bool
 
 
+_GRIDS: dict = {}
+
+
+def _part_grids(model: GripperModel, margin_m: float, cell_m: float):
+    """Look-up grids of hand, finger 1 and finger 2 (closed), built once per model."""
+    key = (id(model), margin_m, cell_m)
+    if key not in _GRIDS:
+        _GRIDS[key] = (model, tuple(NearestSampleGrid(p, margin_m, cell_m) for p in
+                                    (model.hand_points, model.finger1_points_closed, model.finger2_points_closed)))
+    return _GRIDS[key][1]
+
+
+def _small_motion(step: np.ndarray) -> np.ndarray:
+    """4x4 rigid motion from a (rotation vector, translation) Gauss-Newton step."""
+    w, t = step[:3], step[3:]
+    angle = np.linalg.norm(w)
+    K = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+    if angle < 1e-12:
+        R = np.eye(3) + K
+    else:
+        K /= angle
+        R = np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+    out = np.eye(4)
+    out[:3, :3], out[:3, 3] = R, t
+    return out
+
+
 def _invert(T: np.ndarray) -> np.ndarray:
     R, t = T[:3, :3], T[:3, 3]
     out = np.eye(4)
@@ -68,8 +102,7 @@ class GripperTracker:
     def __init__(self, model: GripperModel, config: TrackerConfig | None = None):
         self.model = model
         self.cfg = config or TrackerConfig()
-        self._finger1_tree = cKDTree(model.finger1_points_closed)
-        self._finger2_tree = cKDTree(model.finger2_points_closed)
+        self._grids = _part_grids(model, self.cfg.icp_max_correspondence_m + 0.002, self.cfg.grid_cell_m)
         self.reset()
 
     def reset(self) -> None:
@@ -77,8 +110,9 @@ class GripperTracker:
         self._opening = 0.04
 
     # -- pieces ----------------------------------------------------------------------------
-    def _icp(self, points_world: np.ndarray, tool_from_world_init: np.ndarray, opening_m: float,
-             max_correspondence_m: float | None = None):
+    def _icp_open3d(self, points_world: np.ndarray, tool_from_world_init: np.ndarray, opening_m: float,
+                    max_correspondence_m: float):
+        """Open3D point-to-plane ICP: the wide-basin rounds after a global registration."""
         import open3d as o3d
 
         reg = o3d.pipelines.registration
@@ -87,17 +121,76 @@ class GripperTracker:
         target.normals = o3d.utility.Vector3dVector(model_nrm)
         source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points_world))
         result = reg.registration_icp(
-            source, target, max_correspondence_m or self.cfg.icp_max_correspondence_m, tool_from_world_init,
+            source, target, max_correspondence_m, tool_from_world_init,
             reg.TransformationEstimationPointToPlane(),
             reg.ICPConvergenceCriteria(max_iteration=self.cfg.icp_max_iterations),
         )
         return np.asarray(result.transformation), float(result.fitness), float(result.inlier_rmse)
 
+    def _nearest(self, points_tool: np.ndarray, opening_m: float):
+        """Nearest model sample (point, normal, distance) over hand and both fingers at an opening."""
+        hand, f1, f2 = self._grids
+        shift = 0.5 * opening_m * self.model.finger1_axis
+        ih, dh, _ = hand.query(points_tool)
+        i1, d1, _ = f1.query(points_tool - shift)
+        i2, d2, _ = f2.query(points_tool + shift)
+        part = np.argmin(np.stack([dh, d1, d2]), axis=0)
+        q = np.where((part == 0)[:, None], hand.samples[ih],
+                     np.where((part == 1)[:, None], f1.samples[i1] + shift, f2.samples[i2] - shift))
+        m = self.model
+        n = np.where((part == 0)[:, None], m.hand_normals[ih],
+                     np.where((part == 1)[:, None], m.finger1_normals[i1], m.finger2_normals[i2]))
+        d = np.choose(part, [dh, d1, d2])
+        sign = np.choose(part, [0.0, 1.0, -1.0])
+        return q, n, d, sign
+
+    def _icp(self, points_world: np.ndarray, tool_from_world_init: np.ndarray, opening_m: float):
+        """Articulated point-to-plane ICP (scene -> model): pose and opening, Gauss-Newton steps.
+
+        Seven unknowns: a small rotation, a translation and the opening (the fingers slide by
+        +-opening/2 along the tool x axis, so a finger sample's residual changes by
+        -+(n . axis)/2 per metre of opening). Fitting the opening with the pose removes the
+        alternation of separate opening searches and rigid ICP rounds. Correspondences are
+        looked up (nearest_grid.py). Quality measures are Open3D's: fitness = share of points
+        with a model sample within the correspondence distance, RMSE of those distances.
+        """
+        cfg = self.cfg
+        stride = max(1, int(np.ceil(len(points_world) / cfg.icp_max_points)))
+        pts = points_world[::stride]
+        axis = self.model.finger1_axis
+        T, opening = tool_from_world_init.copy(), float(opening_m)
+        for _ in range(cfg.icp_max_iterations):
+            x = pts @ T[:3, :3].T + T[:3, 3]
+            q, n, d, sign = self._nearest(x, opening)
+            ok = d <= cfg.icp_max_correspondence_m
+            if ok.sum() < 7:
+                break
+            xo, no = x[ok], n[ok]
+            r = np.einsum("ij,ij->i", xo - q[ok], no)
+            J = np.concatenate([np.cross(xo, no), no, (-0.5 * sign[ok] * (no @ axis))[:, None]], axis=1)
+            # Huber weights: flying pixels at the fingers' edges pull less than surface points
+            w = 1.0 / np.maximum(1.0, np.abs(r) / cfg.huber_m)
+            Jw = J * w[:, None]
+            A = Jw.T @ J
+            A[6, 6] += cfg.opening_damping  # an unseen finger keeps the opening
+            step = np.linalg.solve(A, -Jw.T @ r)
+            T = _small_motion(step[:6]) @ T
+            opening = float(np.clip(opening + step[6], 0.0, MAX_OPENING_M))
+            if np.linalg.norm(step[:3]) < 1e-6 and np.linalg.norm(step[3:6]) < 1e-7 and abs(step[6]) < 1e-7:
+                break
+        x = points_world @ T[:3, :3].T + T[:3, 3]
+        d = self._nearest(x, opening)[2]
+        ok = d <= cfg.icp_max_correspondence_m
+        fitness = float(ok.mean()) if len(d) else 0.0
+        rmse = float(np.sqrt(np.mean(d[ok] ** 2))) if ok.any() else float("inf")
+        return T, opening, fitness, rmse
+
     def _opening_cost(self, finger_pts: np.ndarray, opening_m: float) -> float:
         """Mean truncated distance of finger-region points to the nearer finger at an opening."""
+        _, f1, f2 = self._grids
         shift = 0.5 * opening_m * self.model.finger1_axis
-        d1, _ = self._finger1_tree.query(finger_pts - shift)
-        d2, _ = self._finger2_tree.query(finger_pts + shift)
+        _, d1, _ = f1.query(finger_pts - shift)
+        _, d2, _ = f2.query(finger_pts + shift)
         return float(np.mean(np.minimum(np.minimum(d1, d2), self.cfg.opening_truncation_m)))
 
     def _fit_opening(self, points_tool: np.ndarray, opening_m: float, full_range: bool = False) -> float:
@@ -165,7 +258,7 @@ class GripperTracker:
         for opening in np.linspace(0.0, MAX_OPENING_M, 9):
             tool_from_world = self._global(points_world, opening)
             for corr in (0.03, 0.015):
-                tool_from_world, fitness, rmse = self._icp(points_world, tool_from_world, opening, corr)
+                tool_from_world, _, _ = self._icp_open3d(points_world, tool_from_world, opening, corr)
             candidate = self._refine(points_world, tool_from_world, opening)
             if best is None or (candidate[2], -candidate[3]) > (best[2], -best[3]):
                 best = candidate
@@ -174,15 +267,10 @@ class GripperTracker:
         return best
 
     def _refine(self, points_world, tool_from_world, opening):
-        """Alternate the opening (fast-changing, fitted first from the current pose) and ICP."""
-        fitness, rmse = 0.0, np.inf
-        for _ in range(self.cfg.opening_iterations):
-            pts_tool = points_world @ tool_from_world[:3, :3].T + tool_from_world[:3, 3]
-            opening = self._fit_opening(pts_tool, opening)
-            tool_from_world, fitness, rmse = self._icp(points_world, tool_from_world, opening)
+        """Opening searched at the current pose (wide basin), then pose and opening together."""
         pts_tool = points_world @ tool_from_world[:3, :3].T + tool_from_world[:3, 3]
         opening = self._fit_opening(pts_tool, opening)
-        return tool_from_world, opening, fitness, rmse
+        return self._icp(points_world, tool_from_world, opening)
 
     # -- per frame ---------------------------------------------------------------------------
     def update(self, points_world: np.ndarray, force_reinit: bool = False) -> FrameEstimate:

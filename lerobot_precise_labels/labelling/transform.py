@@ -43,12 +43,18 @@ class LabelConfig:
     repo_id: str | None = None  # default: the input's repo id + "_labelled"
     workers: int = 1
     resume: bool = False
+    # after the dataset is complete on disk, push it to the Hub as --repo_id (access is checked
+    # before any labelling starts, so a missing token fails in seconds, not after the run)
+    push_to_hub: bool = False
+    private: bool = False
     labeller: LabellerConfig = field(default_factory=LabellerConfig)
 
     def __post_init__(self):
         self.input_root, self.output_root = Path(self.input_root), Path(self.output_root)
         if self.workers < 1:
             raise ValueError(f"--workers must be >= 1, got {self.workers}")
+        if self.push_to_hub and not self.repo_id:
+            raise ValueError("--push_to_hub=true needs --repo_id=user_or_org/name")
 
 
 def _open(root: Path):
@@ -97,6 +103,11 @@ def label_dataset(cfg: LabelConfig, show_progress: bool = True) -> dict:
     partial = out.with_name(out.name + ".partial")
     if out.exists():
         raise FileExistsError(f"{out} exists; choose another --output_root or remove it")
+    if cfg.push_to_hub:
+        from lerobot_precise_labels.hub import PushConfig, check_hub_access
+
+        PushConfig(root=out, repo_id=cfg.repo_id)  # validates the repo id
+        check_hub_access()
     dataset, sidecar = _open(cfg.input_root)
     labeller = cfg.labeller
     if sidecar.get("scene_env_args"):  # the tool colour the demonstration was painted with
@@ -153,8 +164,13 @@ def label_dataset(cfg: LabelConfig, show_progress: bool = True) -> dict:
     (partial / "dataset" / SIDECAR).write_text(json.dumps(sidecar, indent=1, default=str))
     os.replace(partial / "dataset", out)
     shutil.rmtree(partial)
-    return {"output_root": str(out), "repo_id": repo_id, "episodes": n_eps, "frames": n,
-            "flagged_frames": int(cat["flagged"].sum()), "reinitialised_frames": int(cat["reinitialised"].sum())}
+    result = {"output_root": str(out), "repo_id": repo_id, "episodes": n_eps, "frames": n,
+              "flagged_frames": int(cat["flagged"].sum()), "reinitialised_frames": int(cat["reinitialised"].sum())}
+    if cfg.push_to_hub:
+        from lerobot_precise_labels.hub import PushConfig, push_dataset
+
+        result["pushed"] = push_dataset(PushConfig(root=out, repo_id=repo_id, private=cfg.private))
+    return result
 
 
 def episode_summary(per_episode: list[dict]) -> list[dict]:

@@ -127,13 +127,12 @@ def project_points(points_world_m: np.ndarray, K: np.ndarray, camera_to_world_T:
 def backproject_depth(depth_m: np.ndarray, K: np.ndarray, camera_to_world_T: np.ndarray,
                       mask: np.ndarray | None = None) -> np.ndarray:
     """Metric depth (H, W) -> world points (N, 3) for the pixels in ``mask`` (all if None)."""
-    h, w = depth_m.shape
-    v, u = np.mgrid[0:h, 0:w]
     keep = np.isfinite(depth_m) & (depth_m > 0)
     if mask is not None:
         keep &= mask
-    z = depth_m[keep]
-    x = (u[keep] - K[0, 2]) * z / K[0, 0]
-    y = (v[keep] - K[1, 2]) * z / K[1, 1]
+    v, u = np.nonzero(keep)
+    z = depth_m[v, u]
+    x = (u - K[0, 2]) * z / K[0, 0]
+    y = (v - K[1, 2]) * z / K[1, 1]
     p_cam = np.stack([x, y, z], axis=1)
     return p_cam @ camera_to_world_T[:3, :3].T + camera_to_world_T[:3, 3]
