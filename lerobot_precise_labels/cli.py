@@ -69,6 +69,17 @@ def _eval_labels(argv: list[str]) -> None:
     print(json.dumps(report) if cfg.json else format_report(report))
 
 
+def _mix(argv: list[str]) -> None:
+    import json
+
+    from lerobot_precise_labels.mixing.mix import MixConfig, MixError, mix
+
+    try:
+        print(json.dumps(mix(draccus.parse(config_class=MixConfig, args=argv))))
+    except MixError as e:
+        sys.exit(f"mix: {e}")
+
+
 def _push(argv: list[str]) -> None:
     import json
 
@@ -85,6 +96,7 @@ SUBCOMMANDS: dict[str, tuple[Callable[[list[str]], None], str]] = {
     "convert": (_convert, "replay a demonstration file in the rig -> LeRobot v3 dataset with calibrated RGB-D"),
     "label": (_label, "estimate tool pose + opening from RGB-D for every frame -> new labelled dataset"),
     "eval-labels": (_eval_labels, "label errors vs ground truth (median/p95/max), gripper agreement, plots"),
+    "mix": (_mix, "pick TD + HD episodes (seeded) -> one training dataset with only what the policy reads"),
     "push": (_push, "push a labelled or mixed dataset to the Hugging Face Hub (LeRobot push_to_hub + card)"),
     "check-colour": (_check_colour, "fail if any non-gripper pixel in any task falls in the tool's colour range"),
     "summarise": (_summarise, "what a generated file holds (JSON), optionally a PNG of every rig camera"),

@@ -30,3 +30,29 @@ def _close_envs():
     yield
     for env in _ENVS.values():
         env.close()
+
+
+@pytest.fixture(scope="session")
+def lift_td_hd(tmp_path_factory):
+    """Small real Lift sources for mixing and training: 3 TD (Panda) and 3 HD (iiwa) episodes of
+    30 frames, converted at 128 px; the HD dataset also labelled. Built once per session."""
+    from _demo_files import shorten_demo_file
+
+    from lerobot_precise_labels.conversion.convert import ConvertConfig, convert
+    from lerobot_precise_labels.labelling.transform import LabelConfig, label_dataset
+    from lerobot_precise_labels.sim.generate import GenerateConfig, generate
+
+    d = tmp_path_factory.mktemp("lift_td_hd")
+    roots = {}
+    for robot, role in (("panda", "td"), ("iiwa", "hd")):
+        full = d / f"lift_{robot}_full.hdf5"
+        generate(GenerateConfig(task="lift", robot=robot, episodes=3, seed=21, output=full, workers=2,
+                                reconstruction_size_px=128), show_progress=False)
+        short = shorten_demo_file(full, d / f"lift_{robot}.hdf5", frames=30)
+        roots[role] = d / role
+        convert(ConvertConfig(input=short, output_root=roots[role], repo_id=f"local/lift_{role}", role=role,
+                              workers=2), show_progress=False)
+    roots["hd_labelled"] = d / "hd_labelled"
+    label_dataset(LabelConfig(input_root=roots["hd"], output_root=roots["hd_labelled"], workers=2),
+                  show_progress=False)
+    return roots

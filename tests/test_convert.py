@@ -40,38 +40,11 @@ from lerobot_precise_labels.sim.generate import GenerateConfig, generate
 from lerobot_precise_labels.sim.gripper_mesh import distance_to_gripper_surface_m
 from lerobot_precise_labels.sim.ground_truth import gripper_geom_ids
 
+from _demo_files import shorten_demo_file  # noqa: E402  (tests/ helper)
+
 SIZE_PX = 128
 FRAMES = 24
-
-
-def _shorten(src, dst, frames=FRAMES, demos=None, env_name=None, env_version=None, env_kwargs_update=None,
-             drop_actions_abs=False, add_actions_abs=False):
-    """Copy a generated file keeping the first `frames` rows of each demo (optionally re-labelled)."""
-    with h5py.File(src, "r") as fi, h5py.File(dst, "w") as fo:
-        data = fo.create_group("data")
-        env_args = json.loads(fi["data"].attrs["env_args"])
-        if env_name:
-            env_args["env_name"] = env_name
-        if env_version:
-            env_args["env_version"] = env_version
-        env_args["env_kwargs"].update(env_kwargs_update or {})
-        data.attrs["env_args"] = json.dumps(env_args)
-        names = sorted(k for k in fi["data"] if k.startswith("demo_"))[: demos]
-        total = 0
-        for name in names:
-            gi, go = fi["data"][name], data.create_group(name)
-            for key in ("states", "actions", "rewards", "dones"):
-                go.create_dataset(key, data=gi[key][:frames])
-            if add_actions_abs:
-                go.create_dataset("actions_abs", data=gi["actions"][:frames])
-            for key in gi["obs"]:
-                go.create_dataset(f"obs/{key}", data=gi["obs"][key][:frames])
-            for key, value in gi.attrs.items():
-                go.attrs[key] = value
-            go.attrs["num_samples"] = min(frames, gi["states"].shape[0])
-            total += go.attrs["num_samples"]
-        data.attrs["total"] = total
-    return dst
+_shorten = shorten_demo_file
 
 
 @pytest.fixture(scope="module")

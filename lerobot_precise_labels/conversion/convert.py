@@ -25,7 +25,7 @@ from lerobot_precise_labels.sim.factory import CONTROL_FREQ_HZ, make_env_from_ar
 from lerobot_precise_labels.sim.ground_truth import tool_state
 
 SIDECAR = "meta/precise_labels.json"
-CONVERTER_VERSION = 1
+CONVERTER_VERSION = 2  # 2: observation.environment_state
 
 
 @dataclass
@@ -49,6 +49,9 @@ class ConvertConfig:
     rgb_codec: str = "h264"
     rgb_pix_fmt: str = "yuv444p"
     rgb_crf: int = 18
+    # false: only the policy views (no rig RGB-D): enough for TD datasets that are never
+    # labelled, and about three times faster to convert
+    reconstruction_views: bool = True
 
     def __post_init__(self):
         self.input, self.output_root = Path(self.input), Path(self.output_root)
@@ -141,7 +144,8 @@ def convert(cfg: ConvertConfig, show_progress: bool = True) -> dict:
     source: SourceFile = open_source(cfg.input, scene_state_dim=calibrate,
                                      reconstruction_size_px=cfg.reconstruction_size_px)
     demos = source.demos[: cfg.max_episodes] if cfg.max_episodes else source.demos
-    features = build_features(source.rig, calibration)
+    features = build_features(source.rig, calibration, task_id=source.task.task_id,
+                              reconstruction=cfg.reconstruction_views)
     fps = int(source.scene_args["env_kwargs"].get("control_freq", CONTROL_FREQ_HZ))
     job_record = {
         "converter_version": CONVERTER_VERSION, "input": str(Path(cfg.input).resolve()),
@@ -165,7 +169,7 @@ def convert(cfg: ConvertConfig, show_progress: bool = True) -> dict:
     jobs = [
         EpisodeJob(
             source_path=str(cfg.input), demo=demo, scene_args=source.scene_args, robot=source.robot, role=cfg.role,
-            instruction=source.task.instruction, features=features, fps=fps,
+            task_id=source.task.task_id, instruction=source.task.instruction, features=features, fps=fps,
             shard_dir=str(shards / f"episode_{i:06d}"), depth_encoder=cfg.depth_encoder(), rgb_encoder=cfg.rgb_encoder(),
             parallel_encoding=cfg.workers == 1,
         )

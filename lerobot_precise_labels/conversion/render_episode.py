@@ -35,6 +35,7 @@ from lerobot_precise_labels.conversion.scene_sync import apply_recorded_geom_siz
 from lerobot_precise_labels.conversion.sources import SourceDemo, load_demo
 from lerobot_precise_labels.sim.cameras import render_rgb, render_rgbd
 from lerobot_precise_labels.sim.ground_truth import tool_state
+from lerobot_precise_labels.sim.object_state import ENVIRONMENT_STATE_KEY, environment_state
 
 
 @dataclass
@@ -44,6 +45,7 @@ class EpisodeJob:
     scene_args: dict
     robot: str
     role: str  # "td" | "hd"
+    task_id: str
     instruction: str
     features: dict
     fps: int
@@ -101,7 +103,9 @@ def convert_episode(job: EpisodeJob) -> str:
         sim.set_state_from_flattened(state)
         sim.forward()
         frame = {AUDIT_TRUE_STATE: state_vector(tool_state(sim))}
-        for cam in rig.reconstruction_camera_names:
+        if ENVIRONMENT_STATE_KEY in job.features:
+            frame[ENVIRONMENT_STATE_KEY] = environment_state(sim, job.task_id)
+        for cam in (c for c in rig.reconstruction_camera_names if rgb_key(c) in job.features):
             rgbd = render_rgbd(sim, cam, rig.reconstruction_height_px, rig.reconstruction_width_px)
             frame[rgb_key(cam)] = rgbd.rgb
             frame[depth_key(cam)] = rgbd.depth_m[..., None]

@@ -25,6 +25,7 @@ import numpy as np
 
 from lerobot_precise_labels.geometry import rot6d_from_matrix, rot6d_from_rotvec
 from lerobot_precise_labels.sim.ground_truth import ToolState
+from lerobot_precise_labels.sim.object_state import ENVIRONMENT_STATE_KEY, OBJECT_BODIES, environment_state_names
 from lerobot_precise_labels.sim.rig import RigConfig
 
 ROBOT_TYPE = "panda_gripper"  # the tool is the embodiment that TD and HD share
@@ -54,8 +55,13 @@ def _int_feature(codes: dict | None = None) -> dict:
     return feature
 
 
-def build_features(rig: RigConfig, calibration: dict[str, dict]) -> dict:
-    """LeRobot feature spec for a rig; ``calibration`` maps camera name -> calibration dict."""
+def build_features(rig: RigConfig, calibration: dict[str, dict], task_id: str | None = None,
+                   reconstruction: bool = True) -> dict:
+    """LeRobot feature spec for a rig; ``calibration`` maps camera name -> calibration dict.
+
+    With ``task_id``, ``observation.environment_state`` (the task objects' poses, for
+    low-dimensional policies) is included.
+    """
     hw = ["height", "width", "channels"]
     features: dict = {}
     for cam in rig.policy_cameras:
@@ -63,7 +69,7 @@ def build_features(rig: RigConfig, calibration: dict[str, dict]) -> dict:
             "dtype": "video", "shape": (rig.policy_height_px, rig.policy_width_px, 3), "names": hw,
             "info": {"calibration": calibration[cam]},
         }
-    for cam in rig.reconstruction_camera_names:
+    for cam in rig.reconstruction_camera_names if reconstruction else ():
         shape = (rig.reconstruction_height_px, rig.reconstruction_width_px)
         features[rgb_key(cam)] = {"dtype": "video", "shape": (*shape, 3), "names": hw,
                                   "info": {"calibration": calibration[cam]}}
@@ -71,6 +77,9 @@ def build_features(rig: RigConfig, calibration: dict[str, dict]) -> dict:
                                     "info": {"is_depth_map": True, "calibration": calibration[cam]}}
     features[STATE_KEY] = {"dtype": "float32", "shape": (10,), "names": STATE_NAMES}
     features[ACTION_KEY] = {"dtype": "float32", "shape": (10,), "names": ACTION_NAMES}
+    if task_id in OBJECT_BODIES:
+        names = environment_state_names(task_id)
+        features[ENVIRONMENT_STATE_KEY] = {"dtype": "float32", "shape": (len(names),), "names": names}
     features[AUDIT_TRUE_STATE] = {"dtype": "float32", "shape": (10,), "names": STATE_NAMES}
     features[AUDIT_COMMANDED_ACTION] = {"dtype": "float32", "shape": (10,), "names": ACTION_NAMES}
     features["audit.embodiment"] = _int_feature(EMBODIMENT_CODES)

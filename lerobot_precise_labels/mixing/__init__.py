@@ -1,0 +1,1 @@
+"""Mixing TD and HD datasets into one training dataset."""

@@ -1,0 +1,200 @@
+"""`lerobot-precise-labels mix`: TD and HD episodes -> one training dataset for `lerobot-train`.
+
+Episodes are picked per source with a seeded generator, without replacement (the TD and HD
+picks use independent streams, so changing one count never changes the other's episodes).
+Each pick keeps only what a policy reads -- the policy cameras, ``observation.state``,
+``action``, ``observation.environment_state`` when present -- plus the per-frame provenance
+tags ``audit.embodiment``, ``audit.role``, ``audit.state_source`` and
+``audit.source_episode``: no depth and no reconstruction views, so training never decodes
+them. The parts are joined with LeRobot's ``merge_datasets`` and the statistics recomputed
+from the mixed frames. ``meta/precise_labels.json`` records which source episode every mix
+episode came from. The output appears at ``output_root`` only when complete.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lerobot_precise_labels.conversion.convert import SIDECAR
+from lerobot_precise_labels.conversion.schema import ACTION_KEY, STATE_KEY
+from lerobot_precise_labels.sim.object_state import ENVIRONMENT_STATE_KEY
+
+PROVENANCE_KEYS = ("audit.embodiment", "audit.role", "audit.state_source", "audit.source_episode")
+POLICY_CAMERAS = ("agentview", "wrist")
+
+
+class MixError(ValueError):
+    """Sources that cannot be mixed as asked; the message names the source and the problem."""
+
+
+@dataclass
+class MixConfig:
+    """Pick TD and HD episodes (seeded) and write one training dataset."""
+
+    td_root: Path | None = Path("data/lift_td")
+    td_episodes: int = 2
+    hd_root: Path | None = Path("data/lift_hd_labelled")
+    hd_episodes: int = 2
+    seed: int = 0
+    output_root: Path = Path("data/mix/lift_2td_2hd")
+    repo_id: str | None = None  # default: local/<output_root name>
+    # HD episodes must carry estimated labels (run `label` first); false admits an unlabelled
+    # HD dataset, whose state/action are the simulator's ground truth (the "HD + true labels"
+    # control of benchmarks/policy_lift.py)
+    require_labelled_hd: bool = True
+
+    def __post_init__(self):
+        self.output_root = Path(self.output_root)
+        self.td_root = Path(self.td_root) if self.td_root not in (None, "") else None
+        self.hd_root = Path(self.hd_root) if self.hd_root not in (None, "") else None
+        if self.td_episodes < 0 or self.hd_episodes < 0:
+            raise MixError("--td_episodes and --hd_episodes must be >= 0")
+        if self.td_episodes + self.hd_episodes == 0:
+            raise MixError("nothing to mix: --td_episodes and --hd_episodes are both 0")
+        for role, root, n in (("td", self.td_root, self.td_episodes), ("hd", self.hd_root, self.hd_episodes)):
+            if n > 0 and root is None:
+                raise MixError(f"--{role}_episodes={n} needs --{role}_root")
+
+
+def select_episodes(total: int, count: int, seed: int, stream: int) -> list[int]:
+    """``count`` distinct episode indices out of ``total``, sorted; reproducible per (seed, stream)."""
+    if count > total:
+        raise MixError(f"asked for {count} episodes, the source has {total}")
+    rng = np.random.default_rng([seed, stream])
+    return sorted(int(i) for i in rng.choice(total, size=count, replace=False))
+
+
+def _open_source(root: Path, role: str, require_labelled: bool):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    if not (root / "meta" / "info.json").exists():
+        raise MixError(f"{role.upper()} source {root}: not a LeRobot dataset (no meta/info.json)")
+    sidecar = json.loads((root / SIDECAR).read_text()) if (root / SIDECAR).exists() else {}
+    if sidecar.get("role") not in (None, role):
+        raise MixError(f"{role.upper()} source {root} holds {sidecar['role'].upper()} episodes "
+                       f"(meta/precise_labels.json role={sidecar['role']!r})")
+    if role == "hd" and require_labelled and not sidecar.get("labelled"):
+        raise MixError(f"HD source {root} is not labelled: run `lerobot-precise-labels label --input_root={root} "
+                       "...` first (or pass --require_labelled_hd=false to train on ground-truth labels)")
+    dataset = LeRobotDataset(sidecar.get("repo_id") or f"local/{root.name}", root=root)
+    for key in (STATE_KEY, ACTION_KEY, *(f"observation.images.{c}" for c in POLICY_CAMERAS)):
+        if key not in dataset.meta.features:
+            raise MixError(f"{role.upper()} source {root} has no {key!r} feature")
+    return dataset, sidecar
+
+
+def _policy_keys(features: dict) -> list[str]:
+    keys = [STATE_KEY, ACTION_KEY, *(f"observation.images.{c}" for c in POLICY_CAMERAS)]
+    if ENVIRONMENT_STATE_KEY in features:
+        keys.append(ENVIRONMENT_STATE_KEY)
+    return keys + [k for k in PROVENANCE_KEYS if k in features]
+
+
+def _check_compatible(parts: list[tuple[str, Path, object]]) -> None:
+    (_, root0, ds0), rest = parts[0], parts[1:]
+    keys0 = _policy_keys(ds0.meta.features)
+    for role, root, ds in rest:
+        if ds.meta.fps != ds0.meta.fps:
+            raise MixError(f"{root}: fps {ds.meta.fps} differs from {root0}'s {ds0.meta.fps}")
+        if ds.meta.robot_type != ds0.meta.robot_type:
+            raise MixError(f"{root}: robot_type {ds.meta.robot_type!r} differs from {root0}'s {ds0.meta.robot_type!r}")
+        keys = _policy_keys(ds.meta.features)
+        if keys != keys0:
+            raise MixError(f"{root}: policy features {sorted(set(keys) ^ set(keys0))} are in one source only "
+                           f"(vs {root0})")
+        for k in keys0:
+            a, b = ds0.meta.features[k], ds.meta.features[k]
+            if tuple(a["shape"]) != tuple(b["shape"]) or a["dtype"] != b["dtype"] or a.get("names") != b.get("names"):
+                raise MixError(f"{root}: feature {k!r} is {b['dtype']} {tuple(b['shape'])}, "
+                               f"{root0} has {a['dtype']} {tuple(a['shape'])}")
+        sidecars = [json.loads((r / SIDECAR).read_text()) if (r / SIDECAR).exists() else {} for r in (root0, root)]
+        if sidecars[0].get("task") and sidecars[1].get("task") and sidecars[0]["task"] != sidecars[1]["task"]:
+            raise MixError(f"{root} holds task {sidecars[1]['task']!r}, {root0} holds {sidecars[0]['task']!r}")
+
+
+def _drop_stale_episode_stats(dataset, removed: list[str]):
+    """Remove the per-episode statistics of removed features from ``meta/episodes``.
+
+    LeRobot 0.6.1's ``remove_feature`` copies the episode metadata as it is, statistics of the
+    removed features included; a later ``delete_episodes`` then fails validating them
+    ("Shape of quantile 'min' must be (3,1,1)"), because it reshapes only the statistics of
+    features that still exist. Dropping those columns makes the metadata what a dataset
+    created without the features would hold.
+    """
+    import pandas as pd
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    prefixes = tuple(f"stats/{k}/" for k in removed)
+    for path in sorted((dataset.root / "meta" / "episodes").rglob("*.parquet")):
+        table = pd.read_parquet(path)
+        stale = [c for c in table.columns if c.startswith(prefixes)]
+        if stale:
+            table.drop(columns=stale).to_parquet(path, index=False)
+    return LeRobotDataset(dataset.repo_id, root=dataset.root)
+
+
+def mix(cfg: MixConfig, show_progress: bool = True) -> dict:
+    from lerobot.datasets.dataset_tools import delete_episodes, merge_datasets, recompute_stats, remove_feature
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    out = cfg.output_root
+    if out.exists():
+        raise FileExistsError(f"{out} exists; choose another --output_root or remove it")
+    repo_id = cfg.repo_id or f"local/{out.name}"
+    sources = []  # (role, root, dataset, sidecar, picked episodes)
+    for stream, (role, root, count) in enumerate((("td", cfg.td_root, cfg.td_episodes),
+                                                  ("hd", cfg.hd_root, cfg.hd_episodes))):
+        if count == 0:
+            continue
+        dataset, sidecar = _open_source(root, role, cfg.require_labelled_hd)
+        try:
+            picked = select_episodes(dataset.meta.total_episodes, count, cfg.seed, stream)
+        except MixError as e:
+            raise MixError(f"{role.upper()} source {root}: {e}") from None
+        sources.append((role, root, dataset, sidecar, picked))
+    _check_compatible([(r, root, ds) for r, root, ds, _, _ in sources])
+
+    partial = out.with_name(out.name + ".partial")
+    shutil.rmtree(partial, ignore_errors=True)
+    partial.mkdir(parents=True)
+    parts = []
+    for role, root, dataset, _, picked in sources:
+        drop = [k for k in dataset.meta.features if k not in _policy_keys(dataset.meta.features)
+                and k not in ("timestamp", "frame_index", "episode_index", "index", "task_index")]
+        slim = remove_feature(dataset, drop, output_dir=partial / f"{role}_slim", repo_id=f"mix/{role}_slim")
+        slim = _drop_stale_episode_stats(slim, drop)
+        unpicked = [e for e in range(dataset.meta.total_episodes) if e not in set(picked)]
+        part = (delete_episodes(slim, unpicked, output_dir=partial / f"{role}_picked", repo_id=f"mix/{role}_picked")
+                if unpicked else slim)
+        parts.append(part)
+    if len(parts) == 1:
+        os.replace(parts[0].root, partial / "dataset")
+        merged = LeRobotDataset(repo_id, root=partial / "dataset")
+    else:
+        merged = merge_datasets(parts, output_repo_id=repo_id, output_dir=partial / "dataset")
+    recompute_stats(merged)
+
+    episodes, offset = [], 0
+    for role, root, _, sidecar, picked in sources:
+        for j, e in enumerate(picked):
+            episodes.append({"mix_episode": offset + j, "role": role, "source_root": str(root.resolve()),
+                             "source_repo_id": sidecar.get("repo_id"), "source_episode": e,
+                             "labelled": bool(sidecar.get("labelled")), "robot": sidecar.get("robot")})
+        offset += len(picked)
+    first = sources[0][3]
+    sidecar = {"repo_id": repo_id, "task": first.get("task"), "instruction": first.get("instruction"),
+               "mix": {"seed": cfg.seed, "td_episodes": cfg.td_episodes, "hd_episodes": cfg.hd_episodes,
+                       "sources": {role: {"root": str(root.resolve()), "episodes": picked}
+                                   for role, root, _, _, picked in sources},
+                       "episodes": episodes}}
+    (partial / "dataset" / SIDECAR).write_text(json.dumps(sidecar, indent=1))
+    os.replace(partial / "dataset", out)
+    shutil.rmtree(partial)
+    return {"output_root": str(out), "repo_id": repo_id, "episodes": len(episodes),
+            "frames": int(merged.meta.total_frames), "td_episodes": cfg.td_episodes, "hd_episodes": cfg.hd_episodes}

@@ -1,0 +1,98 @@
+"""`mix`: exact, reproducible episode selection from real TD and HD datasets; clear refusals."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+from lerobot_precise_labels.conversion.convert import SIDECAR
+from lerobot_precise_labels.mixing.mix import MixConfig, MixError, mix, select_episodes
+
+POLICY_KEYS = {"observation.images.agentview", "observation.images.wrist", "observation.state", "action",
+               "observation.environment_state", "audit.embodiment", "audit.role", "audit.state_source",
+               "audit.source_episode"}
+
+
+def _episode_column(ds, key, episode):
+    ep = ds.meta.episodes[episode]
+    table = ds.hf_dataset.with_format("numpy")
+    return np.asarray(table[key][int(ep["dataset_from_index"]):int(ep["dataset_to_index"])])
+
+
+def test_selection_is_seeded_without_replacement_and_independent_per_source():
+    a = select_episodes(50, 20, seed=0, stream=0)
+    assert a == select_episodes(50, 20, seed=0, stream=0) and len(set(a)) == 20 and a == sorted(a)
+    assert a != select_episodes(50, 20, seed=1, stream=0)
+    assert a != select_episodes(50, 20, seed=0, stream=1)
+    assert select_episodes(5, 5, 0, 0) == [0, 1, 2, 3, 4]
+    with pytest.raises(MixError, match="asked for 6 episodes, the source has 5"):
+        select_episodes(5, 6, 0, 0)
+
+
+def test_mix_holds_exactly_the_picked_episodes_and_only_policy_streams(lift_td_hd, tmp_path):
+    out = tmp_path / "mix"
+    result = mix(MixConfig(td_root=lift_td_hd["td"], td_episodes=2, hd_root=lift_td_hd["hd_labelled"],
+                           hd_episodes=2, seed=3, output_root=out), show_progress=False)
+    assert result["episodes"] == 4
+    ds = LeRobotDataset("local/mix", root=out)
+    user_keys = {k for k in ds.meta.features if k not in ("timestamp", "frame_index", "episode_index", "index",
+                                                          "task_index")}
+    assert user_keys == POLICY_KEYS  # no depth, no reconstruction views, no ground truth
+    assert not any(k.startswith("observation.depth") for k in ds.meta.features)
+    sidecar = json.loads((out / SIDECAR).read_text())
+    picks = sidecar["mix"]["sources"]
+    assert picks["td"]["episodes"] == select_episodes(3, 2, 3, 0)
+    assert picks["hd"]["episodes"] == select_episodes(3, 2, 3, 1)
+    sources = {"td": LeRobotDataset("local/lift_td", root=lift_td_hd["td"]),
+               "hd": LeRobotDataset("local/lift_hd_labelled", root=lift_td_hd["hd_labelled"])}
+    for rec in sidecar["mix"]["episodes"]:
+        src = sources[rec["role"]]
+        for key in ("observation.state", "action", "audit.role"):
+            np.testing.assert_array_equal(_episode_column(ds, key, rec["mix_episode"]),
+                                          _episode_column(src, key, rec["source_episode"]))
+    roles = np.asarray(ds.hf_dataset.with_format("numpy")["audit.role"]).reshape(-1)
+    assert set(roles.tolist()) == {0, 1}
+    # statistics describe the mixed frames
+    state = np.asarray(ds.hf_dataset.with_format("numpy")["observation.state"])
+    np.testing.assert_allclose(ds.meta.stats["observation.state"]["mean"], state.mean(axis=0), rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(ds.meta.stats["observation.state"]["max"], state.max(axis=0), rtol=1e-6)
+    # a decoded frame of the mix equals the source's frame (videos were kept, not re-rendered wrongly)
+    first = sidecar["mix"]["episodes"][0]
+    src = sources[first["role"]]
+    a = ds[int(ds.meta.episodes[0]["dataset_from_index"])]["observation.images.agentview"]
+    b = src[int(src.meta.episodes[first["source_episode"]]["dataset_from_index"])]["observation.images.agentview"]
+    assert float((a - b).abs().mean()) < 0.02
+
+
+def test_mix_is_reproducible_and_hd_only_works(lift_td_hd, tmp_path):
+    kw = dict(td_root=lift_td_hd["td"], td_episodes=0, hd_root=lift_td_hd["hd_labelled"], hd_episodes=2, seed=5)
+    r1 = mix(MixConfig(**kw, output_root=tmp_path / "a"), show_progress=False)
+    r2 = mix(MixConfig(**kw, output_root=tmp_path / "b"), show_progress=False)
+    s1, s2 = (json.loads((tmp_path / n / SIDECAR).read_text())["mix"]["sources"] for n in "ab")
+    assert s1 == {k: {**v} for k, v in s2.items()} and r1["frames"] == r2["frames"] == 60
+    assert "td" not in s1
+
+
+def test_too_few_episodes_fails_naming_the_source_and_leaves_nothing(lift_td_hd, tmp_path):
+    out = tmp_path / "mix"
+    with pytest.raises(MixError, match=r"TD source .*td: asked for 4 episodes, the source has 3"):
+        mix(MixConfig(td_root=lift_td_hd["td"], td_episodes=4, hd_root=lift_td_hd["hd_labelled"], hd_episodes=1,
+                      output_root=out), show_progress=False)
+    assert not out.exists() and not out.with_name("mix.partial").exists()
+
+
+def test_mismatched_sources_fail_clearly(lift_td_hd, tmp_path):
+    out = tmp_path / "mix"
+    with pytest.raises(MixError, match="is not labelled"):
+        mix(MixConfig(td_root=lift_td_hd["td"], td_episodes=1, hd_root=lift_td_hd["hd"], hd_episodes=1,
+                      output_root=out), show_progress=False)
+    with pytest.raises(MixError, match="holds TD episodes"):
+        mix(MixConfig(td_root=lift_td_hd["td"], td_episodes=1, hd_root=lift_td_hd["td"], hd_episodes=1,
+                      output_root=out), show_progress=False)
+    with pytest.raises(MixError, match="not a LeRobot dataset"):
+        mix(MixConfig(td_root=tmp_path / "nothing", td_episodes=1, hd_root=None, hd_episodes=0, output_root=out),
+            show_progress=False)
+    assert not out.exists()
