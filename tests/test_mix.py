@@ -96,3 +96,30 @@ def test_mismatched_sources_fail_clearly(lift_td_hd, tmp_path):
         mix(MixConfig(td_root=tmp_path / "nothing", td_episodes=1, hd_root=None, hd_episodes=0, output_root=out),
             show_progress=False)
     assert not out.exists()
+
+
+def test_low_dim_mix_has_no_camera_streams(lift_td_hd, tmp_path):
+    out = tmp_path / "lowdim"
+    mix(MixConfig(td_root=lift_td_hd["td"], td_episodes=1, hd_root=lift_td_hd["hd_labelled"], hd_episodes=1,
+                  output_root=out, images=False), show_progress=False)
+    ds = LeRobotDataset("local/lowdim", root=out)
+    assert not ds.meta.video_keys and not ds.meta.image_keys
+    assert "observation.environment_state" in ds.meta.features and len(ds) == 60
+    item = ds[0]
+    assert item["observation.environment_state"].shape == (7,)  # Lift: the cube's position + quaternion
+
+
+def test_oracle_labels_are_the_true_states_with_the_same_construction(lift_td_hd, tmp_path):
+    from lerobot_precise_labels.labelling.episode import gripper_commands
+    from lerobot_precise_labels.labelling.transform import LabelConfig, label_dataset
+
+    out = tmp_path / "oracle"
+    label_dataset(LabelConfig(input_root=lift_td_hd["hd"], output_root=out, oracle=True), show_progress=False)
+    ds = LeRobotDataset("local/oracle", root=out)
+    assert json.loads((out / SIDECAR).read_text())["labelling"]["oracle"] is True
+    for e in range(ds.meta.total_episodes):
+        true = _episode_column(ds, "audit.true_state", e)
+        np.testing.assert_allclose(_episode_column(ds, "observation.state", e), true, atol=1e-6)
+        action = _episode_column(ds, "action", e)
+        np.testing.assert_allclose(action[:-1, :9], true[1:, :9], atol=1e-6)
+        np.testing.assert_array_equal(action[:, 9], gripper_commands(true[:, 9]))

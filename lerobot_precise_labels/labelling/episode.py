@@ -22,7 +22,7 @@ from lerobot_precise_labels.geometry import rot6d_from_matrix
 from lerobot_precise_labels.labelling.depth_noise import DepthNoiseConfig, add_depth_noise
 from lerobot_precise_labels.labelling.gripper_model import MAX_OPENING_M, panda_gripper_model
 from lerobot_precise_labels.labelling.observe import CameraFrame, fuse_tool_points
-from lerobot_precise_labels.labelling.tracker import GripperTracker, TrackerConfig
+from lerobot_precise_labels.labelling.tracker import FrameEstimate, GripperTracker, TrackerConfig
 from lerobot_precise_labels.sim.paint import DEFAULT_TOOL_RGBA, HsvColourRange
 
 
@@ -94,6 +94,29 @@ def label_episode(frames: Iterable[list[CameraFrame]], config: LabellerConfig | 
             f"{episode_name}: the tool was never found (at most {most} points of its colour "
             f"rgba={tuple(cfg.tool_rgba)} in a frame; need {cfg.tracker.min_tool_points} and a good fit)"
         )
+    return labels_from_estimates(estimates, cfg)
+
+
+def labels_from_ground_truth(true_state: np.ndarray, config: LabellerConfig | None = None) -> EpisodeLabels:
+    """The same label construction applied to the simulator's true tool states (T, 10).
+
+    A control for experiments: a policy trained on these labels differs from one trained on
+    the estimated labels only by the estimation error.
+    """
+    from lerobot_precise_labels.geometry import matrix_from_rot6d
+
+    true_state = np.asarray(true_state, dtype=np.float64)
+    estimates = []
+    for s in true_state:
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = matrix_from_rot6d(s[3:9]), s[:3]
+        estimates.append(FrameEstimate(T, float(s[9]), 1.0, 0.0, 0, False, False))
+    return labels_from_estimates(estimates, config or LabellerConfig())
+
+
+def labels_from_estimates(estimates: list[FrameEstimate], cfg: LabellerConfig) -> EpisodeLabels:
+    """State, action and quality columns from per-frame estimates (see the module docstring)."""
+    good = np.array([not e.flagged for e in estimates])
     # Flagged frames repeat the nearest good estimate (and stay flagged in the quality columns).
     good_idx = np.flatnonzero(good)
     nearest = good_idx[np.clip(np.searchsorted(good_idx, np.arange(len(estimates))), 0, len(good_idx) - 1)]

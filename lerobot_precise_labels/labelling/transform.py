@@ -21,7 +21,14 @@ import numpy as np
 
 from lerobot_precise_labels.conversion.convert import SIDECAR
 from lerobot_precise_labels.conversion.schema import ACTION_KEY, ACTION_NAMES, STATE_KEY, STATE_NAMES, STATE_SOURCE_CODES
-from lerobot_precise_labels.labelling.episode import LabellerConfig, LabellingError, dataset_camera_frames, label_episode
+from lerobot_precise_labels.conversion.schema import AUDIT_TRUE_STATE
+from lerobot_precise_labels.labelling.episode import (
+    LabellerConfig,
+    LabellingError,
+    dataset_camera_frames,
+    label_episode,
+    labels_from_ground_truth,
+)
 from lerobot_precise_labels.parallel import run_episode_jobs
 
 QUALITY_FEATURES = {
@@ -47,6 +54,9 @@ class LabelConfig:
     # before any labelling starts, so a missing token fails in seconds, not after the run)
     push_to_hub: bool = False
     private: bool = False
+    # labels from the simulator's ground truth (audit.true_state) with the same construction,
+    # instead of estimates: the control that isolates the estimation error in experiments
+    oracle: bool = False
     labeller: LabellerConfig = field(default_factory=LabellerConfig)
 
     def __post_init__(self):
@@ -71,13 +81,20 @@ def _open(root: Path):
 _WORKER: dict = {}
 
 
-def _label_one(job: tuple[str, int, dict, str]) -> int:
-    root, episode, labeller_dict, out_file = job
+def _label_one(job: tuple[str, int, dict, str, bool]) -> int:
+    root, episode, labeller_dict, out_file, oracle = job
     if _WORKER.get("root") != root:
         _WORKER.update(root=root, dataset=_open(Path(root))[0])
     labeller = _labeller_from_dict(labeller_dict)
-    labels = label_episode(dataset_camera_frames(_WORKER["dataset"], episode), labeller,
-                           episode_name=f"{root}: episode {episode}")
+    dataset = _WORKER["dataset"]
+    if oracle:
+        ep = dataset.meta.episodes[episode]
+        rows = range(int(ep["dataset_from_index"]), int(ep["dataset_to_index"]))
+        true_state = np.asarray(dataset.hf_dataset.with_format("numpy")[AUDIT_TRUE_STATE][rows.start:rows.stop])
+        labels = labels_from_ground_truth(true_state, labeller)
+    else:
+        labels = label_episode(dataset_camera_frames(dataset, episode), labeller,
+                               episode_name=f"{root}: episode {episode}")
     tmp = out_file + ".tmp.npz"
     np.savez(tmp, **asdict(labels))
     os.replace(tmp, out_file)
@@ -112,8 +129,12 @@ def label_dataset(cfg: LabelConfig, show_progress: bool = True) -> dict:
     labeller = cfg.labeller
     if sidecar.get("scene_env_args"):  # the tool colour the demonstration was painted with
         labeller.tool_rgba = tuple(sidecar["scene_env_args"]["env_kwargs"].get("tool_rgba", labeller.tool_rgba))
-    next(dataset_camera_frames(dataset, 0, [0]))  # fail fast: depth, calibration, units
-    job_record = {"input_root": str(cfg.input_root.resolve()), "labeller": asdict(labeller)}
+    if cfg.oracle:
+        if AUDIT_TRUE_STATE not in dataset.meta.features:
+            raise LabellingError(f"{cfg.input_root}: --oracle=true needs the ground truth column {AUDIT_TRUE_STATE}")
+    else:
+        next(dataset_camera_frames(dataset, 0, [0]))  # fail fast: depth, calibration, units
+    job_record = {"input_root": str(cfg.input_root.resolve()), "labeller": asdict(labeller), "oracle": cfg.oracle}
     if partial.exists() and not cfg.resume:
         raise FileExistsError(f"{partial} holds an interrupted labelling run; pass --resume=true or delete it")
     labels_dir = partial / "labels"
@@ -128,7 +149,7 @@ def label_dataset(cfg: LabelConfig, show_progress: bool = True) -> dict:
 
     n_eps = dataset.meta.total_episodes
     files = [labels_dir / f"episode_{e:06d}.npz" for e in range(n_eps)]
-    todo = [(str(cfg.input_root), e, asdict(labeller), str(files[e])) for e in range(n_eps) if not files[e].exists()]
+    todo = [(str(cfg.input_root), e, asdict(labeller), str(files[e]), cfg.oracle) for e in range(n_eps) if not files[e].exists()]
     run_episode_jobs(_label_one, todo, total=n_eps, desc=f"label {cfg.input_root.name}", workers=cfg.workers,
                      show_progress=show_progress, cleanup=_WORKER.clear)
 
@@ -144,7 +165,8 @@ def label_dataset(cfg: LabelConfig, show_progress: bool = True) -> dict:
     new = {
         STATE_KEY: (cat["state"].astype(np.float32), {"dtype": "float32", "shape": (10,), "names": STATE_NAMES}),
         ACTION_KEY: (cat["action"].astype(np.float32), {"dtype": "float32", "shape": (10,), "names": ACTION_NAMES}),
-        "audit.state_source": (np.full((n, 1), STATE_SOURCE_CODES["estimated"], dtype=np.int64),
+        "audit.state_source": (np.full((n, 1), STATE_SOURCE_CODES["ground_truth_placeholder" if cfg.oracle
+                                                                  else "estimated"], dtype=np.int64),
                                {"dtype": "int64", **one, "info": {"codes": dict(STATE_SOURCE_CODES)}}),
     }
     for key, (dtype, doc) in QUALITY_FEATURES.items():
@@ -158,8 +180,10 @@ def label_dataset(cfg: LabelConfig, show_progress: bool = True) -> dict:
     summary = episode_summary(per_episode)
     (partial / "dataset" / LABEL_SUMMARY).write_text(json.dumps(summary, indent=1))
     sidecar = {**sidecar, "labelled": True, "repo_id": repo_id,
-               "labelling": {"method": "colour segmentation, scene->model point-to-plane ICP with opening fit, "
-                                       "FPFH+RANSAC re-initialisation", "labeller": asdict(labeller),
+               "labelling": {"method": ("ground truth (oracle control: the simulator's tool states, same label "
+                                        "construction)") if cfg.oracle else
+                                       ("colour segmentation, articulated scene->model point-to-plane ICP "
+                                        "(pose + opening), FPFH+RANSAC re-initialisation"), "oracle": cfg.oracle, "labeller": asdict(labeller),
                              "source_dataset": str(cfg.input_root.resolve())}}
     (partial / "dataset" / SIDECAR).write_text(json.dumps(sidecar, indent=1, default=str))
     os.replace(partial / "dataset", out)

@@ -48,6 +48,9 @@ class MixConfig:
     # HD dataset, whose state/action are the simulator's ground truth (the "HD + true labels"
     # control of benchmarks/policy_lift.py)
     require_labelled_hd: bool = True
+    # false: no camera streams at all, for low-dimensional policies (observation.state +
+    # observation.environment_state): training then decodes no video
+    images: bool = True
 
     def __post_init__(self):
         self.output_root = Path(self.output_root)
@@ -70,7 +73,7 @@ def select_episodes(total: int, count: int, seed: int, stream: int) -> list[int]
     return sorted(int(i) for i in rng.choice(total, size=count, replace=False))
 
 
-def _open_source(root: Path, role: str, require_labelled: bool):
+def _open_source(root: Path, role: str, require_labelled: bool, images: bool = True):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     if not (root / "meta" / "info.json").exists():
@@ -83,28 +86,31 @@ def _open_source(root: Path, role: str, require_labelled: bool):
         raise MixError(f"HD source {root} is not labelled: run `lerobot-precise-labels label --input_root={root} "
                        "...` first (or pass --require_labelled_hd=false to train on ground-truth labels)")
     dataset = LeRobotDataset(sidecar.get("repo_id") or f"local/{root.name}", root=root)
-    for key in (STATE_KEY, ACTION_KEY, *(f"observation.images.{c}" for c in POLICY_CAMERAS)):
+    needed = [STATE_KEY, ACTION_KEY, *(f"observation.images.{c}" for c in POLICY_CAMERAS if images)]
+    if not images:
+        needed.append(ENVIRONMENT_STATE_KEY)
+    for key in needed:
         if key not in dataset.meta.features:
             raise MixError(f"{role.upper()} source {root} has no {key!r} feature")
     return dataset, sidecar
 
 
-def _policy_keys(features: dict) -> list[str]:
-    keys = [STATE_KEY, ACTION_KEY, *(f"observation.images.{c}" for c in POLICY_CAMERAS)]
+def _policy_keys(features: dict, images: bool = True) -> list[str]:
+    keys = [STATE_KEY, ACTION_KEY, *(f"observation.images.{c}" for c in POLICY_CAMERAS if images)]
     if ENVIRONMENT_STATE_KEY in features:
         keys.append(ENVIRONMENT_STATE_KEY)
     return keys + [k for k in PROVENANCE_KEYS if k in features]
 
 
-def _check_compatible(parts: list[tuple[str, Path, object]]) -> None:
+def _check_compatible(parts: list[tuple[str, Path, object]], images: bool) -> None:
     (_, root0, ds0), rest = parts[0], parts[1:]
-    keys0 = _policy_keys(ds0.meta.features)
+    keys0 = _policy_keys(ds0.meta.features, images)
     for role, root, ds in rest:
         if ds.meta.fps != ds0.meta.fps:
             raise MixError(f"{root}: fps {ds.meta.fps} differs from {root0}'s {ds0.meta.fps}")
         if ds.meta.robot_type != ds0.meta.robot_type:
             raise MixError(f"{root}: robot_type {ds.meta.robot_type!r} differs from {root0}'s {ds0.meta.robot_type!r}")
-        keys = _policy_keys(ds.meta.features)
+        keys = _policy_keys(ds.meta.features, images)
         if keys != keys0:
             raise MixError(f"{root}: policy features {sorted(set(keys) ^ set(keys0))} are in one source only "
                            f"(vs {root0})")
@@ -152,20 +158,20 @@ def mix(cfg: MixConfig, show_progress: bool = True) -> dict:
                                                   ("hd", cfg.hd_root, cfg.hd_episodes))):
         if count == 0:
             continue
-        dataset, sidecar = _open_source(root, role, cfg.require_labelled_hd)
+        dataset, sidecar = _open_source(root, role, cfg.require_labelled_hd, cfg.images)
         try:
             picked = select_episodes(dataset.meta.total_episodes, count, cfg.seed, stream)
         except MixError as e:
             raise MixError(f"{role.upper()} source {root}: {e}") from None
         sources.append((role, root, dataset, sidecar, picked))
-    _check_compatible([(r, root, ds) for r, root, ds, _, _ in sources])
+    _check_compatible([(r, root, ds) for r, root, ds, _, _ in sources], cfg.images)
 
     partial = out.with_name(out.name + ".partial")
     shutil.rmtree(partial, ignore_errors=True)
     partial.mkdir(parents=True)
     parts = []
     for role, root, dataset, _, picked in sources:
-        drop = [k for k in dataset.meta.features if k not in _policy_keys(dataset.meta.features)
+        drop = [k for k in dataset.meta.features if k not in _policy_keys(dataset.meta.features, cfg.images)
                 and k not in ("timestamp", "frame_index", "episode_index", "index", "task_index")]
         slim = remove_feature(dataset, drop, output_dir=partial / f"{role}_slim", repo_id=f"mix/{role}_slim")
         slim = _drop_stale_episode_stats(slim, drop)
@@ -189,7 +195,7 @@ def mix(cfg: MixConfig, show_progress: bool = True) -> dict:
         offset += len(picked)
     first = sources[0][3]
     sidecar = {"repo_id": repo_id, "task": first.get("task"), "instruction": first.get("instruction"),
-               "mix": {"seed": cfg.seed, "td_episodes": cfg.td_episodes, "hd_episodes": cfg.hd_episodes,
+               "mix": {"seed": cfg.seed, "images": cfg.images, "td_episodes": cfg.td_episodes, "hd_episodes": cfg.hd_episodes,
                        "sources": {role: {"root": str(root.resolve()), "episodes": picked}
                                    for role, root, _, _, picked in sources},
                        "episodes": episodes}}
