@@ -1,5 +1,6 @@
 # Set-up and entry points. On a fresh Debian 12 machine (root):
-#   make quickstart   # installs everything, then generates, converts, labels and evaluates a few Lift demos
+#   make quickstart   # installs everything, then runs the chain on a few Lift demos: generate, convert,
+#                     # label, mix, a short CPU training, two Panda rollouts
 #   make test         # installs everything, then runs the test suite
 SHELL := /bin/bash
 PYTHON ?= python3
@@ -8,13 +9,14 @@ PY312 ?= $(shell ls -d /root/.pyenv/versions/3.12*/bin/python3 2>/dev/null | tai
 UV_PYTHON := $(if $(PY312),--python $(PY312),--python 3.12)
 RUN := $(UV) run --frozen --no-sync
 QUICKSTART_DIR ?= runs/quickstart
+ENV_PLUGIN := lerobot_precise_labels.envs
 
 # Debian packages: libusb for open3d; EGL/Mesa for MuJoCo's offscreen rendering on CPU;
 # FFmpeg shared libraries so torchcodec can decode videos (LeRobot otherwise falls back to PyAV).
 DEBIAN_PACKAGES := libusb-1.0-0 libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1 \
 	libavcodec59 libavformat59 libavutil57 libswscale6 libswresample4 libavdevice59 libavfilter8
 
-.PHONY: setup system-deps venv quickstart test benchmarks clean
+.PHONY: setup system-deps venv quickstart quickstart-steps test benchmarks clean
 
 setup: system-deps venv
 
@@ -27,6 +29,13 @@ venv:
 	$(UV) sync --frozen $(UV_PYTHON)
 
 quickstart: setup
+	@start=$$(date +%s); \
+	$(MAKE) --no-print-directory quickstart-steps && \
+	echo "quickstart finished in $$(( $$(date +%s) - start )) s"
+
+# The whole chain on a tiny Lift default: 2 demos per arm -> datasets -> labels (accuracy
+# table) -> a 2 TD + 2 HD mix -> a short CPU training -> two Panda rollouts.
+quickstart-steps:
 	$(RUN) lerobot-precise-labels generate --task=lift --robot=iiwa --episodes=2 --seed=0 \
 		--output=$(QUICKSTART_DIR)/lift_iiwa.hdf5 --workers=2 --resume=true
 	$(RUN) lerobot-precise-labels generate --task=lift --robot=panda --episodes=2 --seed=0 \
@@ -44,6 +53,28 @@ quickstart: setup
 	$(RUN) lerobot-precise-labels label --input_root=$(QUICKSTART_DIR)/lift_hd \
 		--output_root=$(QUICKSTART_DIR)/lift_hd_labelled --workers=2
 	$(RUN) lerobot-precise-labels eval-labels --root=$(QUICKSTART_DIR)/lift_hd_labelled
+	rm -rf $(QUICKSTART_DIR)/mix_lift_2td_2hd
+	$(RUN) lerobot-precise-labels mix --td_root=$(QUICKSTART_DIR)/lift_td --td_episodes=2 \
+		--hd_root=$(QUICKSTART_DIR)/lift_hd_labelled --hd_episodes=2 --seed=0 \
+		--output_root=$(QUICKSTART_DIR)/mix_lift_2td_2hd --repo_id=local/lift_2td_2hd
+	rm -rf $(QUICKSTART_DIR)/train $(QUICKSTART_DIR)/eval
+	$(RUN) lerobot-train --config_path=recipes/smoke/lift_smoke.yaml --env.discover_packages_path=$(ENV_PLUGIN) \
+		--dataset.root=$(QUICKSTART_DIR)/mix_lift_2td_2hd --output_dir=$(QUICKSTART_DIR)/train \
+		--steps=20 --save_freq=20 --env_eval_freq=20
+	$(RUN) lerobot-eval --policy.path=$(QUICKSTART_DIR)/train/checkpoints/last/pretrained_model \
+		--env.type=robosuite_precise --env.task=lift --env.robot=panda --env.discover_packages_path=$(ENV_PLUGIN) \
+		--env.episode_length=60 --eval.n_episodes=2 --eval.batch_size=2 --policy.device=cpu \
+		--eval.use_async_envs=false --output_dir=$(QUICKSTART_DIR)/eval
+	@echo ""
+	@echo "Everything is under $(QUICKSTART_DIR)/:"
+	@echo "  lift_{iiwa,panda}.hdf5, lift_*_rig.png     scripted demonstrations (HD on iiwa, TD on Panda), one frame per camera"
+	@echo "  lift_hd, lift_td                           LeRobot datasets with calibrated RGB-D (docs/dataset.md)"
+	@echo "  lift_hd_labelled, lift_hd_labelled_eval/   estimated labels and their error plots / overlays"
+	@echo "  mix_lift_2td_2hd                           the training mix (policy streams only)"
+	@echo "  train/checkpoints/last/pretrained_model    the smoke policy (20 CPU steps: it is not expected to succeed)"
+	@echo "  eval/eval_info.json, eval/videos/          two Panda rollouts"
+	@echo "Next: real experiments with recipes/ (recipes/README.md), or the CPU experiment"
+	@echo "  uv run python benchmarks/policy_lift.py    TD vs HD success on Lift (docs/training.md)"
 
 test: setup
 	$(RUN) pytest -q

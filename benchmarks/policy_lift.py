@@ -137,7 +137,7 @@ def main() -> None:
         once(f"eval_{name}", eval_dir, [_bin("lerobot-eval"),
                                         f"--policy.path={out / 'checkpoints' / 'last' / 'pretrained_model'}",
                                         *ENV_FLAGS, "--env.episode_length=200", f"--eval.n_episodes={a.rollouts}",
-                                        "--eval.batch_size=1", "--policy.device=cpu", f"--seed={a.seed + 5000}",
+                                        "--eval.batch_size=1", "--eval.use_async_envs=false", "--policy.device=cpu", f"--seed={a.seed + 5000}",
                                         f"--output_dir={eval_dir}"])
         info = json.loads((eval_dir / "eval_info.json").read_text())
         overall = info.get("overall") or info.get("aggregated") or {}

@@ -91,6 +91,16 @@ def _push(argv: list[str]) -> None:
         sys.exit(f"push failed: {e}")
 
 
+def _report(argv: list[str]) -> None:
+    import json
+
+    from lerobot_precise_labels.training.report import ReportConfig, build_report, format_markdown
+
+    cfg = draccus.parse(config_class=ReportConfig, args=argv)
+    report = build_report(cfg)
+    print(json.dumps(report) if cfg.json else format_markdown(report))
+
+
 SUBCOMMANDS: dict[str, tuple[Callable[[list[str]], None], str]] = {
     "generate": (_generate, "scripted demonstrations of a task on iiwa or panda -> robomimic HDF5"),
     "convert": (_convert, "replay a demonstration file in the rig -> LeRobot v3 dataset with calibrated RGB-D"),
@@ -99,6 +109,7 @@ SUBCOMMANDS: dict[str, tuple[Callable[[list[str]], None], str]] = {
     "mix": (_mix, "pick TD + HD episodes (seeded) -> one training dataset with only what the policy reads"),
     "push": (_push, "push a labelled or mixed dataset to the Hugging Face Hub (LeRobot push_to_hub + card)"),
     "check-colour": (_check_colour, "fail if any non-gripper pixel in any task falls in the tool's colour range"),
+    "report": (_report, "success rates of training runs -> the paper's table (best, best-10 mean) + curves PNG"),
     "summarise": (_summarise, "what a generated file holds (JSON), optionally a PNG of every rig camera"),
 }
 

@@ -32,6 +32,24 @@ def reseed_scene(env, scene_seed: int) -> None:
     env.rng.bit_generator.state = np.random.default_rng(scene_seed).bit_generator.state
 
 
+def reset_to_scene_seed(env, scene_seed: int) -> dict:
+    """Hard-reset ``env`` into the scene of ``scene_seed``; returns robosuite's observation.
+
+    A soft reset keeps solver/controller state from the previous episode, so episode k would
+    depend on what ran before it. A hard reset rebuilds the sim (and re-draws sampled object
+    sizes, e.g. Lift's cube, from the re-seeded ``env.rng``), so the scene is a function of
+    the seed alone (tests/test_generate.py: resumed and 2-worker files equal a straight run
+    bit for bit). The generator and the LeRobot rollout env both reset through here.
+    """
+    reseed_scene(env, scene_seed)
+    soft = env.hard_reset
+    env.hard_reset = True
+    try:
+        return env.reset()
+    finally:
+        env.hard_reset = soft
+
+
 @dataclass
 class EpisodeRecord:
     attempt_index: int
@@ -56,17 +74,7 @@ def run_attempt(env, task: str, base_seed: int, attempt_index: int) -> EpisodeRe
     """Reset to the attempt's seeded scene and let the task's demonstrator act to the end."""
     spec = get_task(task)
     scene_seed, demo_seed = attempt_seeds(base_seed, attempt_index)
-    reseed_scene(env, scene_seed)
-    # A soft reset keeps solver/controller state from the previous episode, so attempt k would
-    # depend on what ran before it. A hard reset rebuilds the sim and makes every attempt a
-    # function of its seeds alone (tests/test_generate.py: resumed and 2-worker files equal
-    # a straight run bit for bit).
-    soft = env.hard_reset
-    env.hard_reset = True
-    try:
-        obs = env.reset()
-    finally:
-        env.hard_reset = soft
+    obs = reset_to_scene_seed(env, scene_seed)
     demonstrator = spec.demonstrator(env, np.random.default_rng(demo_seed))
     states, actions, rewards = [], [], []
     obs_log: dict[str, list] = {k: [] for k in (*ROBOSUITE_OBS_KEYS, "tool_pos_m", "tool_quat_xyzw", "tool_opening_m")}
