@@ -1,0 +1,53 @@
+"""The real LeRobot loop on our data and env: `lerobot-train` with the smoke recipes (a few
+steps, evaluation on the `robosuite_precise` env, a checkpoint), then `lerobot-eval` on it."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from lerobot_precise_labels.mixing.mix import MixConfig, mix
+
+REPO = Path(__file__).resolve().parents[1]
+PLUGIN = "--env.discover_packages_path=lerobot_precise_labels.envs"
+
+
+def _bin(name: str) -> str:
+    return str(Path(sys.executable).with_name(name))
+
+
+def _run(cmd: list[str], cwd: Path) -> subprocess.CompletedProcess:
+    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, f"{' '.join(cmd)}\n--- stdout\n{proc.stdout[-3000:]}\n--- stderr\n{proc.stderr[-3000:]}"
+    return proc
+
+
+@pytest.mark.parametrize("recipe, images", [("lift_smoke.yaml", True), ("lift_smoke_lowdim.yaml", False)])
+def test_smoke_recipe_trains_evaluates_and_checkpoints(lift_td_hd, tmp_path, recipe, images):
+    data = tmp_path / "mix"
+    mix(MixConfig(td_root=lift_td_hd["td"], td_episodes=2, hd_root=lift_td_hd["hd_labelled"], hd_episodes=2,
+                  output_root=data, repo_id="local/lift_2td_2hd", images=images), show_progress=False)
+    out = tmp_path / "train"
+    proc = _run([_bin("lerobot-train"), f"--config_path={REPO / 'recipes' / 'smoke' / recipe}", PLUGIN,
+                 f"--dataset.root={data}", f"--output_dir={out}"], cwd=tmp_path)
+    log = proc.stdout + proc.stderr
+    assert "Eval policy at step 4" in log and "pc_success" in log  # evaluation ran on our env during training
+    model_dir = out / "checkpoints" / "000004" / "pretrained_model"
+    assert (model_dir / "model.safetensors").stat().st_size > 10_000
+    saved = json.loads((model_dir / "train_config.json").read_text())
+    assert saved["env"]["type"] == "robosuite_precise" and saved["dataset"]["root"] == str(data)
+    assert ("observation.images.agentview" in saved["policy"]["input_features"]) == images
+
+    eval_dir = tmp_path / "eval"
+    obs_type = "pixels_agent_pos" if images else "environment_state_agent_pos"
+    _run([_bin("lerobot-eval"), f"--policy.path={model_dir}", PLUGIN, "--env.type=robosuite_precise",
+          "--env.task=lift", "--env.robot=panda", f"--env.obs_type={obs_type}", "--env.episode_length=8",
+          "--eval.n_episodes=2", "--eval.batch_size=2", "--eval.use_async_envs=false", "--policy.device=cpu",
+          f"--output_dir={eval_dir}"], cwd=tmp_path)
+    info = json.loads((eval_dir / "eval_info.json").read_text())
+    assert info["overall"]["n_episodes"] == 2
+    assert 0.0 <= info["overall"]["pc_success"] <= 100.0
