@@ -39,26 +39,6 @@ def _check_colour(argv: list[str]) -> None:
         sys.exit("tool colour is not unique:\n  " + "\n  ".join(bad))
 
 
-def _convert(argv: list[str]) -> None:
-    import json
-
-    from lerobot_precise_labels.conversion.convert import ConvertConfig, convert
-
-    print(json.dumps(convert(draccus.parse(config_class=ConvertConfig, args=argv))))
-
-
-def _label(argv: list[str]) -> None:
-    import json
-
-    from lerobot_precise_labels.hub import HubPushError
-    from lerobot_precise_labels.labelling.transform import LabelConfig, label_dataset
-
-    try:
-        print(json.dumps(label_dataset(draccus.parse(config_class=LabelConfig, args=argv))))
-    except HubPushError as e:
-        sys.exit(f"label: {e}")
-
-
 def _eval_labels(argv: list[str]) -> None:
     import json
 
@@ -67,28 +47,6 @@ def _eval_labels(argv: list[str]) -> None:
     cfg = draccus.parse(config_class=EvalLabelsConfig, args=argv)
     report = eval_labels(cfg)
     print(json.dumps(report) if cfg.json else format_report(report))
-
-
-def _mix(argv: list[str]) -> None:
-    import json
-
-    from lerobot_precise_labels.mixing.mix import MixConfig, MixError, mix
-
-    try:
-        print(json.dumps(mix(draccus.parse(config_class=MixConfig, args=argv))))
-    except MixError as e:
-        sys.exit(f"mix: {e}")
-
-
-def _push(argv: list[str]) -> None:
-    import json
-
-    from lerobot_precise_labels.hub import HubPushError, PushConfig, push_dataset
-
-    try:
-        print(json.dumps(push_dataset(draccus.parse(config_class=PushConfig, args=argv))))
-    except HubPushError as e:
-        sys.exit(f"push failed: {e}")
 
 
 def _report(argv: list[str]) -> None:
@@ -101,13 +59,29 @@ def _report(argv: list[str]) -> None:
     print(json.dumps(report) if cfg.json else format_markdown(report))
 
 
+def _json_command(module: str, config: str, function: str) -> Callable[[list[str]], None]:
+    """A subcommand that parses ``config`` from the flags, calls ``function`` and prints its JSON.
+
+    The module is imported only when the subcommand runs, so ``--help`` stays fast.
+    """
+
+    def run(argv: list[str]) -> None:
+        import importlib
+        import json
+
+        mod = importlib.import_module(module)
+        print(json.dumps(getattr(mod, function)(draccus.parse(config_class=getattr(mod, config), args=argv))))
+
+    return run
+
+
 SUBCOMMANDS: dict[str, tuple[Callable[[list[str]], None], str]] = {
     "generate": (_generate, "scripted demonstrations of a task on iiwa or panda -> robomimic HDF5"),
-    "convert": (_convert, "replay a demonstration file in the rig -> LeRobot v3 dataset with calibrated RGB-D"),
-    "label": (_label, "estimate tool pose + opening from RGB-D for every frame -> new labelled dataset"),
+    "convert": (_json_command("lerobot_precise_labels.conversion.convert", "ConvertConfig", "convert"), "replay a demonstration file in the rig -> LeRobot v3 dataset with calibrated RGB-D"),
+    "label": (_json_command("lerobot_precise_labels.labelling.transform", "LabelConfig", "label_dataset"), "estimate tool pose + opening from RGB-D for every frame -> new labelled dataset"),
     "eval-labels": (_eval_labels, "label errors vs ground truth (median/p95/max), gripper agreement, plots"),
-    "mix": (_mix, "pick TD + HD episodes (seeded) -> one training dataset with only what the policy reads"),
-    "push": (_push, "push a labelled or mixed dataset to the Hugging Face Hub (LeRobot push_to_hub + card)"),
+    "mix": (_json_command("lerobot_precise_labels.mixing.mix", "MixConfig", "mix"), "pick TD + HD episodes (seeded) -> one training dataset with only what the policy reads"),
+    "push": (_json_command("lerobot_precise_labels.hub", "PushConfig", "push_dataset"), "push a labelled or mixed dataset to the Hugging Face Hub (LeRobot push_to_hub + card)"),
     "check-colour": (_check_colour, "fail if any non-gripper pixel in any task falls in the tool's colour range"),
     "report": (_report, "success rates of training runs -> the paper's table (best, best-10 mean) + curves PNG"),
     "summarise": (_summarise, "what a generated file holds (JSON), optionally a PNG of every rig camera"),
