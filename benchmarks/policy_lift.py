@@ -41,12 +41,17 @@ def _bin(name: str) -> str:
     return str(Path(sys.executable).with_name(name))
 
 
-def _run(cmd: list[str], log: Path) -> float:
+def _run(cmd: list[str], log: Path, threads: int | None = None) -> float:
+    """Run a stage, appending its output to the log. ``threads`` pins torch/OpenMP threads:
+    on 2 shared cores, two intra-op threads slowed training 10x whenever anything else ran."""
+    env = dict(os.environ)
+    if threads:
+        env.update(OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
     t0 = time.perf_counter()
     with open(log, "a") as f:
         f.write("\n$ " + " ".join(cmd) + "\n")
         f.flush()
-        proc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT)
+        proc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, env=env)
     if proc.returncode != 0:
         raise SystemExit(f"failed ({proc.returncode}): {' '.join(cmd)}\n(see {log})")
     return time.perf_counter() - t0
@@ -83,6 +88,7 @@ def main() -> None:
     p.add_argument("--rollouts", type=int, default=20, help="seeded Panda rollouts per policy")
     p.add_argument("--workdir", type=Path, default=None, help="keep data, checkpoints and logs here")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=1, help="torch threads for training and evaluation")
     a = p.parse_args()
     work = a.workdir or Path(tempfile.mkdtemp(prefix="policy_lift_"))
     work.mkdir(parents=True, exist_ok=True)
@@ -91,11 +97,11 @@ def main() -> None:
     seconds: dict[str, float] = {}
     n = a.episodes
 
-    def once(name: str, target: Path, cmd: list[str]) -> None:
+    def once(name: str, target: Path, cmd: list[str], threads: int | None = None) -> None:
         """Run a stage unless its output exists (so an interrupted benchmark resumes)."""
         if target.exists():
             return
-        seconds[name] = round(seconds.get(name, 0.0) + _run(cmd, log), 1)
+        seconds[name] = round(seconds.get(name, 0.0) + _run(cmd, log, threads), 1)
 
     once("generate", work / "lift_panda.hdf5", cli + ["generate", "--task=lift", "--robot=panda", f"--episodes={n}",
                                                       f"--seed={a.seed + 100}", f"--output={work / 'lift_panda.hdf5'}",
@@ -132,13 +138,13 @@ def main() -> None:
         if not (out / "checkpoints" / "last").exists():
             shutil.rmtree(out, ignore_errors=True)
         once(f"train_{name}", out, [_bin("lerobot-train"), f"--config_path={cfg_file}",
-                                    "--env.discover_packages_path=lerobot_precise_labels.envs"])
+                                    "--env.discover_packages_path=lerobot_precise_labels.envs"], threads=a.threads)
         eval_dir = work / "eval" / name
         once(f"eval_{name}", eval_dir, [_bin("lerobot-eval"),
                                         f"--policy.path={out / 'checkpoints' / 'last' / 'pretrained_model'}",
                                         *ENV_FLAGS, "--env.episode_length=200", f"--eval.n_episodes={a.rollouts}",
                                         "--eval.batch_size=1", "--eval.use_async_envs=false", "--policy.device=cpu", f"--seed={a.seed + 5000}",
-                                        f"--output_dir={eval_dir}"])
+                                        f"--output_dir={eval_dir}"], threads=a.threads)
         info = json.loads((eval_dir / "eval_info.json").read_text())
         overall = info.get("overall") or info.get("aggregated") or {}
         results[name] = {"success_rate": round(float(overall["pc_success"]) / 100.0, 4),
