@@ -85,6 +85,7 @@ benchmarks: setup
 	$(RUN) python benchmarks/rig_visibility.py
 	$(RUN) python benchmarks/convert.py
 	$(RUN) python benchmarks/labeling.py
+	$(RUN) python benchmarks/sharded.py
 
 clean:
 	rm -rf runs .pytest_cache

@@ -2,7 +2,8 @@
 
 Output is built in ``<output_root>.partial/`` (one finished one-episode shard per episode,
 then their aggregate) and moved to ``output_root`` only when complete, so a dataset is never
-half-written; ``--resume=true`` keeps the finished shards of an interrupted run.
+half-written; ``--resume=true`` keeps the finished shards of an interrupted run. The episodes
+run as shards on HF datatrove (``lerobot_precise_labels.scale``: local processes or Slurm).
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ import hashlib
 import json
 import os
 import shutil
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +20,7 @@ import numpy as np
 from lerobot_precise_labels.conversion.render_episode import EpisodeJob, close_scenes, convert_episode
 from lerobot_precise_labels.conversion.schema import ROLE_CODES, build_features, calibration_entry
 from lerobot_precise_labels.conversion.sources import SourceFile, open_source
-from lerobot_precise_labels.parallel import run_episode_jobs
+from lerobot_precise_labels.scale.config import ScaleConfig, attempt_id
 from lerobot_precise_labels.sim.cameras import camera_to_world, intrinsic_matrix
 from lerobot_precise_labels.sim.factory import CONTROL_FREQ_HZ, make_env_from_args
 from lerobot_precise_labels.sim.ground_truth import tool_state
@@ -52,6 +53,9 @@ class ConvertConfig:
     # false: only the policy views (no rig RGB-D): enough for TD datasets that are never
     # labelled, and about three times faster to convert
     reconstruction_views: bool = True
+    # where the episode shards run: datatrove's local executor with --workers processes
+    # (default), or a Slurm job array (see docs/scale.md)
+    scale: ScaleConfig = field(default_factory=ScaleConfig)
 
     def __post_init__(self):
         self.input, self.output_root = Path(self.input), Path(self.output_root)
@@ -125,9 +129,70 @@ def _stream_sizes(root: Path, frames: int) -> dict:
     return sizes
 
 
-def convert(cfg: ConvertConfig, show_progress: bool = True) -> dict:
-    from lerobot.datasets.aggregate import aggregate_datasets
+class ConversionPlan:
+    """Everything decided before any episode is rendered: one job (and one shard) per demo.
 
+    A plan is what an executor's tasks share (`lerobot_precise_labels.scale`): a task converts
+    some of its episodes with :meth:`process`, and :meth:`finish` aggregates the shards once all
+    exist. It is picklable, so a Slurm job can carry it.
+    """
+
+    stage = "convert"
+
+    def __init__(self, cfg: ConvertConfig, out: Path, partial: Path, run_id: str, jobs: list[EpisodeJob],
+                 sidecar: dict, summary: dict):
+        self.cfg, self.out, self.partial, self.run_id = cfg, out, partial, run_id
+        self.jobs, self.sidecar, self.summary = jobs, sidecar, summary
+
+    def __repr__(self) -> str:
+        return f"ConversionPlan({self.cfg.input} -> {self.out}, {self.num_episodes} episodes)"
+
+    @property
+    def num_episodes(self) -> int:
+        return len(self.jobs)
+
+    def episode_frames(self, episode: int) -> int:
+        return self.jobs[episode].demo.num_samples
+
+    def missing(self) -> list[int]:
+        """Episodes whose shard is not finished yet."""
+        return [i for i, j in enumerate(self.jobs) if not Path(j.shard_dir).exists()]
+
+    def process(self, episodes) -> list[int]:
+        """Convert those of ``episodes`` that have no finished shard; returns the ones converted."""
+        done = []
+        for i in episodes:
+            if not Path(self.jobs[i].shard_dir).exists():
+                convert_episode(self.jobs[i])
+                done.append(i)
+        return done
+
+    def release(self) -> None:
+        close_scenes()
+
+    def finish(self) -> dict:
+        """Aggregate the finished shards (episode order), write the sidecar, move into place."""
+        from lerobot.datasets.aggregate import aggregate_datasets
+
+        if missing := self.missing():
+            raise RuntimeError(f"cannot aggregate {self.partial}: episodes {missing} have no finished shard")
+        if self.out.exists():
+            raise FileExistsError(f"{self.out} exists; choose another --output_root or remove it")
+        dataset_dir = self.partial / "dataset"
+        shutil.rmtree(dataset_dir, ignore_errors=True)  # an unfinished aggregate
+        aggregate_datasets(
+            repo_ids=[f"shard/{Path(j.shard_dir).name}" for j in self.jobs], aggr_repo_id=self.cfg.repo_id,
+            roots=[Path(j.shard_dir) for j in self.jobs], aggr_root=dataset_dir,
+        )
+        (dataset_dir / SIDECAR).write_text(json.dumps(self.sidecar, indent=1))
+        sizes = _stream_sizes(dataset_dir, self.summary["frames"])
+        os.replace(dataset_dir, self.out)
+        shutil.rmtree(self.partial)
+        return {**self.summary, "bytes_per_frame": sizes}
+
+
+def plan_conversion(cfg: ConvertConfig) -> ConversionPlan:
+    """Validate the whole input, prepare ``<output_root>.partial/`` and list the episode jobs."""
     out = Path(cfg.output_root)
     partial = out.with_name(out.name + ".partial")
     if out.exists():
@@ -151,7 +216,7 @@ def convert(cfg: ConvertConfig, show_progress: bool = True) -> dict:
         "converter_version": CONVERTER_VERSION, "input": str(Path(cfg.input).resolve()),
         "input_sha256": _file_digest(Path(cfg.input)), "config": json.loads(json.dumps(asdict(cfg), default=str)),
     }
-    for how_not_what in ("resume", "workers"):  # may differ between an interrupted run and its resume
+    for how_not_what in ("resume", "workers", "scale"):  # may differ between an interrupted run and its resume
         job_record["config"].pop(how_not_what)
 
     if partial.exists() and not cfg.resume:
@@ -161,29 +226,22 @@ def convert(cfg: ConvertConfig, show_progress: bool = True) -> dict:
         previous = json.loads((partial / "job.json").read_text()) if (partial / "job.json").exists() else None
         if previous != job_record:
             raise ValueError(f"cannot resume {partial}: it was started with a different input or configuration")
-        shutil.rmtree(partial / "dataset", ignore_errors=True)  # an unfinished aggregate
     else:
         shards.mkdir(parents=True)
         (partial / "job.json").write_text(json.dumps(job_record, indent=1))
+    run_id = attempt_id(partial)
 
+    # one process per task encodes its videos in threads; several processes on one machine do not
+    parallel_encoding = cfg.workers == 1 or cfg.scale.executor == "slurm"
     jobs = [
         EpisodeJob(
             source_path=str(cfg.input), demo=demo, scene_args=source.scene_args, robot=source.robot, role=cfg.role,
             task_id=source.task.task_id, instruction=source.task.instruction, features=features, fps=fps,
             shard_dir=str(shards / f"episode_{i:06d}"), depth_encoder=cfg.depth_encoder(), rgb_encoder=cfg.rgb_encoder(),
-            parallel_encoding=cfg.workers == 1,
+            parallel_encoding=parallel_encoding,
         )
         for i, demo in enumerate(demos)
     ]
-    todo = [j for j in jobs if not Path(j.shard_dir).exists()]
-    run_episode_jobs(convert_episode, todo, total=len(jobs), desc=f"convert {Path(cfg.input).name}",
-                     workers=cfg.workers, show_progress=show_progress, cleanup=close_scenes)
-
-    dataset_dir = partial / "dataset"
-    aggregate_datasets(
-        repo_ids=[f"shard/{Path(j.shard_dir).name}" for j in jobs], aggr_repo_id=cfg.repo_id,
-        roots=[Path(j.shard_dir) for j in jobs], aggr_root=dataset_dir,
-    )
     frames = int(sum(d.num_samples for d in demos))
     sidecar = {
         "converter_version": CONVERTER_VERSION, "repo_id": cfg.repo_id, "role": cfg.role, "labelled": False,
@@ -194,10 +252,18 @@ def convert(cfg: ConvertConfig, show_progress: bool = True) -> dict:
         "rgb_encoder": cfg.rgb_encoder(),
         "episodes": len(demos), "frames": frames,
     }
-    (dataset_dir / SIDECAR).write_text(json.dumps(sidecar, indent=1))
-    sizes = _stream_sizes(dataset_dir, frames)
-    os.replace(dataset_dir, out)
-    shutil.rmtree(partial)
-    return {"output_root": str(out), "repo_id": cfg.repo_id, "episodes": len(demos), "frames": frames,
-            "role": cfg.role, "task": source.task.task_id, "robot": source.robot, "bytes_per_frame": sizes}
+    summary = {"output_root": str(out), "repo_id": cfg.repo_id, "episodes": len(demos), "frames": frames,
+               "role": cfg.role, "task": source.task.task_id, "robot": source.robot}
+    return ConversionPlan(cfg, out, partial, run_id, jobs, sidecar, summary)
 
+
+def convert(cfg: ConvertConfig, show_progress: bool = True) -> dict:
+    """Convert every demo (shards of episodes on the configured executor), then aggregate.
+
+    With the local executor (default) this returns the finished dataset's summary; with
+    ``--scale.executor=slurm`` it returns what was submitted (or, with ``--scale.dry_run=true``,
+    the scripts that would be), and the aggregation runs as the last Slurm job.
+    """
+    from lerobot_precise_labels.scale.executors import execute
+
+    return execute(plan_conversion(cfg), cfg.scale, workers=cfg.workers, show_progress=show_progress)

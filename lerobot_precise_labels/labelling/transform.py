@@ -1,7 +1,8 @@
 """`lerobot-precise-labels label`: a converted dataset -> a new dataset with estimated labels.
 
 Each episode is labelled from the dataset alone (RGB-D and calibration; never the simulator),
-by ``workers`` processes, and its labels are saved under ``<output_root>.partial/labels/`` as
+as shards of episodes on HF datatrove (``lerobot_precise_labels.scale``: ``workers`` local
+processes, or Slurm), and its labels are saved under ``<output_root>.partial/labels/`` as
 soon as it is done (``.npz``, written to a temporary name and renamed), so ``--resume=true``
 continues an interrupted run at episode granularity. The new dataset is then written with
 LeRobot's own dataset tools: ``observation.state``, ``action`` and ``audit.state_source`` are
@@ -29,7 +30,7 @@ from lerobot_precise_labels.labelling.episode import (
     label_episode,
     labels_from_ground_truth,
 )
-from lerobot_precise_labels.parallel import run_episode_jobs
+from lerobot_precise_labels.scale.config import ScaleConfig, attempt_id
 
 QUALITY_FEATURES = {
     "label.fitness": ("float32", "fraction of the tool's points explained by the fitted model"),
@@ -58,6 +59,9 @@ class LabelConfig:
     # instead of estimates: the control that isolates the estimation error in experiments
     oracle: bool = False
     labeller: LabellerConfig = field(default_factory=LabellerConfig)
+    # where the episode shards run: datatrove's local executor with --workers processes
+    # (default), or a Slurm job array (see docs/scale.md)
+    scale: ScaleConfig = field(default_factory=ScaleConfig)
 
     def __post_init__(self):
         self.input_root, self.output_root = Path(self.input_root), Path(self.output_root)
@@ -113,9 +117,99 @@ def _labeller_from_dict(d: dict) -> LabellerConfig:
     return LabellerConfig(**d)
 
 
-def label_dataset(cfg: LabelConfig, show_progress: bool = True) -> dict:
-    from lerobot.datasets.dataset_tools import add_features, recompute_stats, remove_feature
+class LabellingPlan:
+    """Everything decided before any episode is labelled: one label file per episode.
 
+    Shared by an executor's tasks (`lerobot_precise_labels.scale`): a task labels some episodes
+    with :meth:`process`; :meth:`finish` writes the labelled dataset once every file exists.
+    Picklable (it holds paths and configs, not the open dataset).
+    """
+
+    stage = "label"
+
+    def __init__(self, cfg: LabelConfig, out: Path, partial: Path, run_id: str, labeller: LabellerConfig,
+                 episode_frames: list[int], repo_id: str, sidecar: dict):
+        self.cfg, self.out, self.partial, self.run_id, self.labeller = cfg, out, partial, run_id, labeller
+        self.frames, self.repo_id, self.sidecar = episode_frames, repo_id, sidecar
+        self.files = [partial / "labels" / f"episode_{e:06d}.npz" for e in range(len(episode_frames))]
+
+    def __repr__(self) -> str:
+        return f"LabellingPlan({self.cfg.input_root} -> {self.out}, {self.num_episodes} episodes)"
+
+    @property
+    def num_episodes(self) -> int:
+        return len(self.files)
+
+    def episode_frames(self, episode: int) -> int:
+        return self.frames[episode]
+
+    def missing(self) -> list[int]:
+        return [e for e, f in enumerate(self.files) if not f.exists()]
+
+    def process(self, episodes) -> list[int]:
+        """Label those of ``episodes`` that have no label file yet; returns the ones labelled."""
+        done = []
+        labeller = asdict(self.labeller)
+        for e in episodes:
+            if not self.files[e].exists():
+                _label_one((str(self.cfg.input_root), e, labeller, str(self.files[e]), self.cfg.oracle))
+                done.append(e)
+        return done
+
+    def release(self) -> None:
+        _WORKER.clear()
+
+    def finish(self) -> dict:
+        """Write the labelled dataset from the label files and move it into place."""
+        from lerobot.datasets.dataset_tools import add_features, recompute_stats, remove_feature
+
+        cfg, partial, repo_id = self.cfg, self.partial, self.repo_id
+        if missing := self.missing():
+            raise RuntimeError(f"cannot write {self.out}: episodes {missing} have no labels")
+        if self.out.exists():
+            raise FileExistsError(f"{self.out} exists; choose another --output_root or remove it")
+        for stale in ("stage", "dataset"):
+            shutil.rmtree(partial / stale, ignore_errors=True)
+        dataset, _ = _open(cfg.input_root)
+        per_episode = [dict(np.load(f)) for f in self.files]
+        cat = {k: np.concatenate([p[k] for p in per_episode]) for k in per_episode[0]}
+        n = len(cat["state"])
+        if n != dataset.meta.total_frames:
+            raise RuntimeError(f"labels cover {n} frames, the dataset has {dataset.meta.total_frames}")
+        stage = remove_feature(dataset, [STATE_KEY, ACTION_KEY, "audit.state_source"], output_dir=partial / "stage",
+                               repo_id=repo_id)
+        one = {"shape": (1,), "names": None}
+        new = {
+            STATE_KEY: (cat["state"].astype(np.float32), {"dtype": "float32", "shape": (10,), "names": STATE_NAMES}),
+            ACTION_KEY: (cat["action"].astype(np.float32), {"dtype": "float32", "shape": (10,), "names": ACTION_NAMES}),
+            "audit.state_source": (np.full((n, 1), STATE_SOURCE_CODES["ground_truth_placeholder" if cfg.oracle
+                                                                      else "estimated"], dtype=np.int64),
+                                   {"dtype": "int64", **one, "info": {"codes": dict(STATE_SOURCE_CODES)}}),
+        }
+        for key, (dtype, doc) in QUALITY_FEATURES.items():
+            column = key.split(".", 1)[1]
+            values = cat[column].astype(np.float32 if dtype == "float32" else np.int64).reshape(n, 1)
+            new[key] = (values, {"dtype": dtype, **one, "info": {"doc": doc}})
+        labelled = add_features(stage, new, output_dir=partial / "dataset", repo_id=repo_id)
+        recompute_stats(labelled)
+        shutil.rmtree(partial / "stage")
+
+        summary = episode_summary(per_episode)
+        (partial / "dataset" / LABEL_SUMMARY).write_text(json.dumps(summary, indent=1))
+        (partial / "dataset" / SIDECAR).write_text(json.dumps(self.sidecar, indent=1, default=str))
+        os.replace(partial / "dataset", self.out)
+        shutil.rmtree(partial)
+        result = {"output_root": str(self.out), "repo_id": repo_id, "episodes": self.num_episodes, "frames": n,
+                  "flagged_frames": int(cat["flagged"].sum()), "reinitialised_frames": int(cat["reinitialised"].sum())}
+        if cfg.push_to_hub:
+            from lerobot_precise_labels.hub import PushConfig, push_dataset
+
+            result["pushed"] = push_dataset(PushConfig(root=self.out, repo_id=repo_id, private=cfg.private))
+        return result
+
+
+def plan_labelling(cfg: LabelConfig) -> LabellingPlan:
+    """Check the input and the Hub access, prepare ``<output_root>.partial/``, list the episodes."""
     out = cfg.output_root
     partial = out.with_name(out.name + ".partial")
     if out.exists():
@@ -137,64 +231,33 @@ def label_dataset(cfg: LabelConfig, show_progress: bool = True) -> dict:
     job_record = {"input_root": str(cfg.input_root.resolve()), "labeller": asdict(labeller), "oracle": cfg.oracle}
     if partial.exists() and not cfg.resume:
         raise FileExistsError(f"{partial} holds an interrupted labelling run; pass --resume=true or delete it")
-    labels_dir = partial / "labels"
     if partial.exists():
         if json.loads((partial / "job.json").read_text()) != json.loads(json.dumps(job_record)):
             raise ValueError(f"cannot resume {partial}: it was started with another input or labeller configuration")
-        for stale in ("stage", "dataset"):
-            shutil.rmtree(partial / stale, ignore_errors=True)
     else:
-        labels_dir.mkdir(parents=True)
+        (partial / "labels").mkdir(parents=True)
         (partial / "job.json").write_text(json.dumps(job_record, indent=1))
-
-    n_eps = dataset.meta.total_episodes
-    files = [labels_dir / f"episode_{e:06d}.npz" for e in range(n_eps)]
-    todo = [(str(cfg.input_root), e, asdict(labeller), str(files[e]), cfg.oracle) for e in range(n_eps) if not files[e].exists()]
-    run_episode_jobs(_label_one, todo, total=n_eps, desc=f"label {cfg.input_root.name}", workers=cfg.workers,
-                     show_progress=show_progress, cleanup=_WORKER.clear)
-
-    per_episode = [dict(np.load(f)) for f in files]
-    cat = {k: np.concatenate([p[k] for p in per_episode]) for k in per_episode[0]}
-    n = len(cat["state"])
-    if n != dataset.meta.total_frames:
-        raise RuntimeError(f"labels cover {n} frames, the dataset has {dataset.meta.total_frames}")
     repo_id = cfg.repo_id or f"{dataset.repo_id}_labelled"
-    stage = remove_feature(dataset, [STATE_KEY, ACTION_KEY, "audit.state_source"], output_dir=partial / "stage",
-                           repo_id=repo_id)
-    one = {"shape": (1,), "names": None}
-    new = {
-        STATE_KEY: (cat["state"].astype(np.float32), {"dtype": "float32", "shape": (10,), "names": STATE_NAMES}),
-        ACTION_KEY: (cat["action"].astype(np.float32), {"dtype": "float32", "shape": (10,), "names": ACTION_NAMES}),
-        "audit.state_source": (np.full((n, 1), STATE_SOURCE_CODES["ground_truth_placeholder" if cfg.oracle
-                                                                  else "estimated"], dtype=np.int64),
-                               {"dtype": "int64", **one, "info": {"codes": dict(STATE_SOURCE_CODES)}}),
-    }
-    for key, (dtype, doc) in QUALITY_FEATURES.items():
-        column = key.split(".", 1)[1]
-        values = cat[column].astype(np.float32 if dtype == "float32" else np.int64).reshape(n, 1)
-        new[key] = (values, {"dtype": dtype, **one, "info": {"doc": doc}})
-    labelled = add_features(stage, new, output_dir=partial / "dataset", repo_id=repo_id)
-    recompute_stats(labelled)
-    shutil.rmtree(partial / "stage")
+    eps = dataset.meta.episodes
+    frames = [int(eps[e]["dataset_to_index"]) - int(eps[e]["dataset_from_index"]) for e in range(dataset.meta.total_episodes)]
+    new_sidecar = {**sidecar, "labelled": True, "repo_id": repo_id,
+                   "labelling": {"method": ("ground truth (oracle control: the simulator's tool states, same label "
+                                            "construction)") if cfg.oracle else
+                                           ("colour segmentation, articulated scene->model point-to-plane ICP "
+                                            "(pose + opening), FPFH+RANSAC re-initialisation"), "oracle": cfg.oracle,
+                                 "labeller": asdict(labeller), "source_dataset": str(cfg.input_root.resolve())}}
+    return LabellingPlan(cfg, out, partial, attempt_id(partial), labeller, frames, repo_id, new_sidecar)
 
-    summary = episode_summary(per_episode)
-    (partial / "dataset" / LABEL_SUMMARY).write_text(json.dumps(summary, indent=1))
-    sidecar = {**sidecar, "labelled": True, "repo_id": repo_id,
-               "labelling": {"method": ("ground truth (oracle control: the simulator's tool states, same label "
-                                        "construction)") if cfg.oracle else
-                                       ("colour segmentation, articulated scene->model point-to-plane ICP "
-                                        "(pose + opening), FPFH+RANSAC re-initialisation"), "oracle": cfg.oracle, "labeller": asdict(labeller),
-                             "source_dataset": str(cfg.input_root.resolve())}}
-    (partial / "dataset" / SIDECAR).write_text(json.dumps(sidecar, indent=1, default=str))
-    os.replace(partial / "dataset", out)
-    shutil.rmtree(partial)
-    result = {"output_root": str(out), "repo_id": repo_id, "episodes": n_eps, "frames": n,
-              "flagged_frames": int(cat["flagged"].sum()), "reinitialised_frames": int(cat["reinitialised"].sum())}
-    if cfg.push_to_hub:
-        from lerobot_precise_labels.hub import PushConfig, push_dataset
 
-        result["pushed"] = push_dataset(PushConfig(root=out, repo_id=repo_id, private=cfg.private))
-    return result
+def label_dataset(cfg: LabelConfig, show_progress: bool = True) -> dict:
+    """Label every episode (shards of episodes on the configured executor), then write the dataset.
+
+    Local executor (default): returns the labelled dataset's summary. ``--scale.executor=slurm``:
+    returns what was submitted; the dataset is written by the last Slurm job.
+    """
+    from lerobot_precise_labels.scale.executors import execute
+
+    return execute(plan_labelling(cfg), cfg.scale, workers=cfg.workers, show_progress=show_progress)
 
 
 def episode_summary(per_episode: list[dict]) -> list[dict]:
