@@ -67,7 +67,7 @@ def card_description(root: Path) -> str:
     """Markdown for the dataset card: how the labels were made and how good they are."""
     root = Path(root)
     sidecar = json.loads((root / SIDECAR).read_text()) if (root / SIDECAR).exists() else {}
-    lines = ["Made with [lerobot-precise-labels](https://github.com/) from simulated demonstrations "
+    lines = ["Made with lerobot-precise-labels (a LeRobot dataset plugin) from simulated demonstrations "
              "(robosuite/MuJoCo)."]
     if sidecar.get("labelled"):
         lab = sidecar.get("labelling", {})
@@ -76,9 +76,17 @@ def card_description(root: Path) -> str:
                   "- `observation.state[t]` is the estimated tool pose (position, 6D rotation) and opening at t; "
                   "`action[t]` is the pose at t+1 plus a gripper command read off the estimated opening.",
                   f"- Source dataset: `{lab.get('source_dataset', '?')}`."]
-    rig = sidecar.get("rig")
+    rig = sidecar.get("rig") or (sidecar.get("scene_env_args") or {}).get("env_kwargs", {}).get("rig")
     if rig:
-        lines += [f"- Rig: {json.dumps(rig)}"]
+        cams = rig.get("reconstruction_cameras", [])
+        lines += [f"- Rig: {len(cams)} calibrated RGB-D cameras "
+                  f"({', '.join(c['name'] for c in cams)}) at {rig.get('reconstruction_width_px')}x"
+                  f"{rig.get('reconstruction_height_px')} px; policy views {', '.join(rig.get('policy_cameras', []))} "
+                  f"at {rig.get('policy_width_px')}x{rig.get('policy_height_px')} px. Intrinsics and extrinsics are "
+                  "in each camera feature's `info.calibration`."]
+    if sidecar.get("task"):
+        arm = f"; demonstrating arm: {sidecar['robot']} with the painted Panda gripper" if sidecar.get("robot") else ""
+        lines += [f"- Task: `{sidecar['task']}` ({sidecar.get('instruction', '')}){arm}."]
     accuracy = root / ACCURACY_FILE
     if accuracy.exists():
         acc = json.loads(accuracy.read_text())
@@ -91,8 +99,15 @@ def card_description(root: Path) -> str:
         if "gripper_command_agreement" in acc:
             lines += ["", f"Gripper-command agreement: {acc['gripper_command_agreement']}; "
                           f"flagged frames: {acc.get('flagged_frames')}."]
-    if sidecar.get("source"):
-        lines += ["", "## Source runs", f"`{json.dumps(sidecar['source'])}`"]
+    if sidecar.get("source_file"):
+        lines += ["", "## Source runs",
+                  f"- `{Path(sidecar['source_file']).name}` (sha256 `{sidecar.get('source_sha256', '?')}`), "
+                  f"simulator env `{sidecar.get('source_env_name', '?')}`, {sidecar.get('episodes', '?')} episodes, "
+                  f"{sidecar.get('frames', '?')} frames, role {str(sidecar.get('role', '?')).upper()}."]
+    if sidecar.get("mix"):
+        m = sidecar["mix"]
+        lines += ["", "## Mix", f"- {m.get('td_episodes')} TD + {m.get('hd_episodes')} HD episodes, seed {m.get('seed')}; "
+                  "the source of every episode is listed in `meta/precise_labels.json`."]
     return "\n".join(lines)
 
 
