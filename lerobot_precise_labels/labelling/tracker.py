@@ -16,6 +16,7 @@ where both arms start.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -73,6 +74,18 @@ def _part_grids(model: GripperModel, margin_m: float, cell_m: float):
         _GRIDS[key] = (model, tuple(NearestSampleGrid(p, margin_m, cell_m) for p in
                                     (model.hand_points, model.finger1_points_closed, model.finger2_points_closed)))
     return _GRIDS[key][1]
+
+
+@contextmanager
+def _open3d_single_thread():
+    import open3d as o3d
+
+    previous = o3d.utility.get_max_threads()
+    o3d.utility.set_max_threads(1)
+    try:
+        yield
+    finally:
+        o3d.utility.set_max_threads(previous)
 
 
 def _small_motion(step: np.ndarray) -> np.ndarray:
@@ -253,7 +266,15 @@ class GripperTracker:
         return fitness >= self.cfg.fitness_min and rmse <= self.cfg.rmse_max_m
 
     def _reinitialise(self, points_world):
-        """Global registration, then a coarse-to-fine ICP over a grid of openings."""
+        """Global registration, then a coarse-to-fine ICP over a grid of openings.
+
+        Open3D runs single-threaded here: its multi-threaded RANSAC and ICP reductions are not
+        reproducible run to run, and labels must be identical however the work is sharded.
+        """
+        with _open3d_single_thread():
+            return self._reinitialise_search(points_world)
+
+    def _reinitialise_search(self, points_world):
         best = None
         for opening in np.linspace(0.0, MAX_OPENING_M, 9):
             tool_from_world = self._global(points_world, opening)
