@@ -32,7 +32,7 @@ where each number comes from); once a mix exists, ``--use_datasets=true`` reads 
 ``total_frames`` from ``<data_root>/mix/<name>/meta/info.json`` and rewrites the file. Each file
 says in its header which of the two it used.
 
-Tasks without an environment yet (issue 7): coffee_d1, threading_d0 and
+Tasks without an environment yet (issue 7): coffee_d1 and
 three_piece_assembly_d0 have recipes, but neither the scripted demonstrators nor the
 ``robosuite_precise`` env know them, so their ``generate`` command -- and ``lerobot-train`` on
 their recipes -- fail with "unknown task" until issue 7 adds them.
@@ -88,7 +88,7 @@ TASKS: tuple[TaskRecipe, ...] = (
     TaskRecipe("square_d0", 330, "measured: 10 scripted demos per arm, panda 328 / iiwa 333 frames", 500, True),
     TaskRecipe("stack_d0", 192, "measured: 10 scripted demos per arm, panda 192 / iiwa 192 frames", 400, True),
     TaskRecipe("coffee_d1", 250, "GUESS (no demonstrator yet, issue 7): replace once data exist", 400, False),
-    TaskRecipe("threading_d0", 250, "GUESS (no demonstrator yet, issue 7): replace once data exist", 400, False),
+    TaskRecipe("threading_d0", 257, "measured: 10 scripted demos per arm, panda 260 / iiwa 254 frames", 400, True),
     TaskRecipe("three_piece_assembly_d0", 350, "GUESS (no demonstrator yet, issue 7): replace once data exist",
                500, False),
 )

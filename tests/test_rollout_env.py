@@ -288,7 +288,10 @@ def test_config_variants_and_clear_errors():
     assert {k: f.shape for k, f in env_to_policy_features(low).items()} == {
         OBS_STATE: (10,), OBS_ENV_STATE: (14,), ACTION: (10,)}
     assert RobosuitePreciseEnvConfig(episode_length=50).episode_length == 50
-    for task in ("coffee_d1", "threading_d0", "three_piece_assembly_d0"):
+    threading = RobosuitePreciseEnvConfig(task="threading", robot="panda", obs_type=LOW_DIM)
+    assert threading.episode_length == get_task("threading_d0").horizon_steps
+    assert env_to_policy_features(threading)[OBS_ENV_STATE].shape == (7,)  # the needle's pose
+    for task in ("coffee_d1", "three_piece_assembly_d0"):
         with pytest.raises(KeyError, match=task):
             RobosuitePreciseEnvConfig(task=task)
         with pytest.raises(KeyError, match=task):

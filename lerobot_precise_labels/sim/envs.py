@@ -19,6 +19,7 @@ from robosuite.environments.manipulation.stack import Stack
 import lerobot_precise_labels.sim.robosuite_fixes  # noqa: F401  (must precede any rendering)
 from lerobot_precise_labels.sim.paint import DEFAULT_TOOL_RGBA, paint_gripper_geoms
 from lerobot_precise_labels.sim.rig import RigConfig
+from lerobot_precise_labels.sim.threading_env import ThreadingNeedleRing
 
 
 class PreciseRigMixin:
@@ -89,3 +90,7 @@ class PreciseStack(PreciseRigMixin, Stack):
 
 class PreciseNutAssemblySquare(PreciseRigMixin, NutAssemblySquare):
     """robosuite NutAssemblySquare (= MimicGen Square D0) with the painted gripper and the rig."""
+
+
+class PreciseThreading(PreciseRigMixin, ThreadingNeedleRing):
+    """Our Threading (MimicGen Threading D0 reset ranges) with the painted gripper and the rig."""

@@ -17,6 +17,7 @@ OBJECT_BODIES: dict[str, tuple[str, ...]] = {
     "lift": ("cube_main",),
     "stack": ("cubeA_main", "cubeB_main"),
     "square": ("SquareNut_main",),
+    "threading_d0": ("needle_root",),
 }
 ENVIRONMENT_STATE_KEY = "observation.environment_state"
 

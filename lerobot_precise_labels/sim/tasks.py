@@ -63,6 +63,7 @@ def _register_builtin_tasks() -> None:
     from lerobot_precise_labels.sim.demonstrators.lift import LiftDemonstrator
     from lerobot_precise_labels.sim.demonstrators.square import SquareDemonstrator
     from lerobot_precise_labels.sim.demonstrators.stack import StackDemonstrator
+    from lerobot_precise_labels.sim.demonstrators.threading import ThreadingDemonstrator
 
     register_task(
         TaskSpec(
@@ -94,6 +95,17 @@ def _register_builtin_tasks() -> None:
             demonstrator=SquareDemonstrator,
             aliases=("square_d0",),
             source_env_names=("NutAssemblySquare", "Square_D0", "PreciseNutAssemblySquare"),
+        )
+    )
+    register_task(
+        TaskSpec(
+            task_id="threading_d0",
+            env_name="PreciseThreading",
+            instruction="Thread the needle through the ring.",
+            horizon_steps=400,
+            demonstrator=ThreadingDemonstrator,
+            aliases=("threading",),
+            source_env_names=("Threading_D0", "Threading", "PreciseThreading", "ThreadingNeedleRing"),
         )
     )
 

@@ -1,0 +1,352 @@
+"""Threading (MimicGen Threading D0 behaviour) for robosuite 1.5, built from primitive geoms.
+
+MimicGen's Threading exists only in the mimicgen repository, which targets robosuite 1.4, so
+this is our own environment with the same behaviour: a needle (a thick handle ending in a thin
+tip) lies on the table, a fixed tripod holds a ring upright, and the task is solved when the
+needle's tip has passed through the ring. D0 reset: needle x in [-0.20, -0.05] m, y in
+[0.15, 0.25] m (table frame), yaw in [-2pi/3, -pi/3]; the tripod never moves.
+
+Sizes MimicGen does not publish are chosen here and documented in docs/tasks.md.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+
+import numpy as np
+from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
+from robosuite.models.arenas import TableArena
+from robosuite.models.objects import CompositeObject
+from robosuite.models.tasks import ManipulationTask
+from robosuite.utils.mjcf_utils import add_to_dict
+from robosuite.utils.observables import Observable, sensor
+from robosuite.utils.placement_samplers import UniformRandomSampler
+from robosuite.utils.transform_utils import convert_quat
+from scipy.spatial.transform import Rotation
+
+# --- needle (local frame: x along the needle, handle at -x, tip at +x) ---------------------------
+NEEDLE_HANDLE_LENGTH_M = 0.10
+NEEDLE_HANDLE_HALF_THICKNESS_M = 0.009  # 1.8 cm square handle: a firm Panda-gripper grasp
+NEEDLE_TIP_LENGTH_M = 0.07
+NEEDLE_TIP_HALF_THICKNESS_M = 0.003  # 6 mm square tip
+NEEDLE_HALF_LENGTH_M = (NEEDLE_HANDLE_LENGTH_M + NEEDLE_TIP_LENGTH_M) / 2
+NEEDLE_HANDLE_CENTRE_X_M = -NEEDLE_HALF_LENGTH_M + NEEDLE_HANDLE_LENGTH_M / 2  # -0.035
+NEEDLE_TIP_CENTRE_X_M = NEEDLE_HALF_LENGTH_M - NEEDLE_TIP_LENGTH_M / 2  # 0.05
+NEEDLE_TIP_END_X_M = NEEDLE_HALF_LENGTH_M  # 0.085
+NEEDLE_TAIL_END_X_M = -NEEDLE_HALF_LENGTH_M
+
+# --- ring on a tripod (ring axis = world y; the needle enters from +y and leaves towards -y) -----
+RING_INNER_RADIUS_M = 0.014  # 2.8 cm hole for a 6 mm tip (8.5 mm across its diagonal)
+RING_OUTER_RADIUS_M = 0.022
+RING_HALF_DEPTH_M = 0.005  # half thickness of the ring along its axis
+RING_SEGMENTS = 16
+RING_CENTRE_HEIGHT_M = 0.10  # ring centre above the table top
+TRIPOD_POS_M = (-0.10, -0.12)  # tripod (x, y) in the table frame
+TRIPOD_FOOT_LENGTH_M = 0.05
+
+NEEDLE_HANDLE_RGBA = (0.15, 0.35, 0.75, 1.0)  # blue handle
+NEEDLE_TIP_RGBA = (0.75, 0.75, 0.72, 1.0)  # steel-grey tip
+TRIPOD_RGBA = (0.45, 0.33, 0.2, 1.0)  # brown wood
+RING_RGBA = (0.95, 0.75, 0.1, 1.0)  # yellow ring
+
+NEEDLE_X_RANGE_M = (-0.20, -0.05)
+NEEDLE_Y_RANGE_M = (0.15, 0.25)
+NEEDLE_YAW_RANGE_RAD = (-2 * np.pi / 3, -np.pi / 3)
+
+_FRICTION = (1.0, 0.3, 0.1)  # as robosuite's square nut (condim 4: torsional friction holds the pitch)
+_SOLREF = (0.02, 1.0)
+_SOLIMP = (0.998, 0.998, 0.001)
+
+
+def _wxyz(rot: np.ndarray) -> tuple[float, ...]:
+    x, y, z, w = Rotation.from_matrix(rot).as_quat()
+    return (float(w), float(x), float(y), float(z))
+
+
+class NeedleObject(CompositeObject):
+    """A 17 cm needle: a 10 cm x 1.8 cm x 1.8 cm handle and a 7 cm x 6 mm x 6 mm tip."""
+
+    def __init__(self, name: str = "needle"):
+        args: dict = {}
+        add_to_dict(
+            dic=args, geom_types="box", geom_locations=(NEEDLE_HANDLE_CENTRE_X_M, 0.0, 0.0), geom_quats=(1, 0, 0, 0),
+            geom_sizes=(NEEDLE_HANDLE_LENGTH_M / 2, NEEDLE_HANDLE_HALF_THICKNESS_M, NEEDLE_HANDLE_HALF_THICKNESS_M),
+            geom_names="handle", geom_rgbas=NEEDLE_HANDLE_RGBA, geom_frictions=_FRICTION, geom_condims=4,
+        )
+        add_to_dict(
+            dic=args, geom_types="box", geom_locations=(NEEDLE_TIP_CENTRE_X_M, 0.0, 0.0), geom_quats=(1, 0, 0, 0),
+            geom_sizes=(NEEDLE_TIP_LENGTH_M / 2, NEEDLE_TIP_HALF_THICKNESS_M, NEEDLE_TIP_HALF_THICKNESS_M),
+            geom_names="tip", geom_rgbas=NEEDLE_TIP_RGBA, geom_frictions=_FRICTION, geom_condims=4,
+        )
+        args["sites"] = [
+            {"name": "tip_end", "pos": (NEEDLE_TIP_END_X_M, 0, 0), "size": "0.002", "rgba": (1, 0, 0, 0), "type": "sphere"},
+            {"name": "tail_end", "pos": (NEEDLE_TAIL_END_X_M, 0, 0), "size": "0.002", "rgba": (1, 0, 0, 0), "type": "sphere"},
+        ]
+        super().__init__(
+            name=name,
+            total_size=[NEEDLE_HALF_LENGTH_M, NEEDLE_HANDLE_HALF_THICKNESS_M, NEEDLE_HANDLE_HALF_THICKNESS_M],
+            locations_relative_to_center=True,
+            obj_types="all",
+            density=200.0,
+            solref=_SOLREF,
+            solimp=_SOLIMP,
+            **args,
+        )
+
+
+class TripodRingObject(CompositeObject):
+    """A fixed stand: three feet, a post, and an upright ring of box segments (a real hole).
+
+    Local frame: origin at the table surface below the ring; ring centre at
+    (0, 0, RING_CENTRE_HEIGHT_M); ring axis = local y.
+    """
+
+    def __init__(self, name: str = "tripod"):
+        args: dict = {}
+        h = RING_CENTRE_HEIGHT_M
+        top = h + RING_OUTER_RADIUS_M
+        zc = top / 2  # CompositeObject locations are relative to the bounding-box centre
+        post_half = (h - RING_OUTER_RADIUS_M + 0.004) / 2
+        add_to_dict(
+            dic=args, geom_types="box", geom_locations=(0.0, 0.0, post_half - zc), geom_quats=(1, 0, 0, 0),
+            geom_sizes=(0.006, 0.006, post_half), geom_names="post", geom_rgbas=TRIPOD_RGBA,
+            geom_frictions=_FRICTION, geom_condims=4,
+        )
+        for i in range(3):
+            a = np.pi / 2 + i * 2 * np.pi / 3  # one foot points away from the ring axis (+x side is free)
+            c = 0.5 * TRIPOD_FOOT_LENGTH_M * np.array([np.cos(a), np.sin(a), 0.0])
+            add_to_dict(
+                dic=args, geom_types="box", geom_locations=(c[0], c[1], 0.004 - zc),
+                geom_quats=(np.cos(a / 2), 0.0, 0.0, np.sin(a / 2)),
+                geom_sizes=(TRIPOD_FOOT_LENGTH_M / 2, 0.006, 0.004), geom_names=f"foot{i}", geom_rgbas=TRIPOD_RGBA,
+                geom_frictions=_FRICTION, geom_condims=4,
+            )
+        n = RING_SEGMENTS
+        half_width = RING_OUTER_RADIUS_M * np.sin(np.pi / n)
+        half_radial = (RING_OUTER_RADIUS_M - RING_INNER_RADIUS_M) * np.cos(np.pi / n) / 2
+        mid_r = RING_INNER_RADIUS_M * np.cos(np.pi / n) + half_radial
+        for i in range(n):
+            t = 2 * np.pi * i / n
+            radial = np.array([np.cos(t), 0.0, np.sin(t)])  # in the x-z plane
+            axis = np.array([0.0, 1.0, 0.0])
+            rot = np.stack([radial, axis, np.cross(radial, axis)], axis=1)
+            centre = mid_r * radial + np.array([0.0, 0.0, h - zc])
+            add_to_dict(
+                dic=args, geom_types="box", geom_locations=tuple(centre), geom_quats=_wxyz(rot),
+                geom_sizes=(half_radial, RING_HALF_DEPTH_M, half_width), geom_names=f"ring{i}", geom_rgbas=RING_RGBA,
+                geom_frictions=_FRICTION, geom_condims=4,
+            )
+        args["sites"] = [
+            {"name": "ring_centre", "pos": (0, 0, h - zc), "size": "0.002", "rgba": (1, 0, 0, 0), "type": "sphere"},
+        ]
+        super().__init__(
+            name=name,
+            total_size=[TRIPOD_FOOT_LENGTH_M, TRIPOD_FOOT_LENGTH_M, top / 2],
+            locations_relative_to_center=True,
+            obj_types="all",
+            joints=None,  # fixed to the world
+            density=500.0,
+            solref=_SOLREF,
+            solimp=_SOLIMP,
+            **args,
+        )
+        self.centre_height_in_body_m = h - zc  # ring centre above the body origin
+        self.body_origin_height_m = zc  # body origin above the table top
+
+
+class ThreadingNeedleRing(ManipulationEnv):
+    """Pick the needle up by its handle and pass its tip through the tripod's ring."""
+
+    def __init__(
+        self,
+        robots,
+        env_configuration="default",
+        controller_configs=None,
+        gripper_types="default",
+        base_types="default",
+        initialization_noise="default",
+        table_full_size=(0.8, 0.8, 0.05),
+        table_friction=(1.0, 5e-3, 1e-4),
+        use_camera_obs=True,
+        use_object_obs=True,
+        reward_scale=1.0,
+        reward_shaping=False,
+        placement_initializer=None,
+        has_renderer=False,
+        has_offscreen_renderer=True,
+        render_camera="frontview",
+        render_collision_mesh=False,
+        render_visual_mesh=True,
+        render_gpu_device_id=-1,
+        control_freq=20,
+        lite_physics=True,
+        horizon=1000,
+        ignore_done=False,
+        hard_reset=True,
+        camera_names="agentview",
+        camera_heights=256,
+        camera_widths=256,
+        camera_depths=False,
+        camera_segmentations=None,
+        renderer="mjviewer",
+        renderer_config=None,
+        seed=None,
+    ):
+        self.table_full_size = table_full_size
+        self.table_friction = table_friction
+        self.table_offset = np.array((0, 0, 0.8))
+        self.reward_scale = reward_scale
+        self.reward_shaping = reward_shaping
+        self.use_object_obs = use_object_obs
+        self.placement_initializer = placement_initializer
+        super().__init__(
+            robots=robots,
+            env_configuration=env_configuration,
+            controller_configs=controller_configs,
+            base_types=base_types,
+            gripper_types=gripper_types,
+            initialization_noise=initialization_noise,
+            use_camera_obs=use_camera_obs,
+            has_renderer=has_renderer,
+            has_offscreen_renderer=has_offscreen_renderer,
+            render_camera=render_camera,
+            render_collision_mesh=render_collision_mesh,
+            render_visual_mesh=render_visual_mesh,
+            render_gpu_device_id=render_gpu_device_id,
+            control_freq=control_freq,
+            lite_physics=lite_physics,
+            horizon=horizon,
+            ignore_done=ignore_done,
+            hard_reset=hard_reset,
+            camera_names=camera_names,
+            camera_heights=camera_heights,
+            camera_widths=camera_widths,
+            camera_depths=camera_depths,
+            camera_segmentations=camera_segmentations,
+            renderer=renderer,
+            renderer_config=renderer_config,
+            seed=seed,
+        )
+
+    def reward(self, action=None):
+        reward = 1.0 if self._check_success() else 0.0
+        if self.reward_scale is not None:
+            reward *= self.reward_scale
+        return reward
+
+    def _load_model(self):
+        super()._load_model()
+        xpos = self.robots[0].robot_model.base_xpos_offset["table"](self.table_full_size[0])
+        self.robots[0].robot_model.set_base_xpos(xpos)
+        mujoco_arena = TableArena(
+            table_full_size=self.table_full_size,
+            table_friction=self.table_friction,
+            table_offset=self.table_offset,
+        )
+        mujoco_arena.set_origin([0, 0, 0])
+
+        self.needle = NeedleObject("needle")
+        self.tripod = TripodRingObject("tripod")
+        tripod_pos = self.table_offset + np.array([*TRIPOD_POS_M, self.tripod.body_origin_height_m])
+        self.tripod.get_obj().set("pos", " ".join(f"{v:g}" for v in tripod_pos))
+
+        if self.placement_initializer is not None:
+            self.placement_initializer.reset()
+            self.placement_initializer.add_objects(self.needle)
+        else:
+            self.placement_initializer = UniformRandomSampler(
+                name="NeedleSampler",
+                mujoco_objects=self.needle,
+                x_range=list(NEEDLE_X_RANGE_M),
+                y_range=list(NEEDLE_Y_RANGE_M),
+                rotation=NEEDLE_YAW_RANGE_RAD,
+                rotation_axis="z",
+                ensure_object_boundary_in_range=False,
+                ensure_valid_placement=True,
+                reference_pos=self.table_offset,
+                z_offset=0.002,
+                rng=self.rng,
+            )
+        self.model = ManipulationTask(
+            mujoco_arena=mujoco_arena,
+            mujoco_robots=[robot.robot_model for robot in self.robots],
+            mujoco_objects=[self.needle, self.tripod],
+        )
+
+    def _setup_references(self):
+        super()._setup_references()
+        self.needle_body_id = self.sim.model.body_name2id(self.needle.root_body)
+        self.tripod_body_id = self.sim.model.body_name2id(self.tripod.root_body)
+        self.needle_tip_site_id = self.sim.model.site_name2id(self.needle.naming_prefix + "tip_end")
+        self.needle_tail_site_id = self.sim.model.site_name2id(self.needle.naming_prefix + "tail_end")
+        self.ring_centre_site_id = self.sim.model.site_name2id(self.tripod.naming_prefix + "ring_centre")
+
+    def _setup_observables(self):
+        observables = super()._setup_observables()
+        if self.use_object_obs:
+            modality = "object"
+
+            @sensor(modality=modality)
+            def needle_pos(obs_cache):
+                return np.array(self.sim.data.body_xpos[self.needle_body_id])
+
+            @sensor(modality=modality)
+            def needle_quat(obs_cache):
+                return convert_quat(np.array(self.sim.data.body_xquat[self.needle_body_id]), to="xyzw")
+
+            @sensor(modality=modality)
+            def needle_tip_pos(obs_cache):
+                return np.array(self.sim.data.site_xpos[self.needle_tip_site_id])
+
+            @sensor(modality=modality)
+            def ring_pos(obs_cache):
+                return np.array(self.sim.data.site_xpos[self.ring_centre_site_id])
+
+            sensors = [needle_pos, needle_quat, needle_tip_pos, ring_pos]
+            arm_prefixes = self._get_arm_prefixes(self.robots[0], include_robot_name=False)
+            full_prefixes = self._get_arm_prefixes(self.robots[0])
+            sensors += [
+                self._get_obj_eef_sensor(full_pf, "needle_pos", f"{arm_pf}gripper_to_needle_pos", modality)
+                for arm_pf, full_pf in zip(arm_prefixes, full_prefixes)
+            ]
+            for s in sensors:
+                observables[s.__name__] = Observable(name=s.__name__, sensor=s, sampling_rate=self.control_freq)
+        return observables
+
+    def _reset_internal(self):
+        super()._reset_internal()
+        if not self.deterministic_reset:
+            for obj_pos, obj_quat, obj in self.placement_initializer.sample().values():
+                self.sim.data.set_joint_qpos(obj.joints[0], np.concatenate([np.array(obj_pos), np.array(obj_quat)]))
+
+    # -- success ----------------------------------------------------------------------------------
+    def ring_frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """(ring centre, unit threading axis) in the world, read from the sim."""
+        centre = np.array(self.sim.data.site_xpos[self.ring_centre_site_id])
+        rot = np.array(self.sim.data.site_xmat[self.ring_centre_site_id]).reshape(3, 3)
+        return centre, -rot[:, 1]  # local -y = from the needle's side through the ring
+
+    def needle_threading_state(self) -> dict:
+        """Geometry of the needle relative to the ring (all from the sim).
+
+        ``tip_depth_m``: how far the tip end lies past the ring's mid-plane along the threading
+        axis; ``crossing_radius_m``: distance from the ring centre at which the needle's axis
+        (tail end -> tip end) crosses that plane (inf if the needle does not cross it).
+        """
+        centre, axis = self.ring_frame()
+        tip = np.array(self.sim.data.site_xpos[self.needle_tip_site_id])
+        tail = np.array(self.sim.data.site_xpos[self.needle_tail_site_id])
+        d_tip = float(np.dot(tip - centre, axis))
+        d_tail = float(np.dot(tail - centre, axis))
+        radius = float("inf")
+        if d_tip > 0.0 > d_tail:
+            s = d_tail / (d_tail - d_tip)
+            crossing = tail + s * (tip - tail)
+            radius = float(np.linalg.norm(crossing - centre))
+        return {"tip_depth_m": d_tip, "tail_depth_m": d_tail, "crossing_radius_m": radius}
+
+    def _check_success(self):
+        """The tip end is past the ring (beyond its back face) and the needle crosses the ring's
+        plane inside the hole."""
+        s = self.needle_threading_state()
+        return bool(s["tip_depth_m"] > RING_HALF_DEPTH_M + 0.005 and s["crossing_radius_m"] < RING_INNER_RADIUS_M)
