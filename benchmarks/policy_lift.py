@@ -8,8 +8,11 @@ Chain (every step is this package's or LeRobot's own command, run as a subproces
 2. ``convert``: TD with the policy views only, HD with the rig's RGB-D;
 3. ``label`` the HD episodes (estimated labels) and, as the control, ``label --oracle=true``
    (the simulator's true tool states through the same label construction); ``eval-labels``;
-4. ``mix`` three training sets of ``--episodes`` episodes each: TD only, HD only (estimated),
-   HD only (true labels) -- low-dimensional (``--images=false``);
+   and once more with ``--labeller.action_lookahead_frames=k``, k = the Panda controller's lag
+   measured on the TD data (commanded target vs the pose k frames later);
+4. ``mix`` four training sets of ``--episodes`` episodes each: TD only, HD only (estimated),
+   HD only (true labels), HD only (estimated, lag-matched actions) -- low-dimensional
+   (``--images=false``);
 5. ``lerobot-train`` a small diffusion policy on each (same seed, same steps);
 6. ``lerobot-eval`` each on ``--rollouts`` seeded Panda rollouts (the same initial scenes
    for all three policies).
@@ -55,6 +58,23 @@ def _run(cmd: list[str], log: Path, threads: int | None = None) -> float:
     if proc.returncode != 0:
         raise SystemExit(f"failed ({proc.returncode}): {' '.join(cmd)}\n(see {log})")
     return time.perf_counter() - t0
+
+
+def controller_lag_frames(td_root: Path, max_lag: int = 8) -> dict:
+    """Frames k after which the Panda reaches its commanded target: argmin_k of the median
+    |commanded position[t] - true position[t+k]| over the TD episodes (its controller's lag)."""
+    import numpy as np
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    table = LeRobotDataset("local/lift_td", root=td_root).hf_dataset.with_format("numpy")
+    true, cmd = np.asarray(table["audit.true_state"]), np.asarray(table["audit.commanded_action"])
+    episode = np.asarray(table["episode_index"]).reshape(-1)
+    median_mm = {}
+    for k in range(1, max_lag + 1):
+        errors = [np.linalg.norm(cmd[episode == e][:-k, :3] - true[episode == e][k:, :3], axis=1)
+                  for e in np.unique(episode)]
+        median_mm[k] = round(float(np.median(np.concatenate(errors)) * 1000), 2)
+    return {"frames": min(median_mm, key=median_mm.get), "median_error_mm_by_lag": median_mm}
 
 
 def train_config(dataset_root: Path, repo_id: str, output_dir: Path, steps: int, seed: int) -> dict:
@@ -118,11 +138,16 @@ def main() -> None:
                                                f"--output_root={work / 'hd_labelled'}", "--workers=2"])
     once("label_oracle", work / "hd_true", cli + ["label", f"--input_root={work / 'hd'}",
                                                   f"--output_root={work / 'hd_true'}", "--oracle=true"])
+    lag = controller_lag_frames(work / "td")
+    labelled_lag = work / f"hd_labelled_lookahead{lag['frames']}"
+    once("label_lookahead", labelled_lag, cli + ["label", f"--input_root={work / 'hd'}", f"--output_root={labelled_lag}",
+                                                 "--workers=2", f"--labeller.action_lookahead_frames={lag['frames']}"])
     accuracy_json = work / "hd_labelled" / "meta" / "label_accuracy.json"
     once("eval_labels", accuracy_json, cli + ["eval-labels", f"--root={work / 'hd_labelled'}", "--json=true"])
     accuracy = json.loads(accuracy_json.read_text())
 
-    mixes = {"td": ("td", n, None, 0), "hd_estimated": (None, 0, "hd_labelled", n), "hd_true": (None, 0, "hd_true", n)}
+    mixes = {"td": ("td", n, None, 0), "hd_estimated": (None, 0, "hd_labelled", n), "hd_true": (None, 0, "hd_true", n),
+             f"hd_estimated_lookahead{lag['frames']}": (None, 0, labelled_lag.name, n)}
     results = {}
     for name, (td, n_td, hd, n_hd) in mixes.items():
         root = work / "mix" / name
@@ -156,6 +181,9 @@ def main() -> None:
         "success": results,
         "ratio_hd_estimated_over_td": round(results["hd_estimated"]["success_rate"] / td_rate, 3) if td_rate else None,
         "ratio_hd_true_over_td": round(results["hd_true"]["success_rate"] / td_rate, 3) if td_rate else None,
+        "ratio_hd_estimated_lookahead_over_td": (
+            round(results[f"hd_estimated_lookahead{lag['frames']}"]["success_rate"] / td_rate, 3) if td_rate else None),
+        "panda_controller_lag": lag,
         "hd_label_accuracy": {k: accuracy[k] for k in ("position_error_mm", "rotation_error_deg", "opening_error_mm",
                                                        "gripper_command_agreement", "flagged_frames")},
         "seconds_per_stage": seconds, "workdir": str(work),

@@ -182,3 +182,19 @@ def test_label_command_writes_a_labelled_dataset_and_resumes(episode, tmp_path):
     # an existing output is refused; a dataset without depth is refused before anything is written
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert again.returncode != 0 and "exists" in again.stderr
+
+
+def test_action_lookahead_uses_the_pose_k_frames_later():
+    from lerobot_precise_labels.geometry import rot6d_from_matrix
+    from lerobot_precise_labels.labelling.episode import labels_from_ground_truth
+
+    T = 12
+    true = np.zeros((T, 10), dtype=np.float32)
+    true[:, 0] = np.linspace(0.0, 0.11, T)  # moving along x
+    true[:, 3:9] = rot6d_from_matrix(np.eye(3)[None].repeat(T, 0))
+    true[:, 9] = 0.08
+    for k in (1, 4):
+        labels = labels_from_ground_truth(true, LabellerConfig(action_lookahead_frames=k))
+        np.testing.assert_allclose(labels.action[: T - k, :9], true[k:, :9], atol=1e-6)
+        np.testing.assert_allclose(labels.action[T - k :, :9], np.repeat(true[-1:, :9], k, axis=0), atol=1e-6)
+        np.testing.assert_allclose(labels.state, true, atol=1e-6)

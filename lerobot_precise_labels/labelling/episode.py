@@ -1,7 +1,8 @@
 """Label one episode: per-frame tool pose and opening -> state, action and quality columns.
 
 ``observation.state[t]`` = estimated pose + opening at t; ``action[t]`` = estimated pose at
-t+1 + a gripper command derived from the estimated opening; the last frame repeats.
+t+1 (``action_lookahead_frames``, see LabellerConfig) + a gripper command derived from the
+estimated opening; the last frame repeats.
 
 Gripper command rule (the person's intent, read off the fingers): at frame t the command is
 *close* (+1) when the fingers close over the next ``lookahead`` frames, or when they are held
@@ -42,6 +43,11 @@ class LabellerConfig:
     # off by default; on, the clean depth is degraded before segmentation (robustness checks)
     depth_noise: DepthNoiseConfig = field(default_factory=DepthNoiseConfig)
     gripper_lookahead_frames: int = 2
+    # action[t] = estimated pose at t + this. 1 is the paper's rule (pose at t+1), right for a
+    # stiff position controller. robosuite's OSC lags: on the Panda's TD data a commanded target
+    # is reached about 4 frames (0.2 s at 20 Hz) later (benchmarks/policy_lift.py measures it),
+    # so a policy trained on t+1 poses under-commands every motion; 4 matches the robot's lag.
+    action_lookahead_frames: int = 1
     gripper_open_margin_m: float = 0.004  # "fully open" = within this of the maximum opening
     gripper_motion_m: float = 0.001  # smaller changes over the lookahead are "not moving"
 
@@ -124,7 +130,8 @@ def labels_from_estimates(estimates: list[FrameEstimate], cfg: LabellerConfig) -
     opening = np.array([estimates[i].opening_m for i in nearest])
     pose9 = np.concatenate([poses[:, :3, 3], rot6d_from_matrix(poses[:, :3, :3])], axis=1)
     state = np.concatenate([pose9, opening[:, None]], axis=1).astype(np.float32)
-    next_pose = np.concatenate([pose9[1:], pose9[-1:]], axis=0)
+    k = max(1, int(cfg.action_lookahead_frames))
+    next_pose = pose9[np.minimum(np.arange(len(pose9)) + k, len(pose9) - 1)]  # the last frames repeat the last pose
     grip = gripper_commands(opening, cfg.gripper_lookahead_frames, cfg.gripper_open_margin_m, cfg.gripper_motion_m)
     action = np.concatenate([next_pose, grip[:, None]], axis=1).astype(np.float32)
     return EpisodeLabels(
