@@ -19,6 +19,8 @@ from robosuite.environments.manipulation.stack import Stack
 import lerobot_precise_labels.sim.robosuite_fixes  # noqa: F401  (must precede any rendering)
 from lerobot_precise_labels.sim.paint import DEFAULT_TOOL_RGBA, paint_gripper_geoms
 from lerobot_precise_labels.sim.rig import RigConfig
+from lerobot_precise_labels.sim.coffee_env import CoffeePodMachine, CoffeePodMachineD0
+from lerobot_precise_labels.sim.three_piece_assembly_env import ThreePieceAssemblyBoxes
 from lerobot_precise_labels.sim.threading_env import ThreadingNeedleRing
 
 
@@ -94,3 +96,15 @@ class PreciseNutAssemblySquare(PreciseRigMixin, NutAssemblySquare):
 
 class PreciseThreading(PreciseRigMixin, ThreadingNeedleRing):
     """Our Threading (MimicGen Threading D0 reset ranges) with the painted gripper and the rig."""
+
+
+class PreciseThreePieceAssembly(PreciseRigMixin, ThreePieceAssemblyBoxes):
+    """Our Three Piece Assembly (MimicGen ThreePieceAssembly D0 behaviour) with the painted gripper and the rig."""
+
+
+class PreciseCoffee(PreciseRigMixin, CoffeePodMachine):
+    """Our Coffee (MimicGen Coffee D1 reset ranges) with the painted gripper and the rig."""
+
+
+class PreciseCoffeeD0(PreciseRigMixin, CoffeePodMachineD0):
+    """Our Coffee (MimicGen Coffee D0 reset ranges) with the painted gripper and the rig."""

@@ -18,6 +18,10 @@ OBJECT_BODIES: dict[str, tuple[str, ...]] = {
     "stack": ("cubeA_main", "cubeB_main"),
     "square": ("SquareNut_main",),
     "threading_d0": ("needle_root",),
+    # the machine moves between episodes (D1) and the lid's pose carries its hinge angle
+    "coffee_d1": ("pod_main", "coffee_machine_main", "coffee_machine_lid"),
+    "coffee_d0": ("pod_main", "coffee_machine_main", "coffee_machine_lid"),
+    "three_piece_assembly_d0": ("piece1_root", "piece2_root"),
 }
 ENVIRONMENT_STATE_KEY = "observation.environment_state"
 

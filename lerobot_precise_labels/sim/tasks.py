@@ -60,10 +60,12 @@ def task_for_source_env(env_name: str) -> TaskSpec | None:
 
 
 def _register_builtin_tasks() -> None:
+    from lerobot_precise_labels.sim.demonstrators.coffee import CoffeeDemonstrator
     from lerobot_precise_labels.sim.demonstrators.lift import LiftDemonstrator
     from lerobot_precise_labels.sim.demonstrators.square import SquareDemonstrator
     from lerobot_precise_labels.sim.demonstrators.stack import StackDemonstrator
     from lerobot_precise_labels.sim.demonstrators.threading import ThreadingDemonstrator
+    from lerobot_precise_labels.sim.demonstrators.three_piece_assembly import ThreePieceAssemblyDemonstrator
 
     register_task(
         TaskSpec(
@@ -106,6 +108,39 @@ def _register_builtin_tasks() -> None:
             demonstrator=ThreadingDemonstrator,
             aliases=("threading",),
             source_env_names=("Threading_D0", "Threading", "PreciseThreading", "ThreadingNeedleRing"),
+        )
+    )
+    register_task(
+        TaskSpec(
+            task_id="coffee_d1",
+            env_name="PreciseCoffee",
+            instruction="Put the coffee pod into the coffee machine and close the lid.",
+            horizon_steps=400,
+            demonstrator=CoffeeDemonstrator,
+            aliases=("coffee",),
+            source_env_names=("Coffee_D1", "Coffee", "PreciseCoffee", "CoffeePodMachine"),
+        )
+    )
+    register_task(
+        TaskSpec(
+            task_id="coffee_d0",
+            env_name="PreciseCoffeeD0",
+            instruction="Put the coffee pod into the coffee machine and close the lid.",
+            horizon_steps=400,
+            demonstrator=CoffeeDemonstrator,
+            source_env_names=("Coffee_D0", "PreciseCoffeeD0", "CoffeePodMachineD0"),
+        )
+    )
+    register_task(
+        TaskSpec(
+            task_id="three_piece_assembly_d0",
+            env_name="PreciseThreePieceAssembly",
+            instruction="Insert the first piece into the base, then the second piece into the first.",
+            horizon_steps=500,
+            demonstrator=ThreePieceAssemblyDemonstrator,
+            aliases=("three_piece_assembly",),
+            source_env_names=("ThreePieceAssembly_D0", "ThreePieceAssembly", "PreciseThreePieceAssembly",
+                              "ThreePieceAssemblyBoxes"),
         )
     )
 
