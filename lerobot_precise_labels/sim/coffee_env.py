@@ -1,0 +1,322 @@
+"""Coffee (MimicGen Coffee D0 / D1 behaviour) for robosuite 1.5, built from primitive geoms.
+
+MimicGen's Coffee exists only in the mimicgen repository, which targets robosuite 1.4, so this
+is our own environment with the same behaviour: a coffee pod (a short cylinder) lies on the
+table next to a coffee machine that has a pod holder (an open cup) and a hinged lid that starts
+open. The task is solved when the pod sits inside the holder and the lid is closed.
+
+D1 reset (table frame): machine x in [0.05, 0.15], y in [-0.20, -0.10], yaw in [-pi/6, pi/3];
+pod x in [-0.20, 0.05], y in [0.17, 0.30]. D0: machine fixed at (0, -0.1), yaw -pi/6; pod x in
+[-0.13, -0.07], y in [0.17, 0.23].
+
+The machine has a free joint (heavy, 3 kg) so that its randomised pose is part of the
+simulator state (``states`` replay it) and of ``observation.environment_state``. Sizes MimicGen
+does not publish are chosen here and documented in docs/tasks.md.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+
+import numpy as np
+from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
+from robosuite.models.arenas import TableArena
+from robosuite.models.objects import CylinderObject, MujocoXMLObject
+from robosuite.models.tasks import ManipulationTask
+from robosuite.utils.observables import Observable, sensor
+from robosuite.utils.placement_samplers import SequentialCompositeSampler, UniformRandomSampler
+from robosuite.utils.transform_utils import convert_quat
+
+# --- pod ------------------------------------------------------------------------------------------
+POD_RADIUS_M = 0.02
+POD_HALF_HEIGHT_M = 0.018  # 3.6 cm tall
+
+# --- machine (local frame: origin on the table under the machine, holder towards local -x) ------
+BASE_HALF_M = (0.085, 0.055, 0.01)  # footprint 17 x 11 cm, 2 cm thick
+HOLDER_CENTRE_XY_M = (-0.04, 0.0)
+HOLDER_FLOOR_Z_M = 0.05  # top of the pedestal the cup stands on
+HOLDER_INNER_HALF_M = 0.028  # square cup, 5.6 cm inside: 8 mm clearance around the 4 cm pod
+HOLDER_WALL_HALF_THICKNESS_M = 0.003
+HOLDER_WALL_HEIGHT_M = 0.028  # rim at z = 0.078; a seated pod sticks out 8 mm
+TOWER_X_M = (0.012, 0.07)  # back column (local x span)
+HINGE_POS_M = (0.012, 0.0, 0.095)  # hinge at the column's front top edge, axis = local y
+LID_LENGTH_M = 0.095  # lid extends from the hinge towards -x (covers the holder when closed)
+LID_HALF_WIDTH_M = 0.04
+LID_HALF_THICKNESS_M = 0.005
+LID_OPEN_RAD = 2.0  # starts open (115 deg, past vertical: gravity holds it on its stop)
+LID_CLOSED_TOL_RAD = 0.10  # success: hinge angle below this (~6 deg)
+LID_MASS_KG = 0.05
+LID_DAMPING = 0.004
+MACHINE_MASS_KG = 3.0
+
+POD_RGBA = (0.55, 0.3, 0.12, 1.0)  # brown coffee pod
+MACHINE_RGBA = (0.2, 0.2, 0.22, 1.0)  # dark grey body
+HOLDER_RGBA = (0.7, 0.7, 0.68, 1.0)  # light grey cup
+LID_RGBA = (0.15, 0.45, 0.7, 1.0)  # blue lid
+
+D1_MACHINE_X_RANGE_M = (0.05, 0.15)
+D1_MACHINE_Y_RANGE_M = (-0.20, -0.10)
+D1_MACHINE_YAW_RANGE_RAD = (-np.pi / 6, np.pi / 3)
+D1_POD_X_RANGE_M = (-0.20, 0.05)
+D1_POD_Y_RANGE_M = (0.17, 0.30)
+D0_MACHINE_POS_M = (0.0, -0.1)
+D0_MACHINE_YAW_RAD = -np.pi / 6
+D0_POD_X_RANGE_M = (-0.13, -0.07)
+D0_POD_Y_RANGE_M = (0.17, 0.23)
+
+_FRICTION = "1.0 0.3 0.1"
+
+
+def _box(name, pos, half, rgba, mass=None):
+    m = f' mass="{mass:g}"' if mass is not None else ""
+    return (f'<geom name="{name}" type="box" group="0" pos="{pos[0]:g} {pos[1]:g} {pos[2]:g}" '
+            f'size="{half[0]:g} {half[1]:g} {half[2]:g}" rgba="{" ".join(f"{c:g}" for c in rgba)}" '
+            f'friction="{_FRICTION}" condim="4"{m}/>')
+
+
+def coffee_machine_xml() -> str:
+    bx, by, bz = BASE_HALF_M
+    hx, hy = HOLDER_CENTRE_XY_M
+    geoms = [_box("base", (0, 0, bz), BASE_HALF_M, MACHINE_RGBA, mass=MACHINE_MASS_KG * 0.7)]
+    ped_half = (HOLDER_INNER_HALF_M + 2 * HOLDER_WALL_HALF_THICKNESS_M, HOLDER_INNER_HALF_M + 2 * HOLDER_WALL_HALF_THICKNESS_M,
+                (HOLDER_FLOOR_Z_M - 2 * bz) / 2)
+    geoms.append(_box("pedestal", (hx, hy, 2 * bz + ped_half[2]), ped_half, MACHINE_RGBA, mass=0.3))
+    wz = HOLDER_FLOOR_Z_M + HOLDER_WALL_HEIGHT_M / 2
+    off = HOLDER_INNER_HALF_M + HOLDER_WALL_HALF_THICKNESS_M
+    long_half = HOLDER_INNER_HALF_M + 2 * HOLDER_WALL_HALF_THICKNESS_M
+    t = HOLDER_WALL_HALF_THICKNESS_M
+    h = HOLDER_WALL_HEIGHT_M / 2
+    geoms += [
+        _box("holder_wall_front", (hx - off, hy, wz), (t, long_half, h), HOLDER_RGBA, mass=0.02),
+        _box("holder_wall_back", (hx + off, hy, wz), (t, long_half, h), HOLDER_RGBA, mass=0.02),
+        _box("holder_wall_left", (hx, hy + off, wz), (long_half, t, h), HOLDER_RGBA, mass=0.02),
+        _box("holder_wall_right", (hx, hy - off, wz), (long_half, t, h), HOLDER_RGBA, mass=0.02),
+    ]
+    tower_top = HINGE_POS_M[2] - LID_HALF_THICKNESS_M - 0.003
+    tower_half = ((TOWER_X_M[1] - TOWER_X_M[0]) / 2, 0.045, (tower_top - 2 * bz) / 2)
+    geoms.append(_box("tower", ((TOWER_X_M[0] + TOWER_X_M[1]) / 2, 0, 2 * bz + tower_half[2]), tower_half,
+                      MACHINE_RGBA, mass=MACHINE_MASS_KG * 0.3))
+    lid = _box("lid", (-LID_LENGTH_M / 2, 0, 0), (LID_LENGTH_M / 2, LID_HALF_WIDTH_M, LID_HALF_THICKNESS_M),
+               LID_RGBA, mass=LID_MASS_KG)
+    hp = HINGE_POS_M
+    top = HINGE_POS_M[2] + LID_LENGTH_M
+    return f"""<mujoco model="coffee_machine">
+  <worldbody>
+    <body>
+      <body name="object">
+        {chr(10).join(geoms)}
+        <site name="holder_centre" pos="{hx:g} {hy:g} {HOLDER_FLOOR_Z_M:g}" size="0.002" rgba="1 0 0 0" type="sphere"/>
+        <body name="lid" pos="{hp[0]:g} {hp[1]:g} {hp[2]:g}">
+          <joint name="lid_hinge" type="hinge" axis="0 1 0" range="0 {LID_OPEN_RAD:g}" limited="true"
+                 damping="{LID_DAMPING:g}" armature="0.0005"/>
+          {lid}
+          <site name="lid_tip" pos="{-LID_LENGTH_M:g} 0 0" size="0.002" rgba="1 0 0 0" type="sphere"/>
+        </body>
+      </body>
+      <site rgba="0 0 0 0" size="0.005" pos="0 0 0" name="bottom_site"/>
+      <site rgba="0 0 0 0" size="0.005" pos="0 0 {top:g}" name="top_site"/>
+      <site rgba="0 0 0 0" size="0.005" pos="{bx:g} {by:g} 0" name="horizontal_radius_site"/>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+
+def free_joint(obj) -> str:
+    """The object's free joint (the machine also has its lid hinge in ``obj.joints``)."""
+    return next(j for j in obj.joints if not j.endswith("lid_hinge"))
+
+
+class CoffeeMachineObject(MujocoXMLObject):
+    """Base, pedestal, open square pod holder, back column and a lid on a damped hinge."""
+
+    def __init__(self, name: str = "coffee_machine"):
+        fd, path = tempfile.mkstemp(prefix="coffee_machine_", suffix=".xml")
+        with os.fdopen(fd, "w") as f:
+            f.write(coffee_machine_xml())
+        try:
+            super().__init__(path, name=name, joints=[{"type": "free", "damping": "0.0005"}],
+                             obj_type="all", duplicate_collision_geoms=True)
+        finally:
+            os.unlink(path)
+
+
+class CoffeePodMachine(ManipulationEnv):
+    """Put the pod into the machine's holder and close the lid (MimicGen Coffee D1 ranges)."""
+
+    variant = "D1"
+
+    def __init__(self, robots, env_configuration="default", controller_configs=None, gripper_types="default",
+                 base_types="default", initialization_noise="default", table_full_size=(0.8, 0.8, 0.05),
+                 table_friction=(1.0, 5e-3, 1e-4), use_camera_obs=True, use_object_obs=True, reward_scale=1.0,
+                 reward_shaping=False, placement_initializer=None, has_renderer=False, has_offscreen_renderer=True,
+                 render_camera="frontview", render_collision_mesh=False, render_visual_mesh=True,
+                 render_gpu_device_id=-1, control_freq=20, lite_physics=True, horizon=1000, ignore_done=False,
+                 hard_reset=True, camera_names="agentview", camera_heights=256, camera_widths=256,
+                 camera_depths=False, camera_segmentations=None, renderer="mjviewer", renderer_config=None,
+                 seed=None):
+        self.table_full_size = table_full_size
+        self.table_friction = table_friction
+        self.table_offset = np.array((0, 0, 0.8))
+        self.reward_scale = reward_scale
+        self.reward_shaping = reward_shaping
+        self.use_object_obs = use_object_obs
+        self.placement_initializer = placement_initializer
+        self._own_sampler = placement_initializer is None  # rebuilt with the new objects at each hard reset
+        super().__init__(
+            robots=robots, env_configuration=env_configuration, controller_configs=controller_configs,
+            base_types=base_types, gripper_types=gripper_types, initialization_noise=initialization_noise,
+            use_camera_obs=use_camera_obs, has_renderer=has_renderer, has_offscreen_renderer=has_offscreen_renderer,
+            render_camera=render_camera, render_collision_mesh=render_collision_mesh,
+            render_visual_mesh=render_visual_mesh, render_gpu_device_id=render_gpu_device_id,
+            control_freq=control_freq, lite_physics=lite_physics, horizon=horizon, ignore_done=ignore_done,
+            hard_reset=hard_reset, camera_names=camera_names, camera_heights=camera_heights,
+            camera_widths=camera_widths, camera_depths=camera_depths, camera_segmentations=camera_segmentations,
+            renderer=renderer, renderer_config=renderer_config, seed=seed,
+        )
+
+    # reset ranges (table frame); D0 overrides
+    def _machine_ranges(self):
+        return D1_MACHINE_X_RANGE_M, D1_MACHINE_Y_RANGE_M, D1_MACHINE_YAW_RANGE_RAD
+
+    def _pod_ranges(self):
+        return D1_POD_X_RANGE_M, D1_POD_Y_RANGE_M
+
+    def reward(self, action=None):
+        reward = 1.0 if self._check_success() else 0.0
+        if self.reward_scale is not None:
+            reward *= self.reward_scale
+        return reward
+
+    def _load_model(self):
+        super()._load_model()
+        xpos = self.robots[0].robot_model.base_xpos_offset["table"](self.table_full_size[0])
+        self.robots[0].robot_model.set_base_xpos(xpos)
+        mujoco_arena = TableArena(table_full_size=self.table_full_size, table_friction=self.table_friction,
+                                  table_offset=self.table_offset)
+        mujoco_arena.set_origin([0, 0, 0])
+        self.pod = CylinderObject(name="pod", size=[POD_RADIUS_M, POD_HALF_HEIGHT_M], rgba=list(POD_RGBA),
+                                  friction=[1.0, 0.3, 0.1], density=300.0, solref=[0.02, 1.0],
+                                  solimp=[0.998, 0.998, 0.001])
+        self.coffee_machine = CoffeeMachineObject("coffee_machine")
+        if not self._own_sampler:
+            self.placement_initializer.reset()
+            self.placement_initializer.add_objects([self.coffee_machine, self.pod])
+        else:
+            mx, my, myaw = self._machine_ranges()
+            px, py = self._pod_ranges()
+            sampler = SequentialCompositeSampler(name="CoffeeSampler")
+            sampler.append_sampler(UniformRandomSampler(
+                name="MachineSampler", mujoco_objects=self.coffee_machine, x_range=list(mx), y_range=list(my),
+                rotation=myaw, rotation_axis="z", ensure_object_boundary_in_range=False,
+                ensure_valid_placement=True, reference_pos=self.table_offset, z_offset=0.001, rng=self.rng))
+            sampler.append_sampler(UniformRandomSampler(
+                name="PodSampler", mujoco_objects=self.pod, x_range=list(px), y_range=list(py),
+                rotation=(-np.pi, np.pi), rotation_axis="z", ensure_object_boundary_in_range=False,
+                ensure_valid_placement=True, reference_pos=self.table_offset, z_offset=0.002, rng=self.rng))
+            self.placement_initializer = sampler
+        self.model = ManipulationTask(mujoco_arena=mujoco_arena,
+                                      mujoco_robots=[robot.robot_model for robot in self.robots],
+                                      mujoco_objects=[self.coffee_machine, self.pod])
+
+    def _setup_references(self):
+        super()._setup_references()
+        self.pod_body_id = self.sim.model.body_name2id(self.pod.root_body)
+        self.machine_body_id = self.sim.model.body_name2id(self.coffee_machine.root_body)
+        self.lid_body_id = self.sim.model.body_name2id(self.coffee_machine.naming_prefix + "lid")
+        self.lid_joint_name = self.coffee_machine.naming_prefix + "lid_hinge"
+        self.lid_qpos_addr = self.sim.model.get_joint_qpos_addr(self.lid_joint_name)
+        self.holder_site_id = self.sim.model.site_name2id(self.coffee_machine.naming_prefix + "holder_centre")
+
+    def _setup_observables(self):
+        observables = super()._setup_observables()
+        if self.use_object_obs:
+            modality = "object"
+
+            @sensor(modality=modality)
+            def pod_pos(obs_cache):
+                return np.array(self.sim.data.body_xpos[self.pod_body_id])
+
+            @sensor(modality=modality)
+            def pod_quat(obs_cache):
+                return convert_quat(np.array(self.sim.data.body_xquat[self.pod_body_id]), to="xyzw")
+
+            @sensor(modality=modality)
+            def machine_pos(obs_cache):
+                return np.array(self.sim.data.body_xpos[self.machine_body_id])
+
+            @sensor(modality=modality)
+            def machine_quat(obs_cache):
+                return convert_quat(np.array(self.sim.data.body_xquat[self.machine_body_id]), to="xyzw")
+
+            @sensor(modality=modality)
+            def lid_angle(obs_cache):
+                return np.array([self.lid_angle_rad()])
+
+            sensors = [pod_pos, pod_quat, machine_pos, machine_quat, lid_angle]
+            arm_prefixes = self._get_arm_prefixes(self.robots[0], include_robot_name=False)
+            full_prefixes = self._get_arm_prefixes(self.robots[0])
+            sensors += [
+                self._get_obj_eef_sensor(full_pf, "pod_pos", f"{arm_pf}gripper_to_pod_pos", modality)
+                for arm_pf, full_pf in zip(arm_prefixes, full_prefixes)
+            ]
+            for s in sensors:
+                observables[s.__name__] = Observable(name=s.__name__, sensor=s, sampling_rate=self.control_freq)
+        return observables
+
+    def _reset_internal(self):
+        super()._reset_internal()
+        if not self.deterministic_reset:
+            for obj_pos, obj_quat, obj in self.placement_initializer.sample().values():
+                self.sim.data.set_joint_qpos(free_joint(obj), np.concatenate([np.array(obj_pos), np.array(obj_quat)]))
+            self.sim.data.set_joint_qpos(self.lid_joint_name, LID_OPEN_RAD)
+            self.sim.forward()
+
+    # -- geometry, all read from the sim ---------------------------------------------------------
+    def lid_angle_rad(self) -> float:
+        """Hinge angle: 0 = closed, LID_OPEN_RAD = fully open."""
+        return float(self.sim.data.qpos[self.lid_qpos_addr])
+
+    def holder_frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """(centre of the holder's floor, machine rotation matrix) in the world."""
+        centre = np.array(self.sim.data.site_xpos[self.holder_site_id])
+        rot = np.array(self.sim.data.site_xmat[self.holder_site_id]).reshape(3, 3)
+        return centre, rot
+
+    def hinge_frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """(hinge point, machine rotation) in the world: the lid body's origin sits on the hinge axis."""
+        _, rot = self.holder_frame()
+        return np.array(self.sim.data.body_xpos[self.lid_body_id]), rot
+
+    def pod_in_holder_state(self) -> dict:
+        centre, rot = self.holder_frame()
+        local = rot.T @ (np.array(self.sim.data.body_xpos[self.pod_body_id]) - centre)
+        return {"radial_m": float(np.hypot(local[0], local[1])), "height_m": float(local[2]),
+                "lid_angle_rad": self.lid_angle_rad()}
+
+    def pod_in_holder(self) -> bool:
+        """The pod's centre lies inside the cup (within its clearance) and at most 1 cm above a
+        pod resting on the cup's floor."""
+        s = self.pod_in_holder_state()
+        return bool(s["radial_m"] < HOLDER_INNER_HALF_M - POD_RADIUS_M + 0.004
+                    and -0.005 < s["height_m"] < POD_HALF_HEIGHT_M + 0.01)
+
+    def lid_closed(self) -> bool:
+        return self.lid_angle_rad() < LID_CLOSED_TOL_RAD
+
+    def _check_success(self):
+        return self.pod_in_holder() and self.lid_closed()
+
+
+class CoffeePodMachineD0(CoffeePodMachine):
+    """MimicGen Coffee D0 ranges: the machine is always at (0, -0.1) with yaw -pi/6."""
+
+    variant = "D0"
+
+    def _machine_ranges(self):
+        x, y = D0_MACHINE_POS_M
+        return (x, x), (y, y), (D0_MACHINE_YAW_RAD, D0_MACHINE_YAW_RAD)
+
+    def _pod_ranges(self):
+        return D0_POD_X_RANGE_M, D0_POD_Y_RANGE_M
