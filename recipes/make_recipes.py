@@ -32,10 +32,9 @@ where each number comes from); once a mix exists, ``--use_datasets=true`` reads 
 ``total_frames`` from ``<data_root>/mix/<name>/meta/info.json`` and rewrites the file. Each file
 says in its header which of the two it used.
 
-Tasks without an environment yet (issue 7): coffee_d1 and
-three_piece_assembly_d0 have recipes, but neither the scripted demonstrators nor the
-``robosuite_precise`` env know them, so their ``generate`` command -- and ``lerobot-train`` on
-their recipes -- fail with "unknown task" until issue 7 adds them.
+Every task in ``TASKS`` now has an environment and a scripted demonstrator (``has_env``); a
+task added later with ``has_env=False`` gets a note in its recipes that its ``generate`` command
+-- and ``lerobot-train`` on its recipes -- fail with "unknown task" until it is added.
 
 Usage::
 
@@ -87,10 +86,10 @@ class TaskRecipe:
 TASKS: tuple[TaskRecipe, ...] = (
     TaskRecipe("square_d0", 330, "measured: 10 scripted demos per arm, panda 328 / iiwa 333 frames", 500, True),
     TaskRecipe("stack_d0", 192, "measured: 10 scripted demos per arm, panda 192 / iiwa 192 frames", 400, True),
-    TaskRecipe("coffee_d1", 250, "GUESS (no demonstrator yet, issue 7): replace once data exist", 400, False),
+    TaskRecipe("coffee_d1", 344, "measured: 20 scripted demos per arm, median panda 330 / iiwa 357 frames", 400, True),
     TaskRecipe("threading_d0", 257, "measured: 10 scripted demos per arm, panda 260 / iiwa 254 frames", 400, True),
-    TaskRecipe("three_piece_assembly_d0", 350, "GUESS (no demonstrator yet, issue 7): replace once data exist",
-               500, False),
+    TaskRecipe("three_piece_assembly_d0", 412, "measured: 20 scripted demos per arm, median panda 408 / iiwa 416 frames",
+               500, True),
 )
 # episode_length: the task's attempt budget in lerobot_precise_labels/sim/tasks.py (Stack 400,
 # Square 500, which is also the env's default); for the MimicGen tasks MimicGen's rollout horizons.

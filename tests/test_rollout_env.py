@@ -291,7 +291,13 @@ def test_config_variants_and_clear_errors():
     threading = RobosuitePreciseEnvConfig(task="threading", robot="panda", obs_type=LOW_DIM)
     assert threading.episode_length == get_task("threading_d0").horizon_steps
     assert env_to_policy_features(threading)[OBS_ENV_STATE].shape == (7,)  # the needle's pose
-    for task in ("coffee_d1", "three_piece_assembly_d0"):
+    coffee = RobosuitePreciseEnvConfig(task="coffee_d1", robot="panda", obs_type=LOW_DIM)
+    assert coffee.episode_length == get_task("coffee_d1").horizon_steps
+    assert env_to_policy_features(coffee)[OBS_ENV_STATE].shape == (21,)  # pod, machine, lid poses
+    three = RobosuitePreciseEnvConfig(task="three_piece_assembly", robot="iiwa", obs_type=LOW_DIM)
+    assert three.episode_length == get_task("three_piece_assembly_d0").horizon_steps
+    assert env_to_policy_features(three)[OBS_ENV_STATE].shape == (14,)  # the two pieces' poses
+    for task in ("no_such_task",):
         with pytest.raises(KeyError, match=task):
             RobosuitePreciseEnvConfig(task=task)
         with pytest.raises(KeyError, match=task):

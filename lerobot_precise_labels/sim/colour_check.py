@@ -25,7 +25,8 @@ from lerobot_precise_labels.sim.paint import HsvColourRange
 class ColourCheckConfig:
     """`lerobot-precise-labels check-colour`: is the tool colour unique in these scenes?"""
 
-    tasks: list[str] = field(default_factory=lambda: ["lift", "stack", "square", "threading_d0", "coffee_d1"])
+    tasks: list[str] = field(default_factory=lambda: ["lift", "stack", "square", "threading_d0", "coffee_d1",
+                                                          "three_piece_assembly_d0"])
     robots: list[str] = field(default_factory=lambda: ["iiwa", "panda"])
     tool_rgba: list[float] = field(default_factory=lambda: [1.0, 0.0, 1.0, 1.0])
     hue_tolerance_deg: float = 20.0

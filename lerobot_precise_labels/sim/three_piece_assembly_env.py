@@ -1,0 +1,322 @@
+"""Three Piece Assembly (MimicGen ThreePieceAssembly D0 behaviour) for robosuite 1.5, from primitives.
+
+MimicGen's ThreePieceAssembly exists only in the mimicgen repository (robosuite 1.4), so this is
+our own environment with the same behaviour: a fixed base with a square socket on top, and two
+pieces on the table. Piece 1 has a square peg below (fits the base's socket) and its own square
+socket on top; piece 2 has a square peg below that fits piece 1's socket. Solved when piece 1's
+peg sits in the base's socket and piece 2's peg sits in piece 1's socket.
+
+D0 reset (table frame, metres): the base is fixed at the table centre; each piece's x is within
++-0.22 of its nominal x = -0.08 (8 cm towards the robot: the arms' reach), and its y within the
+half of the +-0.22 square on its side of the base (piece 1: y in [-0.22, -0.10], piece 2: y in [0.10, 0.22]) so that the pieces never overlap
+the base or each other; yaw uniform in [-pi/4, pi/4] (all yaws, modulo the pieces' square
+symmetry). Sizes MimicGen does not publish are chosen here and documented in docs/tasks.md.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
+from robosuite.models.arenas import TableArena
+from robosuite.models.objects import CompositeObject
+from robosuite.models.tasks import ManipulationTask
+from robosuite.utils.mjcf_utils import add_to_dict
+from robosuite.utils.observables import Observable, sensor
+from robosuite.utils.placement_samplers import UniformRandomSampler
+from robosuite.utils.transform_utils import convert_quat
+
+# --- geometry (all full widths / heights, metres) ----------------------------------------------
+SOCKET_WIDTH_M = 0.034  # square hole, both sockets
+PEG_WIDTH_M = 0.028  # square peg, both pegs: 3 mm clearance per side when centred
+BASE_WIDTH_M = 0.10
+BASE_FLOOR_M = 0.015  # solid slab below the base's socket
+BASE_SOCKET_DEPTH_M = 0.024
+PIECE1_PEG_LENGTH_M = 0.020
+PIECE1_WIDTH_M = 0.05
+PIECE1_FLOOR_M = 0.012
+PIECE1_SOCKET_DEPTH_M = 0.018
+PIECE2_PEG_LENGTH_M = 0.015
+PIECE2_WIDTH_M = 0.044
+PIECE2_BODY_HEIGHT_M = 0.03
+
+# success tolerances
+CENTRE_TOL_M = (SOCKET_WIDTH_M - PEG_WIDTH_M) / 2 + 0.003  # peg-bottom centre off the socket axis
+MIN_INSERTION_M = 0.010  # peg bottom at least this far below the socket's top face
+MAX_TILT_RAD = np.deg2rad(12.0)
+
+BASE_RGBA = (0.45, 0.33, 0.2, 1.0)  # brown wood
+PIECE1_RGBA = (0.15, 0.35, 0.75, 1.0)  # blue
+PIECE2_RGBA = (0.95, 0.75, 0.1, 1.0)  # yellow
+
+# Nominal piece x = -0.08 (towards the robot): x = -0.08 +- 0.22. Beyond x = +0.15 the arms,
+# reaching down 0.75 m from their bases with a top-down tool, run into joint limits.
+PIECE_NOMINAL_X_M = -0.08
+PIECE1_X_RANGE_M = (PIECE_NOMINAL_X_M - 0.22, PIECE_NOMINAL_X_M + 0.22)
+PIECE1_Y_RANGE_M = (-0.22, -0.10)
+PIECE2_X_RANGE_M = PIECE1_X_RANGE_M
+PIECE2_Y_RANGE_M = (0.10, 0.22)
+PIECE_YAW_RANGE_RAD = (-np.pi / 4, np.pi / 4)
+
+_FRICTION = (1.0, 0.3, 0.1)
+_SOLREF = (0.02, 1.0)
+_SOLIMP = (0.998, 0.998, 0.001)
+
+
+def _socket_boxes(outer_m: float, z0: float, depth_m: float):
+    """Four walls (centre, half sizes) around a square hole of SOCKET_WIDTH_M, from z0 up by depth."""
+    wall = (outer_m - SOCKET_WIDTH_M) / 2
+    zc, hz = z0 + depth_m / 2, depth_m / 2
+    off = SOCKET_WIDTH_M / 2 + wall / 2
+    return [
+        ((off, 0.0, zc), (wall / 2, outer_m / 2, hz)),
+        ((-off, 0.0, zc), (wall / 2, outer_m / 2, hz)),
+        ((0.0, off, zc), (SOCKET_WIDTH_M / 2, wall / 2, hz)),
+        ((0.0, -off, zc), (SOCKET_WIDTH_M / 2, wall / 2, hz)),
+    ]
+
+
+class _BoxesObject(CompositeObject):
+    """Boxes given in a frame whose origin is the bottom centre; the body origin is the bbox centre."""
+
+    def __init__(self, name, boxes, rgba, half_width_m, height_m, sites, joints="default", density=300.0):
+        zc = height_m / 2
+        args: dict = {}
+        for i, (c, h) in enumerate(boxes):
+            add_to_dict(
+                dic=args, geom_types="box", geom_locations=(c[0], c[1], c[2] - zc), geom_quats=(1, 0, 0, 0),
+                geom_sizes=h, geom_names=f"g{i}", geom_rgbas=rgba, geom_frictions=_FRICTION, geom_condims=4,
+            )
+        args["sites"] = [
+            {"name": n, "pos": (p[0], p[1], p[2] - zc), "size": "0.002", "rgba": (1, 0, 0, 0), "type": "sphere"}
+            for n, p in sites.items()
+        ]
+        self.site_offsets = {n: np.array([p[0], p[1], p[2] - zc]) for n, p in sites.items()}  # body frame
+        self.body_origin_height_m = zc
+        super().__init__(
+            name=name, total_size=[half_width_m, half_width_m, zc], locations_relative_to_center=True,
+            obj_types="all", joints=joints, density=density, solref=_SOLREF, solimp=_SOLIMP, **args,
+        )
+
+
+class BaseObject(_BoxesObject):
+    """Fixed 10 x 10 cm base, 3.9 cm tall, with a 3.4 cm square socket 2.4 cm deep on top."""
+
+    def __init__(self, name="base"):
+        h = BASE_FLOOR_M + BASE_SOCKET_DEPTH_M
+        boxes = [((0, 0, BASE_FLOOR_M / 2), (BASE_WIDTH_M / 2, BASE_WIDTH_M / 2, BASE_FLOOR_M / 2))]
+        boxes += _socket_boxes(BASE_WIDTH_M, BASE_FLOOR_M, BASE_SOCKET_DEPTH_M)
+        super().__init__(name, boxes, BASE_RGBA, BASE_WIDTH_M / 2, h, {"socket_top": (0, 0, h)}, joints=None,
+                         density=500.0)
+
+
+class Piece1Object(_BoxesObject):
+    """2.8 cm square peg (2 cm long) below a 5 x 5 x 3 cm block with a 3.4 cm socket (1.8 cm deep) on top."""
+
+    def __init__(self, name="piece1"):
+        p, f, d = PIECE1_PEG_LENGTH_M, PIECE1_FLOOR_M, PIECE1_SOCKET_DEPTH_M
+        h = p + f + d
+        boxes = [
+            ((0, 0, p / 2), (PEG_WIDTH_M / 2, PEG_WIDTH_M / 2, p / 2)),
+            ((0, 0, p + f / 2), (PIECE1_WIDTH_M / 2, PIECE1_WIDTH_M / 2, f / 2)),
+        ]
+        boxes += _socket_boxes(PIECE1_WIDTH_M, p + f, d)
+        sites = {"peg_bottom": (0, 0, 0), "socket_top": (0, 0, h)}
+        super().__init__(name, boxes, PIECE1_RGBA, PIECE1_WIDTH_M / 2, h, sites)
+        self.body_bottom_height_m = p  # the block's underside above the peg's bottom
+
+
+class Piece2Object(_BoxesObject):
+    """2.8 cm square peg (1.5 cm long) below a solid 4.4 x 4.4 x 3 cm block."""
+
+    def __init__(self, name="piece2"):
+        p, b = PIECE2_PEG_LENGTH_M, PIECE2_BODY_HEIGHT_M
+        boxes = [
+            ((0, 0, p / 2), (PEG_WIDTH_M / 2, PEG_WIDTH_M / 2, p / 2)),
+            ((0, 0, p + b / 2), (PIECE2_WIDTH_M / 2, PIECE2_WIDTH_M / 2, b / 2)),
+        ]
+        super().__init__(name, boxes, PIECE2_RGBA, PIECE2_WIDTH_M / 2, p + b, {"peg_bottom": (0, 0, 0)})
+        self.body_bottom_height_m = p
+
+
+class ThreePieceAssemblyBoxes(ManipulationEnv):
+    """Insert piece 1 into the fixed base, then piece 2 into piece 1."""
+
+    def __init__(
+        self,
+        robots,
+        env_configuration="default",
+        controller_configs=None,
+        gripper_types="default",
+        base_types="default",
+        initialization_noise="default",
+        table_full_size=(0.8, 0.8, 0.05),
+        table_friction=(1.0, 5e-3, 1e-4),
+        use_camera_obs=True,
+        use_object_obs=True,
+        reward_scale=1.0,
+        reward_shaping=False,
+        placement_initializer=None,
+        has_renderer=False,
+        has_offscreen_renderer=True,
+        render_camera="frontview",
+        render_collision_mesh=False,
+        render_visual_mesh=True,
+        render_gpu_device_id=-1,
+        control_freq=20,
+        lite_physics=True,
+        horizon=1000,
+        ignore_done=False,
+        hard_reset=True,
+        camera_names="agentview",
+        camera_heights=256,
+        camera_widths=256,
+        camera_depths=False,
+        camera_segmentations=None,
+        renderer="mjviewer",
+        renderer_config=None,
+        seed=None,
+    ):
+        self.table_full_size = table_full_size
+        self.table_friction = table_friction
+        self.table_offset = np.array((0, 0, 0.8))
+        self.reward_scale = reward_scale
+        self.reward_shaping = reward_shaping
+        self.use_object_obs = use_object_obs
+        self.placement_initializer = placement_initializer
+        super().__init__(
+            robots=robots, env_configuration=env_configuration, controller_configs=controller_configs,
+            base_types=base_types, gripper_types=gripper_types, initialization_noise=initialization_noise,
+            use_camera_obs=use_camera_obs, has_renderer=has_renderer, has_offscreen_renderer=has_offscreen_renderer,
+            render_camera=render_camera, render_collision_mesh=render_collision_mesh,
+            render_visual_mesh=render_visual_mesh, render_gpu_device_id=render_gpu_device_id,
+            control_freq=control_freq, lite_physics=lite_physics, horizon=horizon, ignore_done=ignore_done,
+            hard_reset=hard_reset, camera_names=camera_names, camera_heights=camera_heights,
+            camera_widths=camera_widths, camera_depths=camera_depths, camera_segmentations=camera_segmentations,
+            renderer=renderer, renderer_config=renderer_config, seed=seed,
+        )
+
+    def reward(self, action=None):
+        reward = 1.0 if self._check_success() else 0.0
+        if self.reward_scale is not None:
+            reward *= self.reward_scale
+        return reward
+
+    def _load_model(self):
+        super()._load_model()
+        xpos = self.robots[0].robot_model.base_xpos_offset["table"](self.table_full_size[0])
+        self.robots[0].robot_model.set_base_xpos(xpos)
+        mujoco_arena = TableArena(
+            table_full_size=self.table_full_size, table_friction=self.table_friction, table_offset=self.table_offset,
+        )
+        mujoco_arena.set_origin([0, 0, 0])
+
+        self.base = BaseObject("base")
+        self.piece1 = Piece1Object("piece1")
+        self.piece2 = Piece2Object("piece2")
+        base_pos = self.table_offset + np.array([0.0, 0.0, self.base.body_origin_height_m])
+        self.base.get_obj().set("pos", " ".join(f"{v:g}" for v in base_pos))
+
+        if self.placement_initializer is not None:
+            self.placement_initializer.reset()
+            self.placement_initializer.add_objects([self.piece1, self.piece2])
+            self._samplers = [self.placement_initializer]
+        else:
+            self._samplers = [
+                UniformRandomSampler(
+                    name=f"{obj.name}Sampler", mujoco_objects=obj, x_range=list(xr), y_range=list(yr),
+                    rotation=PIECE_YAW_RANGE_RAD, rotation_axis="z", ensure_object_boundary_in_range=False,
+                    ensure_valid_placement=False, reference_pos=self.table_offset, z_offset=0.002, rng=self.rng,
+                )
+                for obj, xr, yr in (
+                    (self.piece1, PIECE1_X_RANGE_M, PIECE1_Y_RANGE_M),
+                    (self.piece2, PIECE2_X_RANGE_M, PIECE2_Y_RANGE_M),
+                )
+            ]
+        self.model = ManipulationTask(
+            mujoco_arena=mujoco_arena,
+            mujoco_robots=[robot.robot_model for robot in self.robots],
+            mujoco_objects=[self.piece1, self.piece2, self.base],
+        )
+
+    def _setup_references(self):
+        super()._setup_references()
+        self.base_body_id = self.sim.model.body_name2id(self.base.root_body)
+        self.piece1_body_id = self.sim.model.body_name2id(self.piece1.root_body)
+        self.piece2_body_id = self.sim.model.body_name2id(self.piece2.root_body)
+        s = self.sim.model.site_name2id
+        self.base_socket_site_id = s(self.base.naming_prefix + "socket_top")
+        self.piece1_socket_site_id = s(self.piece1.naming_prefix + "socket_top")
+        self.piece1_peg_site_id = s(self.piece1.naming_prefix + "peg_bottom")
+        self.piece2_peg_site_id = s(self.piece2.naming_prefix + "peg_bottom")
+
+    def _setup_observables(self):
+        observables = super()._setup_observables()
+        if self.use_object_obs:
+            modality = "object"
+
+            def pos_sensor(name, bid):
+                @sensor(modality=modality)
+                def f(obs_cache):
+                    return np.array(self.sim.data.body_xpos[bid])
+
+                f.__name__ = name
+                return f
+
+            def quat_sensor(name, bid):
+                @sensor(modality=modality)
+                def f(obs_cache):
+                    return convert_quat(np.array(self.sim.data.body_xquat[bid]), to="xyzw")
+
+                f.__name__ = name
+                return f
+
+            sensors = [
+                pos_sensor("piece1_pos", self.piece1_body_id), quat_sensor("piece1_quat", self.piece1_body_id),
+                pos_sensor("piece2_pos", self.piece2_body_id), quat_sensor("piece2_quat", self.piece2_body_id),
+                pos_sensor("base_pos", self.base_body_id),
+            ]
+            arm_prefixes = self._get_arm_prefixes(self.robots[0], include_robot_name=False)
+            full_prefixes = self._get_arm_prefixes(self.robots[0])
+            for piece in ("piece1", "piece2"):
+                sensors += [
+                    self._get_obj_eef_sensor(full_pf, f"{piece}_pos", f"{arm_pf}gripper_to_{piece}_pos", modality)
+                    for arm_pf, full_pf in zip(arm_prefixes, full_prefixes)
+                ]
+            for s in sensors:
+                observables[s.__name__] = Observable(name=s.__name__, sensor=s, sampling_rate=self.control_freq)
+        return observables
+
+    def _reset_internal(self):
+        super()._reset_internal()
+        if not self.deterministic_reset:
+            for sampler in self._samplers:
+                for obj_pos, obj_quat, obj in sampler.sample().values():
+                    self.sim.data.set_joint_qpos(obj.joints[0], np.concatenate([np.array(obj_pos), np.array(obj_quat)]))
+
+    # -- success ----------------------------------------------------------------------------------
+    def _site_frame(self, site_id):
+        return (np.array(self.sim.data.site_xpos[site_id]),
+                np.array(self.sim.data.site_xmat[site_id]).reshape(3, 3))
+
+    def socket_frame(self, which: str) -> tuple[np.ndarray, np.ndarray]:
+        """(socket top centre, rotation) of ``"base"`` or ``"piece1"`` from the sim."""
+        return self._site_frame(self.base_socket_site_id if which == "base" else self.piece1_socket_site_id)
+
+    def insertion_state(self, peg: str, socket: str) -> dict:
+        """Where ``peg``'s ("piece1" | "piece2") bottom centre lies in ``socket``'s frame.
+
+        ``offset_m``: distance of the peg bottom from the socket axis; ``depth_m``: how far the
+        peg bottom is below the socket's top face; ``tilt_rad``: angle between the two z axes."""
+        s_pos, s_rot = self.socket_frame(socket)
+        p_pos, p_rot = self._site_frame(self.piece1_peg_site_id if peg == "piece1" else self.piece2_peg_site_id)
+        local = s_rot.T @ (p_pos - s_pos)
+        tilt = float(np.arccos(np.clip(np.dot(s_rot[:, 2], p_rot[:, 2]), -1.0, 1.0)))
+        return {"offset_m": float(np.hypot(local[0], local[1])), "depth_m": float(-local[2]), "tilt_rad": tilt}
+
+    def _inserted(self, peg, socket):
+        s = self.insertion_state(peg, socket)
+        return s["offset_m"] < CENTRE_TOL_M and s["depth_m"] > MIN_INSERTION_M and s["tilt_rad"] < MAX_TILT_RAD
+
+    def _check_success(self):
+        """Piece 1's peg is in the base's socket and piece 2's peg is in piece 1's socket."""
+        return bool(self._inserted("piece1", "base") and self._inserted("piece2", "piece1"))
