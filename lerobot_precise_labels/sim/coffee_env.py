@@ -20,13 +20,12 @@ import os
 import tempfile
 
 import numpy as np
-from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
-from robosuite.models.arenas import TableArena
 from robosuite.models.objects import CylinderObject, MujocoXMLObject
 from robosuite.models.tasks import ManipulationTask
-from robosuite.utils.observables import Observable, sensor
+from robosuite.utils.observables import sensor
 from robosuite.utils.placement_samplers import SequentialCompositeSampler, UniformRandomSampler
-from robosuite.utils.transform_utils import convert_quat
+
+from lerobot_precise_labels.sim.table_task_env import TableTaskEnv
 
 # --- pod ------------------------------------------------------------------------------------------
 POD_RADIUS_M = 0.02
@@ -142,39 +141,16 @@ class CoffeeMachineObject(MujocoXMLObject):
             os.unlink(path)
 
 
-class CoffeePodMachine(ManipulationEnv):
+class CoffeePodMachine(TableTaskEnv):
     """Put the pod into the machine's holder and close the lid (MimicGen Coffee D1 ranges)."""
 
     variant = "D1"
 
-    def __init__(self, robots, env_configuration="default", controller_configs=None, gripper_types="default",
-                 base_types="default", initialization_noise="default", table_full_size=(0.8, 0.8, 0.05),
-                 table_friction=(1.0, 5e-3, 1e-4), use_camera_obs=True, use_object_obs=True, reward_scale=1.0,
-                 reward_shaping=False, placement_initializer=None, has_renderer=False, has_offscreen_renderer=True,
-                 render_camera="frontview", render_collision_mesh=False, render_visual_mesh=True,
-                 render_gpu_device_id=-1, control_freq=20, lite_physics=True, horizon=1000, ignore_done=False,
-                 hard_reset=True, camera_names="agentview", camera_heights=256, camera_widths=256,
-                 camera_depths=False, camera_segmentations=None, renderer="mjviewer", renderer_config=None,
-                 seed=None):
-        self.table_full_size = table_full_size
-        self.table_friction = table_friction
-        self.table_offset = np.array((0, 0, 0.8))
-        self.reward_scale = reward_scale
-        self.reward_shaping = reward_shaping
-        self.use_object_obs = use_object_obs
-        self.placement_initializer = placement_initializer
+    eef_relative_objects = ("pod",)
+
+    def __init__(self, robots, placement_initializer=None, **kwargs):
         self._own_sampler = placement_initializer is None  # rebuilt with the new objects at each hard reset
-        super().__init__(
-            robots=robots, env_configuration=env_configuration, controller_configs=controller_configs,
-            base_types=base_types, gripper_types=gripper_types, initialization_noise=initialization_noise,
-            use_camera_obs=use_camera_obs, has_renderer=has_renderer, has_offscreen_renderer=has_offscreen_renderer,
-            render_camera=render_camera, render_collision_mesh=render_collision_mesh,
-            render_visual_mesh=render_visual_mesh, render_gpu_device_id=render_gpu_device_id,
-            control_freq=control_freq, lite_physics=lite_physics, horizon=horizon, ignore_done=ignore_done,
-            hard_reset=hard_reset, camera_names=camera_names, camera_heights=camera_heights,
-            camera_widths=camera_widths, camera_depths=camera_depths, camera_segmentations=camera_segmentations,
-            renderer=renderer, renderer_config=renderer_config, seed=seed,
-        )
+        super().__init__(robots, placement_initializer=placement_initializer, **kwargs)
 
     # reset ranges (table frame); D0 overrides
     def _machine_ranges(self):
@@ -183,19 +159,9 @@ class CoffeePodMachine(ManipulationEnv):
     def _pod_ranges(self):
         return D1_POD_X_RANGE_M, D1_POD_Y_RANGE_M
 
-    def reward(self, action=None):
-        reward = 1.0 if self._check_success() else 0.0
-        if self.reward_scale is not None:
-            reward *= self.reward_scale
-        return reward
-
     def _load_model(self):
         super()._load_model()
-        xpos = self.robots[0].robot_model.base_xpos_offset["table"](self.table_full_size[0])
-        self.robots[0].robot_model.set_base_xpos(xpos)
-        mujoco_arena = TableArena(table_full_size=self.table_full_size, table_friction=self.table_friction,
-                                  table_offset=self.table_offset)
-        mujoco_arena.set_origin([0, 0, 0])
+        mujoco_arena = self._table_arena()
         self.pod = CylinderObject(name="pod", size=[POD_RADIUS_M, POD_HALF_HEIGHT_M], rgba=list(POD_RGBA),
                                   friction=[1.0, 0.3, 0.1], density=300.0, solref=[0.02, 1.0],
                                   solimp=[0.998, 0.998, 0.001])
@@ -229,47 +195,21 @@ class CoffeePodMachine(ManipulationEnv):
         self.lid_qpos_addr = self.sim.model.get_joint_qpos_addr(self.lid_joint_name)
         self.holder_site_id = self.sim.model.site_name2id(self.coffee_machine.naming_prefix + "holder_centre")
 
-    def _setup_observables(self):
-        observables = super()._setup_observables()
-        if self.use_object_obs:
-            modality = "object"
+    def _object_sensors(self, modality):
+        @sensor(modality=modality)
+        def lid_angle(obs_cache):
+            return np.array([self.lid_angle_rad()])
 
-            @sensor(modality=modality)
-            def pod_pos(obs_cache):
-                return np.array(self.sim.data.body_xpos[self.pod_body_id])
-
-            @sensor(modality=modality)
-            def pod_quat(obs_cache):
-                return convert_quat(np.array(self.sim.data.body_xquat[self.pod_body_id]), to="xyzw")
-
-            @sensor(modality=modality)
-            def machine_pos(obs_cache):
-                return np.array(self.sim.data.body_xpos[self.machine_body_id])
-
-            @sensor(modality=modality)
-            def machine_quat(obs_cache):
-                return convert_quat(np.array(self.sim.data.body_xquat[self.machine_body_id]), to="xyzw")
-
-            @sensor(modality=modality)
-            def lid_angle(obs_cache):
-                return np.array([self.lid_angle_rad()])
-
-            sensors = [pod_pos, pod_quat, machine_pos, machine_quat, lid_angle]
-            arm_prefixes = self._get_arm_prefixes(self.robots[0], include_robot_name=False)
-            full_prefixes = self._get_arm_prefixes(self.robots[0])
-            sensors += [
-                self._get_obj_eef_sensor(full_pf, "pod_pos", f"{arm_pf}gripper_to_pod_pos", modality)
-                for arm_pf, full_pf in zip(arm_prefixes, full_prefixes)
-            ]
-            for s in sensors:
-                observables[s.__name__] = Observable(name=s.__name__, sensor=s, sampling_rate=self.control_freq)
-        return observables
+        return [self._body_pos_sensor("pod_pos", self.pod_body_id, modality),
+                self._body_quat_sensor("pod_quat", self.pod_body_id, modality),
+                self._body_pos_sensor("machine_pos", self.machine_body_id, modality),
+                self._body_quat_sensor("machine_quat", self.machine_body_id, modality),
+                lid_angle]
 
     def _reset_internal(self):
         super()._reset_internal()
         if not self.deterministic_reset:
-            for obj_pos, obj_quat, obj in self.placement_initializer.sample().values():
-                self.sim.data.set_joint_qpos(free_joint(obj), np.concatenate([np.array(obj_pos), np.array(obj_quat)]))
+            self._place_sampled([self.placement_initializer], joint_of=free_joint)
             self.sim.data.set_joint_qpos(self.lid_joint_name, LID_OPEN_RAD)
             self.sim.forward()
 

@@ -11,18 +11,15 @@ Sizes MimicGen does not publish are chosen here and documented in docs/tasks.md.
 
 from __future__ import annotations
 
-from collections import OrderedDict
 
 import numpy as np
-from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
-from robosuite.models.arenas import TableArena
 from robosuite.models.objects import CompositeObject
 from robosuite.models.tasks import ManipulationTask
 from robosuite.utils.mjcf_utils import add_to_dict
-from robosuite.utils.observables import Observable, sensor
 from robosuite.utils.placement_samplers import UniformRandomSampler
-from robosuite.utils.transform_utils import convert_quat
 from scipy.spatial.transform import Rotation
+
+from lerobot_precise_labels.sim.table_task_env import TableTaskEnv
 
 # --- needle (local frame: x along the needle, handle at -x, tip at +x) ---------------------------
 NEEDLE_HANDLE_LENGTH_M = 0.10
@@ -154,96 +151,14 @@ class TripodRingObject(CompositeObject):
         self.body_origin_height_m = zc  # body origin above the table top
 
 
-class ThreadingNeedleRing(ManipulationEnv):
+class ThreadingNeedleRing(TableTaskEnv):
     """Pick the needle up by its handle and pass its tip through the tripod's ring."""
 
-    def __init__(
-        self,
-        robots,
-        env_configuration="default",
-        controller_configs=None,
-        gripper_types="default",
-        base_types="default",
-        initialization_noise="default",
-        table_full_size=(0.8, 0.8, 0.05),
-        table_friction=(1.0, 5e-3, 1e-4),
-        use_camera_obs=True,
-        use_object_obs=True,
-        reward_scale=1.0,
-        reward_shaping=False,
-        placement_initializer=None,
-        has_renderer=False,
-        has_offscreen_renderer=True,
-        render_camera="frontview",
-        render_collision_mesh=False,
-        render_visual_mesh=True,
-        render_gpu_device_id=-1,
-        control_freq=20,
-        lite_physics=True,
-        horizon=1000,
-        ignore_done=False,
-        hard_reset=True,
-        camera_names="agentview",
-        camera_heights=256,
-        camera_widths=256,
-        camera_depths=False,
-        camera_segmentations=None,
-        renderer="mjviewer",
-        renderer_config=None,
-        seed=None,
-    ):
-        self.table_full_size = table_full_size
-        self.table_friction = table_friction
-        self.table_offset = np.array((0, 0, 0.8))
-        self.reward_scale = reward_scale
-        self.reward_shaping = reward_shaping
-        self.use_object_obs = use_object_obs
-        self.placement_initializer = placement_initializer
-        super().__init__(
-            robots=robots,
-            env_configuration=env_configuration,
-            controller_configs=controller_configs,
-            base_types=base_types,
-            gripper_types=gripper_types,
-            initialization_noise=initialization_noise,
-            use_camera_obs=use_camera_obs,
-            has_renderer=has_renderer,
-            has_offscreen_renderer=has_offscreen_renderer,
-            render_camera=render_camera,
-            render_collision_mesh=render_collision_mesh,
-            render_visual_mesh=render_visual_mesh,
-            render_gpu_device_id=render_gpu_device_id,
-            control_freq=control_freq,
-            lite_physics=lite_physics,
-            horizon=horizon,
-            ignore_done=ignore_done,
-            hard_reset=hard_reset,
-            camera_names=camera_names,
-            camera_heights=camera_heights,
-            camera_widths=camera_widths,
-            camera_depths=camera_depths,
-            camera_segmentations=camera_segmentations,
-            renderer=renderer,
-            renderer_config=renderer_config,
-            seed=seed,
-        )
-
-    def reward(self, action=None):
-        reward = 1.0 if self._check_success() else 0.0
-        if self.reward_scale is not None:
-            reward *= self.reward_scale
-        return reward
+    eef_relative_objects = ("needle",)
 
     def _load_model(self):
         super()._load_model()
-        xpos = self.robots[0].robot_model.base_xpos_offset["table"](self.table_full_size[0])
-        self.robots[0].robot_model.set_base_xpos(xpos)
-        mujoco_arena = TableArena(
-            table_full_size=self.table_full_size,
-            table_friction=self.table_friction,
-            table_offset=self.table_offset,
-        )
-        mujoco_arena.set_origin([0, 0, 0])
+        mujoco_arena = self._table_arena()
 
         self.needle = NeedleObject("needle")
         self.tripod = TripodRingObject("tripod")
@@ -281,43 +196,16 @@ class ThreadingNeedleRing(ManipulationEnv):
         self.needle_tail_site_id = self.sim.model.site_name2id(self.needle.naming_prefix + "tail_end")
         self.ring_centre_site_id = self.sim.model.site_name2id(self.tripod.naming_prefix + "ring_centre")
 
-    def _setup_observables(self):
-        observables = super()._setup_observables()
-        if self.use_object_obs:
-            modality = "object"
-
-            @sensor(modality=modality)
-            def needle_pos(obs_cache):
-                return np.array(self.sim.data.body_xpos[self.needle_body_id])
-
-            @sensor(modality=modality)
-            def needle_quat(obs_cache):
-                return convert_quat(np.array(self.sim.data.body_xquat[self.needle_body_id]), to="xyzw")
-
-            @sensor(modality=modality)
-            def needle_tip_pos(obs_cache):
-                return np.array(self.sim.data.site_xpos[self.needle_tip_site_id])
-
-            @sensor(modality=modality)
-            def ring_pos(obs_cache):
-                return np.array(self.sim.data.site_xpos[self.ring_centre_site_id])
-
-            sensors = [needle_pos, needle_quat, needle_tip_pos, ring_pos]
-            arm_prefixes = self._get_arm_prefixes(self.robots[0], include_robot_name=False)
-            full_prefixes = self._get_arm_prefixes(self.robots[0])
-            sensors += [
-                self._get_obj_eef_sensor(full_pf, "needle_pos", f"{arm_pf}gripper_to_needle_pos", modality)
-                for arm_pf, full_pf in zip(arm_prefixes, full_prefixes)
-            ]
-            for s in sensors:
-                observables[s.__name__] = Observable(name=s.__name__, sensor=s, sampling_rate=self.control_freq)
-        return observables
+    def _object_sensors(self, modality):
+        return [self._body_pos_sensor("needle_pos", self.needle_body_id, modality),
+                self._body_quat_sensor("needle_quat", self.needle_body_id, modality),
+                self._site_pos_sensor("needle_tip_pos", self.needle_tip_site_id, modality),
+                self._site_pos_sensor("ring_pos", self.ring_centre_site_id, modality)]
 
     def _reset_internal(self):
         super()._reset_internal()
         if not self.deterministic_reset:
-            for obj_pos, obj_quat, obj in self.placement_initializer.sample().values():
-                self.sim.data.set_joint_qpos(obj.joints[0], np.concatenate([np.array(obj_pos), np.array(obj_quat)]))
+            self._place_sampled([self.placement_initializer])
 
     # -- success ----------------------------------------------------------------------------------
     def ring_frame(self) -> tuple[np.ndarray, np.ndarray]:

@@ -16,14 +16,12 @@ symmetry). Sizes MimicGen does not publish are chosen here and documented in doc
 from __future__ import annotations
 
 import numpy as np
-from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
-from robosuite.models.arenas import TableArena
 from robosuite.models.objects import CompositeObject
 from robosuite.models.tasks import ManipulationTask
 from robosuite.utils.mjcf_utils import add_to_dict
-from robosuite.utils.observables import Observable, sensor
 from robosuite.utils.placement_samplers import UniformRandomSampler
-from robosuite.utils.transform_utils import convert_quat
+
+from lerobot_precise_labels.sim.table_task_env import TableTaskEnv
 
 # --- geometry (all full widths / heights, metres) ----------------------------------------------
 SOCKET_WIDTH_M = 0.034  # square hole, both sockets
@@ -138,77 +136,14 @@ class Piece2Object(_BoxesObject):
         self.body_bottom_height_m = p
 
 
-class ThreePieceAssemblyBoxes(ManipulationEnv):
+class ThreePieceAssemblyBoxes(TableTaskEnv):
     """Insert piece 1 into the fixed base, then piece 2 into piece 1."""
 
-    def __init__(
-        self,
-        robots,
-        env_configuration="default",
-        controller_configs=None,
-        gripper_types="default",
-        base_types="default",
-        initialization_noise="default",
-        table_full_size=(0.8, 0.8, 0.05),
-        table_friction=(1.0, 5e-3, 1e-4),
-        use_camera_obs=True,
-        use_object_obs=True,
-        reward_scale=1.0,
-        reward_shaping=False,
-        placement_initializer=None,
-        has_renderer=False,
-        has_offscreen_renderer=True,
-        render_camera="frontview",
-        render_collision_mesh=False,
-        render_visual_mesh=True,
-        render_gpu_device_id=-1,
-        control_freq=20,
-        lite_physics=True,
-        horizon=1000,
-        ignore_done=False,
-        hard_reset=True,
-        camera_names="agentview",
-        camera_heights=256,
-        camera_widths=256,
-        camera_depths=False,
-        camera_segmentations=None,
-        renderer="mjviewer",
-        renderer_config=None,
-        seed=None,
-    ):
-        self.table_full_size = table_full_size
-        self.table_friction = table_friction
-        self.table_offset = np.array((0, 0, 0.8))
-        self.reward_scale = reward_scale
-        self.reward_shaping = reward_shaping
-        self.use_object_obs = use_object_obs
-        self.placement_initializer = placement_initializer
-        super().__init__(
-            robots=robots, env_configuration=env_configuration, controller_configs=controller_configs,
-            base_types=base_types, gripper_types=gripper_types, initialization_noise=initialization_noise,
-            use_camera_obs=use_camera_obs, has_renderer=has_renderer, has_offscreen_renderer=has_offscreen_renderer,
-            render_camera=render_camera, render_collision_mesh=render_collision_mesh,
-            render_visual_mesh=render_visual_mesh, render_gpu_device_id=render_gpu_device_id,
-            control_freq=control_freq, lite_physics=lite_physics, horizon=horizon, ignore_done=ignore_done,
-            hard_reset=hard_reset, camera_names=camera_names, camera_heights=camera_heights,
-            camera_widths=camera_widths, camera_depths=camera_depths, camera_segmentations=camera_segmentations,
-            renderer=renderer, renderer_config=renderer_config, seed=seed,
-        )
-
-    def reward(self, action=None):
-        reward = 1.0 if self._check_success() else 0.0
-        if self.reward_scale is not None:
-            reward *= self.reward_scale
-        return reward
+    eef_relative_objects = ("piece1", "piece2")
 
     def _load_model(self):
         super()._load_model()
-        xpos = self.robots[0].robot_model.base_xpos_offset["table"](self.table_full_size[0])
-        self.robots[0].robot_model.set_base_xpos(xpos)
-        mujoco_arena = TableArena(
-            table_full_size=self.table_full_size, table_friction=self.table_friction, table_offset=self.table_offset,
-        )
-        mujoco_arena.set_origin([0, 0, 0])
+        mujoco_arena = self._table_arena()
 
         self.base = BaseObject("base")
         self.piece1 = Piece1Object("piece1")
@@ -249,49 +184,17 @@ class ThreePieceAssemblyBoxes(ManipulationEnv):
         self.piece1_peg_site_id = s(self.piece1.naming_prefix + "peg_bottom")
         self.piece2_peg_site_id = s(self.piece2.naming_prefix + "peg_bottom")
 
-    def _setup_observables(self):
-        observables = super()._setup_observables()
-        if self.use_object_obs:
-            modality = "object"
-
-            def pos_sensor(name, bid):
-                @sensor(modality=modality)
-                def f(obs_cache):
-                    return np.array(self.sim.data.body_xpos[bid])
-
-                f.__name__ = name
-                return f
-
-            def quat_sensor(name, bid):
-                @sensor(modality=modality)
-                def f(obs_cache):
-                    return convert_quat(np.array(self.sim.data.body_xquat[bid]), to="xyzw")
-
-                f.__name__ = name
-                return f
-
-            sensors = [
-                pos_sensor("piece1_pos", self.piece1_body_id), quat_sensor("piece1_quat", self.piece1_body_id),
-                pos_sensor("piece2_pos", self.piece2_body_id), quat_sensor("piece2_quat", self.piece2_body_id),
-                pos_sensor("base_pos", self.base_body_id),
-            ]
-            arm_prefixes = self._get_arm_prefixes(self.robots[0], include_robot_name=False)
-            full_prefixes = self._get_arm_prefixes(self.robots[0])
-            for piece in ("piece1", "piece2"):
-                sensors += [
-                    self._get_obj_eef_sensor(full_pf, f"{piece}_pos", f"{arm_pf}gripper_to_{piece}_pos", modality)
-                    for arm_pf, full_pf in zip(arm_prefixes, full_prefixes)
-                ]
-            for s in sensors:
-                observables[s.__name__] = Observable(name=s.__name__, sensor=s, sampling_rate=self.control_freq)
-        return observables
+    def _object_sensors(self, modality):
+        return [self._body_pos_sensor("piece1_pos", self.piece1_body_id, modality),
+                self._body_quat_sensor("piece1_quat", self.piece1_body_id, modality),
+                self._body_pos_sensor("piece2_pos", self.piece2_body_id, modality),
+                self._body_quat_sensor("piece2_quat", self.piece2_body_id, modality),
+                self._body_pos_sensor("base_pos", self.base_body_id, modality)]
 
     def _reset_internal(self):
         super()._reset_internal()
         if not self.deterministic_reset:
-            for sampler in self._samplers:
-                for obj_pos, obj_quat, obj in sampler.sample().values():
-                    self.sim.data.set_joint_qpos(obj.joints[0], np.concatenate([np.array(obj_pos), np.array(obj_quat)]))
+            self._place_sampled(self._samplers)
 
     # -- success ----------------------------------------------------------------------------------
     def _site_frame(self, site_id):
