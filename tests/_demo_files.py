@@ -37,3 +37,29 @@ def shorten_demo_file(src, dst, frames=FRAMES, demos=None, env_name=None, env_ve
             total += go.attrs["num_samples"]
         data.attrs["total"] = total
     return dst
+
+
+def generate_and_rebuild(task: str, out, robot: str = "panda", seed: int = 5):
+    """Generate one scripted demo, then rebuild its scene from the file's own env_args alone.
+
+    Returns (env_name, env, states): ``env`` is the rebuilt robosuite env (close it), ``states``
+    the demo's stored simulator states, ready to be set and judged by the caller.
+    """
+    import robosuite
+
+    from lerobot_precise_labels.io.robomimic_hdf5 import demo_names
+    from lerobot_precise_labels.sim.generate import GenerateConfig, generate
+
+    generate(GenerateConfig(task=task, robot=robot, episodes=1, seed=seed, output=out), show_progress=False)
+    with h5py.File(out, "r") as f:
+        env_args = json.loads(f["data"].attrs["env_args"])
+        states = f["data"][demo_names(f)[0]]["states"][()]
+    env = robosuite.make(env_args["env_name"], **{**env_args["env_kwargs"], "has_offscreen_renderer": False})
+    env.reset()
+    return env_args["env_name"], env, states
+
+
+def solved_at(env, state) -> bool:
+    env.sim.set_state_from_flattened(state)
+    env.sim.forward()
+    return bool(env._check_success())

@@ -105,26 +105,10 @@ def test_success_is_geometric():
 def test_generated_file_rebuilds_the_scene_and_replays_the_success(tmp_path):
     """`generate` writes robomimic env_args that rebuild PreciseCoffee; the stored states (the
     machine's free joint included) replay to a solved scene (start: not solved)."""
-    import json
+    from _demo_files import generate_and_rebuild, solved_at
 
-    import h5py
-    import robosuite
-
-    from lerobot_precise_labels.io.robomimic_hdf5 import demo_names
-    from lerobot_precise_labels.sim.generate import GenerateConfig, generate
-
-    out = tmp_path / "coffee_panda.hdf5"
-    generate(GenerateConfig(task=TASK, robot="panda", episodes=1, seed=5, output=out), show_progress=False)
-    with h5py.File(out, "r") as f:
-        env_args = json.loads(f["data"].attrs["env_args"])
-        states = f["data"][demo_names(f)[0]]["states"][()]
-    assert env_args["env_name"] == "PreciseCoffee"
-    env = robosuite.make(env_args["env_name"], **{**env_args["env_kwargs"], "has_offscreen_renderer": False})
-    env.reset()
-    env.sim.set_state_from_flattened(states[0])
-    env.sim.forward()
-    assert not env._check_success()
-    env.sim.set_state_from_flattened(states[-1])
-    env.sim.forward()
-    assert env._check_success(), env.pod_in_holder_state()
+    env_name, env, states = generate_and_rebuild(TASK, tmp_path / "coffee_panda.hdf5")
+    assert env_name == "PreciseCoffee"
+    assert not solved_at(env, states[0])
+    assert solved_at(env, states[-1]), env.pod_in_holder_state()
     env.close()
