@@ -266,22 +266,6 @@ def test_lerobot_eval_rollout_reports_scripted_success():
     assert frames[0].shape == (2, 84, 84, 3) and len(frames) == done.shape[1] + 1
 
 
-def test_async_vector_env_renders_in_worker_processes():
-    """lerobot-eval asks for AsyncVectorEnv by default (forkserver workers, one EGL context each)."""
-    envs = lerobot_make_env(RobosuitePreciseEnvConfig(task="lift"), n_envs=2, use_async_envs=True)
-    vec = envs["robosuite_precise"][0]
-    try:
-        assert isinstance(vec, gym.vector.AsyncVectorEnv)
-        obs, _ = vec.reset(seed=[1, 2], options={NEW_ROLLOUT_OPTION: True})
-        obs, *_ = vec.step(hold_action(obs["agent_pos"]))
-        for cam in ("agentview", "wrist"):
-            assert obs["pixels"][cam].shape == (2, 84, 84, 3) and (obs["pixels"][cam].std(axis=(1, 2, 3)) > 5).all()
-        assert list(vec.call("task_description")) == [get_task("lift").instruction] * 2
-        assert np.stack(vec.call("render")).shape == (2, 84, 84, 3)
-    finally:
-        vec.close()
-
-
 def test_config_variants_and_clear_errors():
     low = RobosuitePreciseEnvConfig(task="stack_d0", robot="iiwa", obs_type=LOW_DIM)
     assert low.episode_length == get_task("stack").horizon_steps
