@@ -43,6 +43,7 @@ def main() -> None:
 
     from lerobot_precise_labels.conversion.convert import ConvertConfig, convert
     from lerobot_precise_labels.geometry import matrix_from_rot6d, rotation_angle_deg
+    from lerobot_precise_labels.labelling.actions import rule_gripper_lead
     from lerobot_precise_labels.labelling.episode import LabellerConfig, dataset_camera_frames, gripper_commands
     from lerobot_precise_labels.labelling.gripper_model import panda_gripper_model
     from lerobot_precise_labels.labelling.observe import fuse_tool_points
@@ -91,7 +92,7 @@ def main() -> None:
             rot.append(rotation_angle_deg(T[:, :3, :3], matrix_from_rot6d(truth[:, 3:9])))
             o = np.array([e.opening_m for e in est])
             opn.append(np.abs(o - truth[:, 9]) * 1000)
-            agree.append(np.sign(gripper_commands(o, cfg.gripper_lookahead_frames)) == np.sign(commanded))
+            agree.append(np.sign(gripper_commands(o, rule_gripper_lead(cfg.action))) == np.sign(commanded))
         return {
             "position_error_mm": _stats(np.concatenate(pos)), "rotation_error_deg": _stats(np.concatenate(rot)),
             "opening_error_mm": _stats(np.concatenate(opn)),

@@ -79,6 +79,7 @@ SUBCOMMANDS: dict[str, tuple[Callable[[list[str]], None], str]] = {
     "generate": (_generate, "scripted demonstrations of a task on iiwa or panda -> robomimic HDF5"),
     "convert": (_json_command("lerobot_precise_labels.conversion.convert", "ConvertConfig", "convert"), "replay a demonstration file in the rig -> LeRobot v3 dataset with calibrated RGB-D"),
     "label": (_json_command("lerobot_precise_labels.labelling.transform", "LabelConfig", "label_dataset"), "estimate tool pose + opening from RGB-D for every frame -> new labelled dataset"),
+    "fit-action-model": (_json_command("lerobot_precise_labels.labelling.action_model", "FitActionModelConfig", "fit_action_model"), "fit the `fitted` action rule on a TD dataset (realised poses -> commanded setpoints)"),
     "eval-labels": (_eval_labels, "label errors vs ground truth (median/p95/max), gripper agreement, plots"),
     "mix": (_json_command("lerobot_precise_labels.mixing.mix", "MixConfig", "mix"), "pick TD + HD episodes (seeded) -> one training dataset with only what the policy reads"),
     "push": (_json_command("lerobot_precise_labels.hub", "PushConfig", "push_dataset"), "push a labelled or mixed dataset to the Hugging Face Hub (LeRobot push_to_hub + card)"),
@@ -101,6 +102,12 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(f"unknown subcommand {name!r}; choose one of: {', '.join(SUBCOMMANDS)}")
     try:
         SUBCOMMANDS[name][0](rest)
+    except draccus.utils.ParsingError as e:
+        # draccus wraps a config's own validation error ("Couldn't instantiate ..."): show the cause
+        root = e
+        while root.__cause__ is not None:
+            root = root.__cause__
+        sys.exit(f"lerobot-precise-labels {name}: error: {root}")
     except (FileExistsError, ValueError, KeyError, RuntimeError, OSError) as e:
         sys.exit(f"lerobot-precise-labels {name}: error: {e}")
 

@@ -63,6 +63,24 @@ def check_hub_access(timeout_s: float = 10.0) -> str:
     return token
 
 
+def _rule_parameters(rule: dict) -> dict:
+    return {k: v for k, v in rule.items() if k != "model_content"}
+
+
+def action_rule_sentence(rule: dict) -> str:
+    """One phrase saying how ``action[t]`` was made (docs/actions.md)."""
+    kind = rule.get("type")
+    if kind == "next_pose":
+        return f"the estimated pose at t+{rule.get('frames', 1)}"
+    if kind == "controller_inverse":
+        return (f"the setpoint that the {rule.get('robot', 'robot')}'s PD pose controller (kp {rule.get('kp')}, "
+                f"damping ratio {rule.get('damping_ratio')}, {rule.get('control_freq_hz')} Hz) needs to follow the "
+                "estimated trajectory")
+    if kind == "fitted":
+        return "the setpoint predicted from a window of estimated poses by a linear model fitted on TD data"
+    return "the estimated pose at t+1"
+
+
 def card_description(root: Path) -> str:
     """Markdown for the dataset card: how the labels were made and how good they are."""
     root = Path(root)
@@ -74,7 +92,9 @@ def card_description(root: Path) -> str:
         lines += ["", "## How the actions were labelled",
                   f"- Method: {lab.get('method', 'estimated gripper poses')}.",
                   "- `observation.state[t]` is the estimated tool pose (position, 6D rotation) and opening at t; "
-                  "`action[t]` is the pose at t+1 plus a gripper command read off the estimated opening.",
+                  f"`action[t]` is {action_rule_sentence(lab.get('action_rule') or {})}, plus a gripper command read "
+                  "off the estimated opening.",
+                  f"- Action rule parameters: `{json.dumps(_rule_parameters(lab.get('action_rule') or {}))}`.",
                   f"- Source dataset: `{lab.get('source_dataset', '?')}`."]
     rig = sidecar.get("rig") or (sidecar.get("scene_env_args") or {}).get("env_kwargs", {}).get("rig")
     if rig:

@@ -184,8 +184,9 @@ def test_label_command_writes_a_labelled_dataset_and_resumes(episode, tmp_path):
     assert again.returncode != 0 and "exists" in again.stderr
 
 
-def test_action_lookahead_uses_the_pose_k_frames_later():
+def test_next_pose_rule_uses_the_pose_k_frames_later():
     from lerobot_precise_labels.geometry import rot6d_from_matrix
+    from lerobot_precise_labels.labelling.actions import NextPoseConfig
     from lerobot_precise_labels.labelling.episode import labels_from_ground_truth
 
     T = 12
@@ -194,7 +195,7 @@ def test_action_lookahead_uses_the_pose_k_frames_later():
     true[:, 3:9] = rot6d_from_matrix(np.eye(3)[None].repeat(T, 0))
     true[:, 9] = 0.08
     for k in (1, 4):
-        labels = labels_from_ground_truth(true, LabellerConfig(action_lookahead_frames=k))
+        labels = labels_from_ground_truth(true, LabellerConfig(action=NextPoseConfig(frames=k)))
         np.testing.assert_allclose(labels.action[: T - k, :9], true[k:, :9], atol=1e-6)
         np.testing.assert_allclose(labels.action[T - k :, :9], np.repeat(true[-1:, :9], k, axis=0), atol=1e-6)
         np.testing.assert_allclose(labels.state, true, atol=1e-6)

@@ -1,8 +1,8 @@
 """Label one episode: per-frame tool pose and opening -> state, action and quality columns.
 
-``observation.state[t]`` = estimated pose + opening at t; ``action[t]`` = estimated pose at
-t+1 (``action_lookahead_frames``, see LabellerConfig) + a gripper command derived from the
-estimated opening; the last frame repeats.
+``observation.state[t]`` = estimated pose + opening at t; ``action[t]`` = the setpoint that the
+action rule (``LabellerConfig.action``, :mod:`~lerobot_precise_labels.labelling.actions`)
+derives from the estimated trajectory + a gripper command derived from the estimated opening.
 
 Gripper command rule (the person's intent, read off the fingers): at frame t the command is
 *close* (+1) when the fingers close over the next ``lookahead`` frames, or when they are held
@@ -14,12 +14,19 @@ as the fingers start to part.
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
 
 import numpy as np
 
 from lerobot_precise_labels.conversion.schema import depth_key, read_calibration, rgb_key
 from lerobot_precise_labels.geometry import rot6d_from_matrix
+from lerobot_precise_labels.labelling.actions import (
+    ActionRuleConfig,
+    default_rule,
+    rule_from_record,
+    rule_gripper_lead,
+    setpoints,
+)
 from lerobot_precise_labels.labelling.depth_noise import DepthNoiseConfig, add_depth_noise
 from lerobot_precise_labels.labelling.gripper_model import MAX_OPENING_M, panda_gripper_model
 from lerobot_precise_labels.labelling.observe import CameraFrame, fuse_tool_points
@@ -42,14 +49,32 @@ class LabellerConfig:
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     # off by default; on, the clean depth is degraded before segmentation (robustness checks)
     depth_noise: DepthNoiseConfig = field(default_factory=DepthNoiseConfig)
-    gripper_lookahead_frames: int = 2
-    # action[t] = estimated pose at t + this. 1 is the paper's rule (pose at t+1), right for a
-    # stiff position controller. robosuite's OSC lags: on the Panda's TD data a commanded target
-    # is reached about 4 frames (0.2 s at 20 Hz) later (benchmarks/policy_lift.py measures it),
-    # so a policy trained on t+1 poses under-commands every motion; 4 matches the robot's lag.
-    action_lookahead_frames: int = 1
+    # How action[t] is built from the estimated trajectory (--labeller.action.type=next_pose |
+    # controller_inverse | fitted). The default is the rule benchmarks/executability.py found
+    # best on the Panda (docs/actions.md); next_pose with frames=1 is the paper's rule.
+    action: ActionRuleConfig = field(default_factory=default_rule)
     gripper_open_margin_m: float = 0.004  # "fully open" = within this of the maximum opening
     gripper_motion_m: float = 0.001  # smaller changes over the lookahead are "not moving"
+
+    def __post_init__(self):
+        self.action.validate()
+
+    def to_record(self) -> dict:
+        """JSON-ready parameters (the action rule with its ``type`` and, for ``fitted``, the model)."""
+        record = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "action"}
+        record = {k: (asdict(v) if is_dataclass(v) else v) for k, v in record.items()}
+        record["action"] = self.action.to_record()
+        return record
+
+    @classmethod
+    def from_record(cls, record: dict) -> "LabellerConfig":
+        """Inverse of :meth:`to_record`."""
+        d = dict(record)
+        d["tracker"] = TrackerConfig(**d["tracker"])
+        d["depth_noise"] = DepthNoiseConfig(**d["depth_noise"])
+        d["tool_rgba"] = tuple(d["tool_rgba"])
+        d["action"] = rule_from_record(d["action"])
+        return cls(**d)
 
     def colour_range(self) -> HsvColourRange:
         return HsvColourRange.around_rgba(self.tool_rgba, hue_tolerance_deg=self.hue_tolerance_deg,
@@ -130,10 +155,9 @@ def labels_from_estimates(estimates: list[FrameEstimate], cfg: LabellerConfig) -
     opening = np.array([estimates[i].opening_m for i in nearest])
     pose9 = np.concatenate([poses[:, :3, 3], rot6d_from_matrix(poses[:, :3, :3])], axis=1)
     state = np.concatenate([pose9, opening[:, None]], axis=1).astype(np.float32)
-    k = max(1, int(cfg.action_lookahead_frames))
-    next_pose = pose9[np.minimum(np.arange(len(pose9)) + k, len(pose9) - 1)]  # the last frames repeat the last pose
-    grip = gripper_commands(opening, cfg.gripper_lookahead_frames, cfg.gripper_open_margin_m, cfg.gripper_motion_m)
-    action = np.concatenate([next_pose, grip[:, None]], axis=1).astype(np.float32)
+    goal_pos, goal_rot = setpoints(poses[:, :3, 3], poses[:, :3, :3], cfg.action)
+    grip = gripper_commands(opening, rule_gripper_lead(cfg.action), cfg.gripper_open_margin_m, cfg.gripper_motion_m)
+    action = np.concatenate([goal_pos, rot6d_from_matrix(goal_rot), grip[:, None]], axis=1).astype(np.float32)
     return EpisodeLabels(
         state=state, action=action,
         fitness=np.array([e.fitness for e in estimates], dtype=np.float32),

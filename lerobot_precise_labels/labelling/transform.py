@@ -106,15 +106,7 @@ def _label_one(job: tuple[str, int, dict, str, bool]) -> int:
 
 
 def _labeller_from_dict(d: dict) -> LabellerConfig:
-    from lerobot_precise_labels.labelling.tracker import TrackerConfig
-
-    from lerobot_precise_labels.labelling.depth_noise import DepthNoiseConfig
-
-    d = dict(d)
-    d["tracker"] = TrackerConfig(**d["tracker"])
-    d["depth_noise"] = DepthNoiseConfig(**d["depth_noise"])
-    d["tool_rgba"] = tuple(d["tool_rgba"])
-    return LabellerConfig(**d)
+    return LabellerConfig.from_record(d)
 
 
 class LabellingPlan:
@@ -149,7 +141,7 @@ class LabellingPlan:
     def process(self, episodes) -> list[int]:
         """Label those of ``episodes`` that have no label file yet; returns the ones labelled."""
         done = []
-        labeller = asdict(self.labeller)
+        labeller = self.labeller.to_record()
         for e in episodes:
             if not self.files[e].exists():
                 _label_one((str(self.cfg.input_root), e, labeller, str(self.files[e]), self.cfg.oracle))
@@ -228,7 +220,7 @@ def plan_labelling(cfg: LabelConfig) -> LabellingPlan:
             raise LabellingError(f"{cfg.input_root}: --oracle=true needs the ground truth column {AUDIT_TRUE_STATE}")
     else:
         next(dataset_camera_frames(dataset, 0, [0]))  # fail fast: depth, calibration, units
-    job_record = {"input_root": str(cfg.input_root.resolve()), "labeller": asdict(labeller), "oracle": cfg.oracle}
+    job_record = {"input_root": str(cfg.input_root.resolve()), "labeller": labeller.to_record(), "oracle": cfg.oracle}
     if partial.exists() and not cfg.resume:
         raise FileExistsError(f"{partial} holds an interrupted labelling run; pass --resume=true or delete it")
     if partial.exists():
@@ -245,7 +237,8 @@ def plan_labelling(cfg: LabelConfig) -> LabellingPlan:
                                             "construction)") if cfg.oracle else
                                            ("colour segmentation, articulated scene->model point-to-plane ICP "
                                             "(pose + opening), FPFH+RANSAC re-initialisation"), "oracle": cfg.oracle,
-                                 "labeller": asdict(labeller), "source_dataset": str(cfg.input_root.resolve())}}
+                                 "labeller": labeller.to_record(),
+                                 "action_rule": labeller.action.to_record(), "source_dataset": str(cfg.input_root.resolve())}}
     return LabellingPlan(cfg, out, partial, attempt_id(partial), labeller, frames, repo_id, new_sidecar)
 
 

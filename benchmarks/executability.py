@@ -1,0 +1,316 @@
+"""Can the Panda execute the labels? No policy: demonstrations replayed on the Panda, as JSON.
+
+    uv run python benchmarks/executability.py [--tasks=lift,stack,...] [--episodes=5] [--workdir=DIR]
+
+For each task, ``--episodes`` TD demonstrations (Panda) and HD demonstrations (iiwa, same
+scene seeds) are generated; the HD ones are converted and labelled with the real chain
+(``convert`` + ``label``: colour segmentation and registration on rendered RGB-D), which gives
+their *estimated* tool trajectories. Every action rule turns a trajectory into actions:
+
+- ``td_setpoints``: the Panda's own commanded setpoints (the reference);
+- ``td/<rule>``: the rule applied to the TD demonstrations' realised poses;
+- ``hd/<rule>``: the rule applied to the HD demonstrations' estimated poses;
+- ``hd_oracle/<rule>``: the rule applied to the HD demonstrations' true poses.
+
+Rules: ``next_pose_1`` (the paper's), ``next_pose_4`` (lag-matched), ``controller_inverse``
+and ``fitted`` (fitted on ``--fit_episodes`` *other* TD demonstrations of the task, seed + 1,
+so no row is scored on the data it was fitted on). Each action sequence runs on the Panda from
+the demonstration's own scene (a seeded hard reset; the scene is identical for both arms):
+
+- open loop: the actions in order, then the last one held, until success or the horizon;
+- closed loop: an ideal imitator that every ``--chunk`` steps finds the demonstration frame
+  nearest to the Panda's current tool state (position, rotation at 5 cm/rad and opening,
+  searched from ``chunk`` frames behind the last match to ``4 chunk`` ahead, so it cannot
+  jump between phases that pass the same point) and plays the next ``chunk`` labelled actions.
+  A policy that imitates its labels faces what this faces: a state off the demonstration, and
+  actions that must bring it back.
+
+Columns: success rate, steps to success / demonstration length (median over successes),
+tracking error (open loop: tool vs demonstration at the same step; closed loop: tool vs the
+matched frame; median / p95 mm) and setpoint error against the demonstrator's own commanded
+setpoints (median / p95 mm; HD: the iiwa's commands, the same OSC law). Stages are cached in
+``--workdir`` (default ``runs/executability``), so an interrupted run resumes per task.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+RULES = ("next_pose_1", "next_pose_4", "controller_inverse", "fitted")
+TASKS = ("lift", "stack", "square", "coffee_d1", "threading_d0", "three_piece_assembly_d0")
+ROTATION_WEIGHT_M_PER_RAD = 0.05
+OPENING_WEIGHT = 1.0
+
+
+def _stats(x) -> dict:
+    x = np.asarray(x, dtype=np.float64)
+    if x.size == 0:
+        return {"median": None, "p95": None}
+    return {"median": round(float(np.median(x)), 3), "p95": round(float(np.percentile(x, 95)), 3)}
+
+
+# -- demonstrations -----------------------------------------------------------------------------
+def read_demos(path: Path) -> list[dict]:
+    """Per demo: scene seed, true state (T, 10) and commanded action (T, 10) from a generated file."""
+    import h5py
+
+    from lerobot_precise_labels.conversion.sources import demo_order
+    from lerobot_precise_labels.geometry import rot6d_from_quat_xyzw, rot6d_from_rotvec
+
+    demos = []
+    with h5py.File(path, "r") as f:
+        for name in demo_order(f["data"]):
+            g = f["data"][name]
+            state = np.concatenate([g["obs/tool_pos_m"][:], rot6d_from_quat_xyzw(g["obs/tool_quat_xyzw"][:]),
+                                    g["obs/tool_opening_m"][:]], axis=1)
+            a = g["actions"][:]
+            action = np.concatenate([a[:, :3], rot6d_from_rotvec(a[:, 3:6]), a[:, 6:7]], axis=1)
+            demos.append({"name": name, "scene_seed": int(g.attrs["scene_seed"]), "state": state, "commanded": action})
+    return demos
+
+
+def ensure_task_data(task: str, work: Path, episodes: int, fit_episodes: int, seed: int) -> dict:
+    """Generate TD/HD/fit demonstrations and the HD labels (estimated poses), once per task."""
+    from lerobot_precise_labels.conversion.convert import ConvertConfig, convert
+    from lerobot_precise_labels.labelling.transform import LabelConfig, label_dataset
+    from lerobot_precise_labels.sim.generate import GenerateConfig, generate
+
+    d = work / task
+    d.mkdir(parents=True, exist_ok=True)
+    files = {"td": (d / "td_panda.hdf5", "panda", seed), "hd": (d / "hd_iiwa.hdf5", "iiwa", seed),
+             "fit": (d / "fit_panda.hdf5", "panda", seed + 1)}
+    for path, robot, s in files.values():
+        if not path.exists():
+            n = episodes if path.name != "fit_panda.hdf5" else fit_episodes
+            generate(GenerateConfig(task=task, robot=robot, episodes=n, seed=s, output=path, workers=2),
+                     show_progress=False)
+    estimated = d / "hd_estimated.npz"
+    if not estimated.exists():
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+        converted, labelled = d / "hd_dataset", d / "hd_labelled"
+        if not converted.exists():
+            convert(ConvertConfig(input=files["hd"][0], output_root=converted, repo_id=f"bench/{task}_hd", role="hd",
+                                  workers=2), show_progress=False)
+        if not labelled.exists():
+            label_dataset(LabelConfig(input_root=converted, output_root=labelled, workers=1), show_progress=False)
+        table = LeRobotDataset(f"bench/{task}_hd", root=labelled).hf_dataset.with_format("numpy")
+        ep = np.asarray(table["episode_index"]).reshape(-1)
+        src = np.asarray(table["audit.source_episode"]).reshape(-1)
+        state = np.asarray(table["observation.state"])
+        flagged = np.asarray(table["label.flagged"]).reshape(-1)
+        np.savez(estimated, **{f"demo_{int(src[ep == e][0])}": state[ep == e] for e in np.unique(ep)},
+                 flagged_frames=np.array([int(flagged.sum())]))
+    return {k: v[0] for k, v in files.items()} | {"estimated": estimated}
+
+
+# -- rules --------------------------------------------------------------------------------------
+def rule_configs(model_path: Path) -> dict:
+    from lerobot_precise_labels.labelling.actions import ControllerInverseConfig, FittedConfig, NextPoseConfig
+
+    return {"next_pose_1": NextPoseConfig(frames=1), "next_pose_4": NextPoseConfig(frames=4),
+            "controller_inverse": ControllerInverseConfig(), "fitted": FittedConfig(model=model_path)}
+
+
+def actions_for(state: np.ndarray, rule) -> np.ndarray:
+    """The label construction the labeller uses (state track -> actions), for one rule."""
+    from lerobot_precise_labels.labelling.episode import LabellerConfig, labels_from_ground_truth
+
+    return labels_from_ground_truth(state, LabellerConfig(action=rule)).action.astype(np.float64)
+
+
+def fit_rule(task_files: dict, path: Path) -> dict:
+    from lerobot_precise_labels.geometry import matrix_from_rot6d
+    from lerobot_precise_labels.labelling.action_model import FitActionModelConfig, TdEpisode, fit_model
+
+    demos = read_demos(task_files["fit"])
+    eps = [TdEpisode(i, d["state"][:, :3], matrix_from_rot6d(d["state"][:, 3:9]), d["state"][:, 9],
+                     d["commanded"][:, :3], matrix_from_rot6d(d["commanded"][:, 3:9]), d["commanded"][:, 9])
+           for i, d in enumerate(demos)]
+    model = fit_model(eps, [], FitActionModelConfig(), {"source": str(task_files["fit"])})
+    model.save(path)
+    return {"frames": model.fitted_on["frames"], "gripper_lead_frames": model.gripper_lead_frames}
+
+
+# -- rollouts on the Panda ----------------------------------------------------------------------
+_ENV: dict = {}
+
+
+def _env(task: str):
+    if _ENV.get("task") != task:
+        from lerobot_precise_labels.sim.factory import make_env
+
+        if _ENV.get("env") is not None:
+            _ENV["env"].close()
+        _ENV.update(task=task, env=make_env(task, "panda", render=False, seed=0))
+    return _ENV["env"]
+
+
+def rollout(job: dict) -> dict:
+    """One action sequence on the Panda from a scene (open or closed loop); see the docstring."""
+    from lerobot_precise_labels.conversion.schema import state_vector
+    from lerobot_precise_labels.envs.gym_env import robosuite_action
+    from lerobot_precise_labels.geometry import matrix_from_rot6d, rotation_angle_deg
+    from lerobot_precise_labels.sim.episode import reset_to_scene_seed
+    from lerobot_precise_labels.sim.ground_truth import tool_state
+
+    env = _env(job["task"])
+    reset_to_scene_seed(env, job["scene_seed"])
+    env.sim.forward()
+    actions, demo = np.asarray(job["actions"]), np.asarray(job["demo_state"])
+    T, horizon, chunk = len(actions), job["horizon"], job["chunk"]
+    demo_rot = matrix_from_rot6d(demo[:, 3:9])
+    tracking, steps, success, match = [], None, False, 0
+    plan: list[np.ndarray] = []
+    for t in range(horizon):
+        s = state_vector(tool_state(env.sim)).astype(np.float64)
+        if job["mode"] == "open":
+            if t < T:
+                tracking.append(np.linalg.norm(s[:3] - demo[t, :3]))
+            a = actions[min(t, T - 1)]
+        else:
+            if not plan:
+                lo, hi = max(0, match - chunk), min(T, match + 4 * chunk + 1)
+                cand = np.arange(lo, hi)
+                rot_err = np.deg2rad(rotation_angle_deg(matrix_from_rot6d(s[3:9])[None], demo_rot[cand]))
+                dist = (np.linalg.norm(demo[cand, :3] - s[:3], axis=1) + ROTATION_WEIGHT_M_PER_RAD * rot_err
+                        + OPENING_WEIGHT * np.abs(demo[cand, 9] - s[9]))
+                match = int(cand[np.argmin(dist)])
+                tracking.append(np.linalg.norm(s[:3] - demo[match, :3]))
+                plan = [actions[min(match + k, T - 1)] for k in range(chunk)]
+                match = min(match + chunk, T - 1)
+            a = plan.pop(0)
+        env.step(robosuite_action(a))
+        env.sim.forward()
+        if env._check_success():
+            success, steps = True, t + 1
+            break
+    return {"key": job["key"], "success": success, "steps_over_demo": (steps / T) if success else None,
+            "tracking_mm": (np.asarray(tracking) * 1000).tolist()}
+
+
+def _init_worker():
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+def run_task(task: str, work: Path, a) -> dict:
+    from lerobot_precise_labels.sim.tasks import get_task
+
+    t0 = time.perf_counter()
+    files = ensure_task_data(task, work, a.episodes, a.fit_episodes, a.seed)
+    prep_s = time.perf_counter() - t0
+    model_path = work / task / "action_model.json"
+    fit_info = fit_rule(files, model_path)
+    rules = rule_configs(model_path)
+    td, hd = read_demos(files["td"]), read_demos(files["hd"])
+    est = dict(np.load(files["estimated"]))
+    horizon = get_task(task).horizon_steps
+    # rows: name -> list of (demo, actions)
+    rows: dict[str, list] = {"td_setpoints": [(d, d["commanded"]) for d in td]}
+    for name, rule in rules.items():
+        rows[f"td/{name}"] = [(d, actions_for(d["state"], rule)) for d in td]
+        rows[f"hd/{name}"] = [({**d, "state": est[d["name"]]}, actions_for(est[d["name"]], rule)) for d in hd
+                              if d["name"] in est]
+        rows[f"hd_oracle/{name}"] = [(d, actions_for(d["state"], rule)) for d in hd]
+    jobs, setpoint_err = [], {}
+    for row, items in rows.items():
+        errs = []
+        for i, (d, acts) in enumerate(items):
+            errs.append(np.linalg.norm(acts[:, :3] - d["commanded"][:, :3], axis=1) * 1000)
+            for mode in ("open", "closed"):
+                jobs.append({"key": (row, mode, i), "task": task, "scene_seed": d["scene_seed"], "actions": acts,
+                             "demo_state": d["state"], "mode": mode, "horizon": horizon, "chunk": a.chunk})
+        setpoint_err[row] = _stats(np.concatenate(errs))
+    t1 = time.perf_counter()
+    with mp.get_context("spawn").Pool(a.workers, _init_worker) as pool:
+        results = pool.map(rollout, jobs, chunksize=1)
+    rollout_s = time.perf_counter() - t1
+    table: dict = {}
+    for row in rows:
+        table[row] = {"setpoint_error_mm": setpoint_err[row]}
+        for mode in ("open", "closed"):
+            rs = [r for r in results if r["key"][0] == row and r["key"][1] == mode]
+            ok = [r for r in rs if r["success"]]
+            table[row][mode] = {
+                "success": round(len(ok) / len(rs), 3), "n": len(rs),
+                "steps_over_demo": _stats([r["steps_over_demo"] for r in ok])["median"],
+                "tracking_mm": _stats(np.concatenate([r["tracking_mm"] for r in rs]) if rs else []),
+            }
+    demo_len = {"td": int(np.median([len(d["state"]) for d in td])), "hd": int(np.median([len(d["state"]) for d in hd]))}
+    return {"task": task, "horizon": horizon, "episodes": {"td": len(td), "hd": len(hd)},
+            "median_demo_frames": demo_len, "hd_flagged_frames": int(est["flagged_frames"][0]), "fitted_model": fit_info,
+            "rows": table, "seconds": {"data": round(prep_s, 1), "rollouts": round(rollout_s, 1)}}
+
+
+def verdict(result: dict) -> dict:
+    """The best HD rule per loop mode and its gaps to the TD reference (the issue's target:
+    success within 5 points and steps within 10%)."""
+    out = {}
+    ref = result["rows"]["td_setpoints"]
+    for mode in ("open", "closed"):
+        def score(rule):
+            r = result["rows"][f"hd/{rule}"][mode]
+            return (r["success"], -(r["steps_over_demo"] or 9.9))
+
+        best = max(RULES, key=score)
+        r = result["rows"][f"hd/{best}"][mode]
+        steps_ratio = (r["steps_over_demo"] / ref[mode]["steps_over_demo"]
+                       if r["steps_over_demo"] and ref[mode]["steps_over_demo"] else None)
+        out[mode] = {"best_hd_rule": best, "success_gap_points": round(100 * (r["success"] - ref[mode]["success"]), 1),
+                     "steps_ratio_to_td": None if steps_ratio is None else round(steps_ratio, 3),
+                     "meets_target": bool(r["success"] >= ref[mode]["success"] - 0.05 and steps_ratio is not None
+                                          and steps_ratio <= 1.10)}
+    return out
+
+
+def markdown(results: list[dict]) -> str:
+    lines = ["| task | row | open success | open steps/demo | closed success | closed steps/demo | "
+             "closed tracking median / p95 mm | setpoint error median / p95 mm |", "|---|---|---|---|---|---|---|---|"]
+    for res in results:
+        for row, r in res["rows"].items():
+            o, c, s = r["open"], r["closed"], r["setpoint_error_mm"]
+            lines.append(f"| {res['task']} | {row} | {o['success']:.2f} | {o['steps_over_demo']} | {c['success']:.2f} | "
+                         f"{c['steps_over_demo']} | {c['tracking_mm']['median']} / {c['tracking_mm']['p95']} | "
+                         f"{s['median']} / {s['p95']} |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--tasks", default=",".join(TASKS))
+    p.add_argument("--episodes", type=int, default=5, help="TD and HD demonstrations per task")
+    p.add_argument("--fit_episodes", type=int, default=5, help="other TD demonstrations the fitted rule is fitted on")
+    p.add_argument("--chunk", type=int, default=8, help="closed loop: actions played per nearest-frame match")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=2, help="rollout processes")
+    p.add_argument("--workdir", type=Path, default=Path("runs/executability"))
+    p.add_argument("--markdown", action="store_true", help="also print the markdown table (stderr)")
+    a = p.parse_args()
+    a.workdir.mkdir(parents=True, exist_ok=True)
+    results = []
+    for task in a.tasks.split(","):
+        cache = a.workdir / task / f"result_chunk{a.chunk}.json"
+        if cache.exists():
+            res = json.loads(cache.read_text())
+        else:
+            res = run_task(task, a.workdir, a)
+            res["verdict"] = verdict(res)
+            cache.write_text(json.dumps(res, indent=1))
+        results.append(res)
+        print(f"{task}: {json.dumps(res['verdict'])}", file=sys.stderr)
+    print(json.dumps({"benchmark": "executability", "episodes_per_task": a.episodes, "chunk": a.chunk,
+                      "results": results}, indent=1))
+    if a.markdown:
+        print(markdown(results), file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,266 @@
+"""HD against TD where it counts: low-dim diffusion policies trained on each, evaluated on the Panda.
+
+    uv run python benchmarks/policy_lowdim.py --task=lift [--td_episodes=50] [--small_td_episodes=10]
+        [--steps=4000] [--eval_every=1000] [--rollouts=50] [--workdir=runs/policy_lowdim/lift]
+
+Training sets (every one trained with the same seed, steps and network, and evaluated on the
+same ``--rollouts`` seeded Panda scenes at the task's own horizon):
+
+- ``td``: ``--td_episodes`` TD demonstrations (Panda, commanded setpoints as actions);
+- ``hd_next_pose_1``: as many HD demonstrations (iiwa), estimated labels, the paper's rule;
+- ``hd_best``: the same HD demonstrations, estimated labels, ``--best_rule`` (default: the
+  labeller's default rule, chosen by benchmarks/executability.py);
+- ``hd_best_oracle``: the same with the simulator's true poses (``label --oracle=true``): it
+  differs from ``hd_best`` only by the estimation error;
+- ``td_small``: ``--small_td_episodes`` TD demonstrations alone;
+- ``td_small_hd_best``: those TD demonstrations + all HD demonstrations (``hd_best`` labels).
+
+Chain (this package's and LeRobot's own commands, as subprocesses): ``generate`` (TD and HD
+from different scene seeds; evaluation scenes are a third set), ``convert``, ``label``,
+``mix --images=false``, ``lerobot-train`` with evaluation every ``--eval_every`` steps (the
+curve; the last evaluation is the row's result), all logged to ``<workdir>/train/<run>.log``
+so ``lerobot-precise-labels report`` reads them too. Two trainings run at a time, each on one
+torch thread. Every stage is skipped when its output exists, so an interrupted run resumes.
+
+Output: JSON with success rates and Wilson 95% intervals per set, HD/TD ratios, whether each
+comparison the issue asks about is separated by the intervals, success against training step,
+seconds per stage, and the data-loading share of a training step (LeRobot's ``data_s`` /
+``updt_s`` from the training log). A curves PNG is written by the report command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+ENV_PLUGIN = "lerobot_precise_labels.envs"
+# per task: (TD demonstrations, training steps); sized so that the TD policy clears 80% (docs/actions.md)
+TASK_DEFAULTS = {"lift": (50, 4000), "stack": (100, 8000), "square": (100, 8000)}
+
+
+def _bin(name: str) -> str:
+    return str(Path(sys.executable).with_name(name))
+
+
+def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score 95% interval of a success rate."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return (round(max(0.0, centre - half), 4), round(min(1.0, centre + half), 4))
+
+
+def _run(cmd: list[str], log: Path, threads: int | None = None) -> float:
+    env = dict(os.environ)
+    if threads:  # two intra-op threads on 2 shared cores slowed training 10x when anything else ran
+        env.update(OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
+    t0 = time.perf_counter()
+    log.parent.mkdir(parents=True, exist_ok=True)
+    with open(log, "a") as f:
+        f.write("\n$ " + " ".join(cmd) + "\n")
+        f.flush()
+        proc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, env=env)
+    if proc.returncode != 0:
+        raise SystemExit(f"failed ({proc.returncode}): {' '.join(cmd)}\n(see {log})")
+    return time.perf_counter() - t0
+
+
+def train_config(task: str, horizon_steps: int, env_dim: int, dataset_root: Path, repo_id: str, output_dir: Path,
+                 a) -> dict:
+    """The low-dim diffusion policy: a small U-Net that trains in minutes on a CPU."""
+    horizon, n_obs, n_act = 16, 2, 8
+    return {
+        "dataset": {"repo_id": repo_id, "root": str(dataset_root)},
+        "env": {"type": "robosuite_precise", "task": task, "robot": "panda", "fps": 20,
+                "episode_length": horizon_steps, "obs_type": "environment_state_agent_pos"},
+        "eval": {"n_episodes": a.rollouts, "batch_size": a.eval_batch, "use_async_envs": False},
+        "policy": {
+            "type": "diffusion", "device": "cpu", "push_to_hub": False,
+            "input_features": {"observation.environment_state": {"type": "ENV", "shape": [env_dim]},
+                               "observation.state": {"type": "STATE", "shape": [10]}},
+            "output_features": {"action": {"type": "ACTION", "shape": [10]}},
+            "n_obs_steps": n_obs, "horizon": horizon, "n_action_steps": n_act,
+            "drop_n_last_frames": horizon - n_act - n_obs + 1,
+            "down_dims": [64, 128, 256], "diffusion_step_embed_dim": 64,
+            "noise_scheduler_type": "DDIM", "num_inference_steps": 10,
+            "optimizer_lr": 3e-4, "scheduler_warmup_steps": 200,
+        },
+        "output_dir": str(output_dir), "job_name": output_dir.name, "seed": a.seed + 1000,
+        "batch_size": 64, "num_workers": 0, "steps": a.steps, "env_eval_freq": a.eval_every,
+        "save_freq": a.steps, "log_freq": 100, "save_checkpoint": True, "wandb": {"enable": False},
+    }
+
+
+_EVAL_AT = re.compile(r"Eval policy at step (\d+)")
+_SUCCESS = re.compile(r"'pc_success': ([-+0-9.eE]+)")
+_TIMES = re.compile(r"updt_s:([0-9.]+) data_s:([0-9.]+)")
+
+
+def parse_log(log: Path) -> dict:
+    """Evaluations (step -> success %) and the mean update / data-loading seconds per step."""
+    text = log.read_text() if log.exists() else ""
+    curve, step = {}, None
+    for line in text.splitlines():
+        if m := _EVAL_AT.search(line):
+            step = int(m.group(1))
+        elif step is not None and "Suite overall aggregated" in line and (m := _SUCCESS.search(line)):
+            curve[step] = float(m.group(1))
+            step = None
+    times = [(float(u), float(d)) for u, d in _TIMES.findall(text)]
+    updt = sum(t[0] for t in times) / len(times) if times else None
+    data = sum(t[1] for t in times) / len(times) if times else None
+    return {"curve": curve, "update_s_per_step": updt, "data_s_per_step": data}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--task", default="lift", choices=sorted(TASK_DEFAULTS))
+    p.add_argument("--td_episodes", type=int, default=None, help="TD (and HD) demonstrations per full set")
+    p.add_argument("--small_td_episodes", type=int, default=10)
+    p.add_argument("--steps", type=int, default=None, help="training steps per policy")
+    p.add_argument("--eval_every", type=int, default=None, help="evaluate every this many steps (default steps/4)")
+    p.add_argument("--rollouts", type=int, default=50, help="seeded Panda rollouts per evaluation")
+    p.add_argument("--eval_batch", type=int, default=10, help="rollouts simulated together (sync vector env)")
+    p.add_argument("--best_rule", default=None, help="action rule of the hd_best rows (default: the labeller's)")
+    p.add_argument("--sets", default="td,hd_next_pose_1,hd_best,hd_best_oracle,td_small,td_small_hd_best")
+    p.add_argument("--parallel", type=int, default=2, help="trainings at a time (one torch thread each)")
+    p.add_argument("--workdir", type=Path, default=None)
+    p.add_argument("--seed", type=int, default=0)
+    a = p.parse_args()
+    from lerobot_precise_labels.labelling.actions import DEFAULT_RULE
+    from lerobot_precise_labels.sim.object_state import object_bodies
+    from lerobot_precise_labels.sim.tasks import get_task
+
+    n_default, steps_default = TASK_DEFAULTS[a.task]
+    n = a.td_episodes or n_default
+    a.steps = a.steps or steps_default
+    a.eval_every = a.eval_every or max(1, a.steps // 4)
+    best = a.best_rule or DEFAULT_RULE
+    spec = get_task(a.task)
+    env_dim = 7 * len(object_bodies(spec.task_id))
+    work = a.workdir or Path("runs/policy_lowdim") / a.task
+    work.mkdir(parents=True, exist_ok=True)
+    log = work / "commands.log"
+    cli = [_bin("lerobot-precise-labels")]
+    seconds: dict[str, float] = {}
+
+    def once(name: str, target: Path, cmd: list[str], threads: int | None = None, stage_log: Path | None = None):
+        if target.exists():
+            return
+        seconds[name] = round(seconds.get(name, 0.0) + _run(cmd, stage_log or log, threads), 1)
+
+    t = a.task
+    once("generate", work / "td.hdf5", cli + ["generate", f"--task={t}", "--robot=panda", f"--episodes={n}",
+                                             f"--seed={a.seed + 100}", f"--output={work / 'td.hdf5'}", "--workers=2"])
+    once("generate", work / "hd.hdf5", cli + ["generate", f"--task={t}", "--robot=iiwa", f"--episodes={n}",
+                                             f"--seed={a.seed + 200}", f"--output={work / 'hd.hdf5'}", "--workers=2"])
+    once("convert", work / "td", cli + ["convert", f"--input={work / 'td.hdf5'}", f"--output_root={work / 'td'}",
+                                        f"--repo_id=local/{t}_td", "--role=td", "--reconstruction_views=false",
+                                        "--workers=2"])
+    once("convert", work / "hd", cli + ["convert", f"--input={work / 'hd.hdf5'}", f"--output_root={work / 'hd'}",
+                                        f"--repo_id=local/{t}_hd", "--role=hd", "--workers=2"])
+    rule_flags = {"next_pose_1": ["--labeller.action.type=next_pose", "--labeller.action.frames=1"],
+                  best: [f"--labeller.action.type={best}"]}
+    if best == "fitted":
+        model = work / "action_model.json"
+        once("fit_action_model", model, cli + ["fit-action-model", f"--td_root={work / 'td'}", f"--output={model}"])
+        rule_flags[best].append(f"--labeller.action.model={model}")
+    labelled = {"next_pose_1": work / "hd_next_pose_1", "best": work / f"hd_{best}",
+                "best_oracle": work / f"hd_{best}_oracle"}
+    # each rule is a separate `label` run, as a user would run it; tracking is deterministic,
+    # so both datasets hold the same estimated poses and differ only in their actions
+    once("label", labelled["next_pose_1"], cli + ["label", f"--input_root={work / 'hd'}",
+                                                  f"--output_root={labelled['next_pose_1']}", "--workers=2",
+                                                  *rule_flags["next_pose_1"]])
+    once("label", labelled["best"], cli + ["label", f"--input_root={work / 'hd'}", f"--output_root={labelled['best']}",
+                                           "--workers=2", *rule_flags[best]])
+    once("label_oracle", labelled["best_oracle"], cli + ["label", f"--input_root={work / 'hd'}", "--oracle=true",
+                                                         f"--output_root={labelled['best_oracle']}", *rule_flags[best]])
+    accuracy_json = labelled["best"] / "meta" / "label_accuracy.json"
+    once("eval_labels", accuracy_json, cli + ["eval-labels", f"--root={labelled['best']}", "--json=true"])
+    accuracy = json.loads(accuracy_json.read_text())
+
+    k = a.small_td_episodes
+    sets = {"td": ("td", n, None, 0), "hd_next_pose_1": (None, 0, labelled["next_pose_1"], n),
+            "hd_best": (None, 0, labelled["best"], n), "hd_best_oracle": (None, 0, labelled["best_oracle"], n),
+            "td_small": ("td", k, None, 0), "td_small_hd_best": ("td", k, labelled["best"], n)}
+    chosen = [s for s in a.sets.split(",") if s]
+    unknown = set(chosen) - set(sets)
+    if unknown:
+        raise SystemExit(f"unknown --sets {sorted(unknown)}; choose from {', '.join(sets)}")
+
+    def arm(name: str) -> dict:
+        td, n_td, hd, n_hd = sets[name]
+        run = f"{t}_{n_td}td_{n_hd}hd" + ("" if name in ("td", "td_small", "td_small_hd_best") else f"_{name}")
+        root = work / "mix" / run
+        mix_cmd = cli + ["mix", f"--td_episodes={n_td}", f"--hd_episodes={n_hd}", f"--seed={a.seed}",
+                         f"--output_root={root}", f"--repo_id=local/{run}", "--images=false"]
+        mix_cmd += [f"--td_root={work / td}"] if td else []
+        mix_cmd += [f"--hd_root={hd}"] if hd else []
+        once(f"mix_{name}", root, mix_cmd, stage_log=work / "train" / f"{run}.mix.log")
+        out = work / "train" / run
+        cfg_file = work / "train" / f"{run}.json"
+        cfg_file.write_text(json.dumps(train_config(t, spec.horizon_steps, env_dim, root, f"local/{run}", out, a),
+                                       indent=1))
+        train_log = work / "train" / f"{run}.log"
+        if not (out / "checkpoints" / "last").exists():
+            shutil.rmtree(out, ignore_errors=True)
+            train_log.unlink(missing_ok=True)
+        once(f"train_{name}", out, [_bin("lerobot-train"), f"--config_path={cfg_file}",
+                                    f"--env.discover_packages_path={ENV_PLUGIN}"], threads=1, stage_log=train_log)
+        parsed = parse_log(train_log)
+        if not parsed["curve"]:
+            raise SystemExit(f"{train_log}: no evaluation found")
+        last_step = max(parsed["curve"])
+        rate = parsed["curve"][last_step] / 100.0
+        wins = int(round(rate * a.rollouts))
+        return {"run": run, "success_rate": round(rate, 4), "successes": wins, "rollouts": a.rollouts,
+                "wilson95": wilson(wins, a.rollouts), "td_episodes": n_td, "hd_episodes": n_hd,
+                "success_by_step": {str(s): v / 100.0 for s, v in sorted(parsed["curve"].items())},
+                "update_s_per_step": parsed["update_s_per_step"], "data_s_per_step": parsed["data_s_per_step"]}
+
+    with ThreadPoolExecutor(max_workers=a.parallel) as pool:
+        results = dict(zip(chosen, pool.map(arm, chosen)))
+
+    def compare(x: str, y: str) -> dict | None:
+        if x not in results or y not in results:
+            return None
+        rx, ry = results[x], results[y]
+        separated = rx["wilson95"][0] > ry["wilson95"][1] or ry["wilson95"][0] > rx["wilson95"][1]
+        return {"ratio": round(rx["success_rate"] / ry["success_rate"], 3) if ry["success_rate"] else None,
+                "difference": round(rx["success_rate"] - ry["success_rate"], 3),
+                "intervals_separate": bool(separated)}
+
+    report = {
+        "benchmark": "policy_lowdim", "task": t, "horizon_steps": spec.horizon_steps,
+        "variant": "low-dim (observation.state + observation.environment_state), diffusion U-Net 64/128/256",
+        "td_episodes": n, "small_td_episodes": k, "training_steps": a.steps, "eval_every": a.eval_every,
+        "rollouts_per_evaluation": a.rollouts, "best_rule": best, "sets": results,
+        "comparisons": {"hd_best_over_td": compare("hd_best", "td"),
+                        "hd_next_pose_1_over_td": compare("hd_next_pose_1", "td"),
+                        "hd_best_vs_hd_next_pose_1": compare("hd_best", "hd_next_pose_1"),
+                        "hd_best_oracle_over_td": compare("hd_best_oracle", "td"),
+                        "td_small_hd_best_vs_td_small": compare("td_small_hd_best", "td_small"),
+                        "td_small_hd_best_vs_td": compare("td_small_hd_best", "td")},
+        "hd_label_accuracy": {key: accuracy.get(key) for key in ("position_error_mm", "rotation_error_deg",
+                                                                "gripper_command_agreement", "flagged_frames")},
+        "seconds_per_stage": seconds, "workdir": str(work),
+    }
+    print(json.dumps(report, indent=1))
+    (work / "policy_lowdim.json").write_text(json.dumps(report, indent=1))
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
+    main()

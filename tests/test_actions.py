@@ -1,0 +1,168 @@
+"""Action-label rules (labelling/actions.py) against the Panda's real commanded setpoints.
+
+The thresholds were measured first (docs/actions.md) and are set a little above: on full
+Lift Panda episodes controller_inverse lands ~1.0 mm (median) from the commanded setpoints,
+the fitted rule ~1.1-1.2 mm on held-out episodes, and the paper's next pose ~5.7 mm.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from lerobot_precise_labels.geometry import matrix_from_rot6d, rotation_angle_deg
+from lerobot_precise_labels.labelling.action_model import FitActionModelConfig, fit_action_model, read_td_episodes
+from lerobot_precise_labels.labelling.actions import (
+    ActionRuleConfig,
+    ControllerInverseConfig,
+    FittedConfig,
+    NextPoseConfig,
+    WindowModel,
+    rule_from_record,
+    setpoints,
+)
+from lerobot_precise_labels.labelling.episode import LabellerConfig, labels_from_ground_truth
+
+
+@pytest.fixture(scope="module")
+def panda_td(tmp_path_factory):
+    """5 full Lift TD episodes (Panda), converted without the rig views."""
+    from lerobot_precise_labels.conversion.convert import ConvertConfig, convert
+    from lerobot_precise_labels.sim.generate import GenerateConfig, generate
+
+    d = tmp_path_factory.mktemp("actions")
+    src = d / "lift_panda.hdf5"
+    generate(GenerateConfig(task="lift", robot="panda", episodes=5, seed=3, output=src, workers=2), show_progress=False)
+    convert(ConvertConfig(input=src, output_root=d / "td", repo_id="local/actions_td", role="td",
+                          reconstruction_views=False, workers=2), show_progress=False)
+    return d / "td"
+
+
+def _errors(episodes, rule):
+    pos, rot = [], []
+    for ep in episodes:
+        gp, gr = setpoints(ep.pos_m, ep.rot, rule)
+        pos.append(np.linalg.norm(gp - ep.goal_pos_m, axis=1) * 1000)
+        rot.append(rotation_angle_deg(gr, ep.goal_rot))
+    return np.concatenate(pos), np.concatenate(rot)
+
+
+def test_controller_inverse_recovers_the_setpoints_of_an_ideal_pd_loop():
+    """A unit-mass PD loop with the setpoint held for 25 substeps of 2 ms: the inverse must
+    return the setpoints it was driven by (no simulator, so only the formula is tested)."""
+    kp, zeta, hz, sub = 150.0, 1.0, 20.0, 25
+    kd, h = 2 * zeta * np.sqrt(kp), 1.0 / (hz * sub)
+    rng = np.random.default_rng(0)
+    T = 200
+    goal = np.cumsum(np.cumsum(rng.normal(0, 2e-4, (T, 3)), axis=0), axis=0)  # smooth, curving path
+    x, v, xs = np.zeros(3), np.zeros(3), []
+    for g in goal:
+        xs.append(x.copy())
+        for _ in range(sub):  # semi-implicit Euler, as MuJoCo integrates
+            v = v + h * (kp * (g - x) - kd * v)
+            x = x + h * v
+    xs = np.array(xs)
+    rot = np.repeat(np.eye(3)[None], T, axis=0)
+    rule = ControllerInverseConfig(kp=kp, damping_ratio=zeta, control_freq_hz=hz)
+    gp, _ = setpoints(xs, rot, rule)
+    inner = slice(5, T - 5)  # the window runs past the ends there
+    err_mm = np.linalg.norm(gp[inner] - goal[inner], axis=1) * 1000
+    lag_mm = np.linalg.norm(xs[inner] - goal[inner], axis=1) * 1000
+    assert np.median(err_mm) < 0.05 * np.median(lag_mm), (np.median(err_mm), np.median(lag_mm))
+
+
+def test_rules_against_the_pandas_commanded_setpoints(panda_td):
+    episodes = read_td_episodes(panda_td)
+    pos_inv, rot_inv = _errors(episodes, ControllerInverseConfig())
+    pos_next, _ = _errors(episodes, NextPoseConfig(frames=1))
+    assert np.median(pos_inv) < 1.5 and np.percentile(pos_inv, 95) < 7.0, (np.median(pos_inv),
+                                                                            np.percentile(pos_inv, 95))
+    assert np.median(rot_inv) < 0.3, np.median(rot_inv)
+    # the paper's rule is several times further from what the robot was told
+    assert np.median(pos_next) > 3 * np.median(pos_inv), (np.median(pos_next), np.median(pos_inv))
+
+
+def test_fitted_rule_on_held_out_td_episodes(panda_td, tmp_path):
+    out = tmp_path / "model.json"
+    result = fit_action_model(FitActionModelConfig(td_root=panda_td, output=out, held_out_fraction=0.4))
+    assert result["held_out_episodes"] == 2 and result["train_episodes"] == 3
+    held = result["held_out"]
+    assert held["fitted"]["position_mm"]["median"] < 1.8, held
+    assert held["fitted"]["position_mm"]["p95"] < 8.0, held
+    assert held["fitted"]["position_mm"]["median"] < 0.5 * held["next_pose_1"]["position_mm"]["median"], held
+    assert held["gripper_agreement"] >= 0.97, held
+    model = WindowModel.load(out)
+    assert model.held_out == held and set(model.fitted_on["episodes"]).isdisjoint(held["episodes"])
+    # the model is a label rule: applied to the held-out episodes' states it gives those errors
+    episodes = {ep.index: ep for ep in read_td_episodes(panda_td)}
+    pos, _ = _errors([episodes[i] for i in held["episodes"]], FittedConfig(model=out))
+    assert abs(np.median(pos) - held["fitted"]["position_mm"]["median"]) < 1e-3
+
+
+def test_fit_refuses_datasets_whose_actions_are_not_commands(lift_td_hd, tmp_path):
+    for key in ("hd", "hd_labelled"):
+        with pytest.raises(ValueError, match="human demonstrations"):
+            fit_action_model(FitActionModelConfig(td_root=lift_td_hd[key], output=tmp_path / "m.json"))
+    with pytest.raises(ValueError, match="not a LeRobot dataset"):
+        fit_action_model(FitActionModelConfig(td_root=tmp_path, output=tmp_path / "m.json"))
+    assert not (tmp_path / "m.json").exists()
+
+
+def test_a_fitted_rule_needs_its_model(tmp_path):
+    with pytest.raises(ValueError, match="needs --labeller.action.model"):
+        LabellerConfig(action=FittedConfig())
+    with pytest.raises(FileNotFoundError, match="no such file"):
+        LabellerConfig(action=FittedConfig(model=tmp_path / "missing.json"))
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"format": "something else"}))
+    with pytest.raises(ValueError, match="not an action model"):
+        still = np.tile([0.0, 0.0, 1.0, 1, 0, 0, 0, 1, 0, 0.08], (3, 1))
+        labels_from_ground_truth(still, LabellerConfig(action=FittedConfig(model=bad)))
+
+
+@pytest.mark.parametrize("rule", [NextPoseConfig(frames=3, gripper_lead_frames=1),
+                                  ControllerInverseConfig(smoothing_window_frames=10, kp=120.0)])
+def test_rule_parameters_round_trip_through_the_dataset_meta(lift_td_hd, tmp_path, rule):
+    from lerobot_precise_labels.conversion.convert import SIDECAR
+    from lerobot_precise_labels.hub import card_description
+    from lerobot_precise_labels.labelling.transform import LabelConfig, label_dataset
+
+    out = tmp_path / "labelled"
+    label_dataset(LabelConfig(input_root=lift_td_hd["hd"], output_root=out, oracle=True,
+                              labeller=LabellerConfig(action=rule)), show_progress=False)
+    meta = json.loads((out / SIDECAR).read_text())["labelling"]
+    assert meta["action_rule"]["type"] == rule.type
+    assert rule_from_record(meta["action_rule"]) == rule
+    assert LabellerConfig.from_record(meta["labeller"]).action == rule
+    card = card_description(out)
+    assert ("pose at t+3" in card) if rule.type == "next_pose" else ("kp 120.0" in card), card
+
+
+def test_rules_are_draccus_choices():
+    import draccus
+
+    from lerobot_precise_labels.labelling.transform import LabelConfig
+
+    cfg = draccus.parse(LabelConfig, args=["--labeller.action.type=next_pose", "--labeller.action.frames=4"])
+    assert cfg.labeller.action == NextPoseConfig(frames=4)
+    cfg = draccus.parse(LabelConfig, args=["--labeller.action.smoothing_window_frames=12"])  # refines the default
+    assert cfg.labeller.action == ControllerInverseConfig(smoothing_window_frames=12)
+    assert set(ActionRuleConfig.get_known_choices()) == {"next_pose", "controller_inverse", "fitted"}
+    with pytest.raises(ValueError, match="even"):
+        ControllerInverseConfig(smoothing_window_frames=7).validate()
+
+
+def test_the_last_frames_repeat_the_final_pose():
+    """At an episode's end the window runs past the last frame: a resting tool's setpoint is its pose."""
+    T = 30
+    true = np.zeros((T, 10))
+    true[:, 0] = np.concatenate([np.linspace(0, 0.1, 20), np.full(10, 0.1)])
+    true[:, 3:9] = [1, 0, 0, 0, 1, 0]
+    true[:, 9] = 0.08
+    for rule in (NextPoseConfig(frames=4), ControllerInverseConfig()):
+        action = labels_from_ground_truth(true, LabellerConfig(action=rule)).action
+        np.testing.assert_allclose(action[-3:, 0], 0.1, atol=1e-6)
+        R = matrix_from_rot6d(action[:, 3:9])
+        assert rotation_angle_deg(R, np.eye(3)[None]).max() < 1e-3
