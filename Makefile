@@ -74,7 +74,8 @@ quickstart-steps:
 	@echo "  train/checkpoints/last/pretrained_model    the smoke policy (20 CPU steps: it is not expected to succeed)"
 	@echo "  eval/eval_info.json, eval/videos/          two Panda rollouts"
 	@echo "Next: real experiments with recipes/ (recipes/README.md), or the CPU experiment"
-	@echo "  uv run python benchmarks/policy_lift.py    TD vs HD success on Lift (docs/training.md)"
+	@echo "  uv run python benchmarks/executability.py  can the Panda execute HD labels? (no policy; docs/actions.md)"
+	@echo "  uv run python benchmarks/policy_lowdim.py --task=lift   TD vs HD policies on the Panda (docs/actions.md)"
 
 test: setup
 	$(RUN) pytest -q

@@ -8,6 +8,8 @@ scene seeds) are generated; the HD ones are converted and labelled with the real
 their *estimated* tool trajectories. Every action rule turns a trajectory into actions:
 
 - ``td_setpoints``: the Panda's own commanded setpoints (the reference);
+- ``hd_commanded``: the iiwa's own commanded setpoints (same OSC law): perfect HD labels, so
+  what separates this row from ``td_setpoints`` is the embodiment, not the labels;
 - ``td/<rule>``: the rule applied to the TD demonstrations' realised poses;
 - ``hd/<rule>``: the rule applied to the HD demonstrations' estimated poses;
 - ``hd_oracle/<rule>``: the rule applied to the HD demonstrations' true poses.
@@ -21,7 +23,9 @@ the demonstration's own scene (a seeded hard reset; the scene is identical for b
 - closed loop: an ideal imitator that every ``--chunk`` steps finds the demonstration frame
   nearest to the Panda's current tool state (position, rotation at 5 cm/rad and opening,
   searched from ``chunk`` frames behind the last match to ``4 chunk`` ahead, so it cannot
-  jump between phases that pass the same point) and plays the next ``chunk`` labelled actions.
+  jump between phases that pass the same point; of the frames within 1 mm of the nearest it
+  takes the latest, so a phase where the demonstration rests cannot trap it) and plays the
+  next ``chunk`` labelled actions.
   A policy that imitates its labels faces what this faces: a state off the demonstration, and
   actions that must bring it back.
 
@@ -45,9 +49,12 @@ from pathlib import Path
 import numpy as np
 
 RULES = ("next_pose_1", "next_pose_4", "controller_inverse", "fitted")
+ROWS_EXPECTED = ("td_setpoints", "hd_commanded", *(f"{p}/{r}" for p in ("td", "hd", "hd_oracle") for r in RULES))
 TASKS = ("lift", "stack", "square", "coffee_d1", "threading_d0", "three_piece_assembly_d0")
 ROTATION_WEIGHT_M_PER_RAD = 0.05
 OPENING_WEIGHT = 1.0
+MATCH_TOLERANCE_M = 0.001
+IMITATOR_VERSION = 2  # part of the cache name: results of another imitator are not reused
 
 
 def _stats(x) -> dict:
@@ -99,9 +106,10 @@ def ensure_task_data(task: str, work: Path, episodes: int, fit_episodes: int, se
         converted, labelled = d / "hd_dataset", d / "hd_labelled"
         if not converted.exists():
             convert(ConvertConfig(input=files["hd"][0], output_root=converted, repo_id=f"bench/{task}_hd", role="hd",
-                                  workers=2), show_progress=False)
+                                  workers=2, resume=(d / "hd_dataset.partial").exists()), show_progress=False)
         if not labelled.exists():
-            label_dataset(LabelConfig(input_root=converted, output_root=labelled, workers=1), show_progress=False)
+            label_dataset(LabelConfig(input_root=converted, output_root=labelled, workers=1,
+                                      resume=(d / "hd_labelled.partial").exists()), show_progress=False)
         table = LeRobotDataset(f"bench/{task}_hd", root=labelled).hf_dataset.with_format("numpy")
         ep = np.asarray(table["episode_index"]).reshape(-1)
         src = np.asarray(table["audit.source_episode"]).reshape(-1)
@@ -183,7 +191,10 @@ def rollout(job: dict) -> dict:
                 rot_err = np.deg2rad(rotation_angle_deg(matrix_from_rot6d(s[3:9])[None], demo_rot[cand]))
                 dist = (np.linalg.norm(demo[cand, :3] - s[:3], axis=1) + ROTATION_WEIGHT_M_PER_RAD * rot_err
                         + OPENING_WEIGHT * np.abs(demo[cand, 9] - s[9]))
-                match = int(cand[np.argmin(dist)])
+                # the latest of the frames within MATCH_TOLERANCE_M of the nearest: in a phase where
+                # the demonstration rests (a grasp closing) all its frames are equally near, and
+                # taking an early one would replay the rest forever
+                match = int(cand[np.flatnonzero(dist <= dist.min() + MATCH_TOLERANCE_M)[-1]])
                 tracking.append(np.linalg.norm(s[:3] - demo[match, :3]))
                 plan = [actions[min(match + k, T - 1)] for k in range(chunk)]
                 match = min(match + chunk, T - 1)
@@ -201,7 +212,7 @@ def _init_worker():
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
-def run_task(task: str, work: Path, a) -> dict:
+def run_task(task: str, work: Path, a, cached: dict | None = None) -> dict:
     from lerobot_precise_labels.sim.tasks import get_task
 
     t0 = time.perf_counter()
@@ -214,12 +225,15 @@ def run_task(task: str, work: Path, a) -> dict:
     est = dict(np.load(files["estimated"]))
     horizon = get_task(task).horizon_steps
     # rows: name -> list of (demo, actions)
-    rows: dict[str, list] = {"td_setpoints": [(d, d["commanded"]) for d in td]}
+    rows: dict[str, list] = {"td_setpoints": [(d, d["commanded"]) for d in td],
+                             "hd_commanded": [(d, d["commanded"]) for d in hd]}
     for name, rule in rules.items():
         rows[f"td/{name}"] = [(d, actions_for(d["state"], rule)) for d in td]
         rows[f"hd/{name}"] = [({**d, "state": est[d["name"]]}, actions_for(est[d["name"]], rule)) for d in hd
                               if d["name"] in est]
         rows[f"hd_oracle/{name}"] = [(d, actions_for(d["state"], rule)) for d in hd]
+    done = (cached or {}).get("rows", {})
+    rows = {k: v for k, v in rows.items() if k not in done}  # a cached result gains only its missing rows
     jobs, setpoint_err = [], {}
     for row, items in rows.items():
         errs = []
@@ -233,7 +247,7 @@ def run_task(task: str, work: Path, a) -> dict:
     with mp.get_context("spawn").Pool(a.workers, _init_worker) as pool:
         results = pool.map(rollout, jobs, chunksize=1)
     rollout_s = time.perf_counter() - t1
-    table: dict = {}
+    table: dict = dict(done)
     for row in rows:
         table[row] = {"setpoint_error_mm": setpoint_err[row]}
         for mode in ("open", "closed"):
@@ -245,30 +259,40 @@ def run_task(task: str, work: Path, a) -> dict:
                 "tracking_mm": _stats(np.concatenate([r["tracking_mm"] for r in rs]) if rs else []),
             }
     demo_len = {"td": int(np.median([len(d["state"]) for d in td])), "hd": int(np.median([len(d["state"]) for d in hd]))}
+    seconds = {"data": round(prep_s, 1), "rollouts": round(rollout_s, 1)}
+    if cached:
+        seconds = {k: round(cached["seconds"].get(k, 0.0) + v, 1) for k, v in seconds.items()}
     return {"task": task, "horizon": horizon, "episodes": {"td": len(td), "hd": len(hd)},
             "median_demo_frames": demo_len, "hd_flagged_frames": int(est["flagged_frames"][0]), "fitted_model": fit_info,
-            "rows": table, "seconds": {"data": round(prep_s, 1), "rollouts": round(rollout_s, 1)}}
+            "rows": table, "seconds": seconds}
 
 
 def verdict(result: dict) -> dict:
-    """The best HD rule per loop mode and its gaps to the TD reference (the issue's target:
-    success within 5 points and steps within 10%)."""
-    out = {}
+    """Per HD rule and loop mode: the success gap (points) and the steps ratio to the TD
+    reference, and whether the issue's target holds (success within 5 points, steps within
+    10%); ``best``: of the rules meeting it in both modes, the one nearest to the commanded
+    setpoints (lowest median setpoint error); None when no rule meets it."""
     ref = result["rows"]["td_setpoints"]
-    for mode in ("open", "closed"):
-        def score(rule):
-            r = result["rows"][f"hd/{rule}"][mode]
-            return (r["success"], -(r["steps_over_demo"] or 9.9))
-
-        best = max(RULES, key=score)
-        r = result["rows"][f"hd/{best}"][mode]
-        steps_ratio = (r["steps_over_demo"] / ref[mode]["steps_over_demo"]
-                       if r["steps_over_demo"] and ref[mode]["steps_over_demo"] else None)
-        out[mode] = {"best_hd_rule": best, "success_gap_points": round(100 * (r["success"] - ref[mode]["success"]), 1),
-                     "steps_ratio_to_td": None if steps_ratio is None else round(steps_ratio, 3),
-                     "meets_target": bool(r["success"] >= ref[mode]["success"] - 0.05 and steps_ratio is not None
-                                          and steps_ratio <= 1.10)}
-    return out
+    perfect = result["rows"].get("hd_commanded")
+    per_rule = {}
+    for rule in RULES:
+        row = result["rows"][f"hd/{rule}"]
+        per_rule[rule] = {}
+        for mode in ("open", "closed"):
+            r = row[mode]
+            ratio = (r["steps_over_demo"] / ref[mode]["steps_over_demo"]
+                     if r["steps_over_demo"] and ref[mode]["steps_over_demo"] else None)
+            per_rule[rule][mode] = {
+                "success_gap_points": round(100 * (r["success"] - ref[mode]["success"]), 1),
+                "steps_ratio_to_td": None if ratio is None else round(ratio, 3),
+                "meets_target": bool(r["success"] >= ref[mode]["success"] - 0.05 and ratio is not None
+                                     and ratio <= 1.10),
+                # against perfect HD labels (the iiwa's own setpoints): the labels' share of the gap
+                "success_gap_to_hd_commanded_points": None if perfect is None else
+                round(100 * (r["success"] - perfect[mode]["success"]), 1)}
+    passing = [rule for rule in RULES if all(per_rule[rule][m]["meets_target"] for m in ("open", "closed"))]
+    best = min(passing, key=lambda rule: result["rows"][f"hd/{rule}"]["setpoint_error_mm"]["median"], default=None)
+    return {"best_hd_rule": best, "rules_meeting_target": passing, "per_rule": per_rule}
 
 
 def markdown(results: list[dict]) -> str:
@@ -297,15 +321,17 @@ def main() -> None:
     a.workdir.mkdir(parents=True, exist_ok=True)
     results = []
     for task in a.tasks.split(","):
-        cache = a.workdir / task / f"result_chunk{a.chunk}.json"
-        if cache.exists():
-            res = json.loads(cache.read_text())
-        else:
-            res = run_task(task, a.workdir, a)
-            res["verdict"] = verdict(res)
+        cache = a.workdir / task / f"result_chunk{a.chunk}_imitator{IMITATOR_VERSION}.json"
+        res = json.loads(cache.read_text()) if cache.exists() else None
+        if res is None or set(ROWS_EXPECTED) - set(res["rows"]):
+            res = run_task(task, a.workdir, a, cached=res)
+            res.pop("verdict", None)
             cache.write_text(json.dumps(res, indent=1))
+        res["verdict"] = verdict(res)
         results.append(res)
-        print(f"{task}: {json.dumps(res['verdict'])}", file=sys.stderr)
+        v = res["verdict"]
+        print(f"{task}: best HD rule {v['best_hd_rule']}; meeting the target: {v['rules_meeting_target']}",
+              file=sys.stderr)
     print(json.dumps({"benchmark": "executability", "episodes_per_task": a.episodes, "chunk": a.chunk,
                       "results": results}, indent=1))
     if a.markdown:

@@ -13,6 +13,7 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_precise_labels.conversion.convert import ConvertConfig, convert
 from lerobot_precise_labels.geometry import matrix_from_rot6d, rotation_angle_deg
+from lerobot_precise_labels.labelling.actions import NextPoseConfig
 from lerobot_precise_labels.labelling.episode import (
     LabellerConfig,
     LabellingError,
@@ -49,7 +50,7 @@ def _errors(state, truth):
 
 def test_labels_are_accurate(episode):
     _, frames, truth, commanded = episode
-    labels = label_episode(frames, LabellerConfig())
+    labels = label_episode(frames, LabellerConfig(action=NextPoseConfig(frames=1)))
     pos, rot, opening = _errors(labels.state, truth)
     ok = ~labels.flagged
     assert ok.mean() >= 0.95
@@ -59,7 +60,7 @@ def test_labels_are_accurate(episode):
     assert np.median(rot[ok]) <= 0.5 and np.percentile(rot[ok], 95) <= 1.5, (np.median(rot), np.percentile(rot, 95))
     assert np.median(opening[ok]) <= 1.0 and np.percentile(opening[ok], 95) <= 3.0, np.median(opening)
     assert pos[ok].max() < 5.0, "an unflagged frame is badly wrong"
-    # the action is the next frame's estimated pose
+    # with the paper's rule the action is the next frame's estimated pose
     np.testing.assert_array_equal(labels.action[:-1, :9], labels.state[1:, :9])
     # the symmetric half-turn is resolved to the ground truth's convention (180 deg otherwise)
     assert rot.max() < 5.0
@@ -71,10 +72,23 @@ def test_labels_survive_depth_noise(episode):
     """Range-dependent noise (~1 mm at 1 m), dropped and flying pixels: median <= 3 mm (issue target)."""
     from lerobot_precise_labels.labelling.depth_noise import DepthNoiseConfig
 
-    _, frames, truth, _ = episode
+    _, frames, truth, commanded = episode
     labels = label_episode(frames, LabellerConfig(depth_noise=DepthNoiseConfig(enabled=True, seed=1)))
     pos, rot, opening = _errors(labels.state, truth)
     assert labels.flagged.mean() <= 0.1
+    # the default action rule differentiates the trajectory: on noisy labels its setpoints must
+    # stay as smooth as the commands a demonstrator really sent (bounded jerk: third difference)
+    # and close to them
+    def jerk_mm(a):
+        return np.abs(np.diff(a[:, :3], n=3, axis=0)).max(axis=1) * 1000
+
+    jerk, jerk_cmd = jerk_mm(labels.action), jerk_mm(commanded)
+    setpoint_mm = np.linalg.norm(labels.action[:, :3] - commanded[:, :3], axis=1) * 1000
+    # measured: jerk p95 0.78 (commanded 1.41), max 3.6 (commanded 2.0) mm/frame^3; setpoints
+    # 1.6 mm median / 4.8 mm p95 from the commanded ones
+    assert np.percentile(jerk, 95) <= 1.5 * np.percentile(jerk_cmd, 95), (jerk, jerk_cmd)
+    assert jerk.max() <= 3.0 * jerk_cmd.max(), (jerk.max(), jerk_cmd.max())
+    assert np.median(setpoint_mm) <= 2.5 and np.percentile(setpoint_mm, 95) <= 7.0, setpoint_mm
     assert np.median(pos) <= 3.0 and np.median(rot) <= 1.0 and np.median(opening) <= 2.0
     # the noise was really applied: the fit is measurably worse than on clean depth
     clean = label_episode(frames[:20], LabellerConfig())

@@ -63,6 +63,11 @@ def evaluate(root: Path) -> tuple[dict, dict]:
     flagged = c["label.flagged"].astype(bool)
     ok = ~flagged
     agree = np.sign(c["action"][:, 9]) == np.sign(c[AUDIT_COMMANDED_ACTION][:, 9])
+    # how far the action labels land from the setpoints the demonstrator's controller was really
+    # given (an arm with the same OSC law): what the action rule is for (docs/actions.md)
+    act, cmd = c["action"], c[AUDIT_COMMANDED_ACTION]
+    setpoint_mm = np.linalg.norm(act[:, :3] - cmd[:, :3], axis=1) * 1000
+    setpoint_deg = rotation_angle_deg(matrix_from_rot6d(act[:, 3:9]), matrix_from_rot6d(cmd[:, 3:9]))
     report = {
         "root": str(root), "episodes": int(dataset.meta.total_episodes), "frames": int(len(est)),
         "position_error_mm": _stats(pos_mm[ok]), "rotation_error_deg": _stats(rot_deg[ok]),
@@ -71,6 +76,8 @@ def evaluate(root: Path) -> tuple[dict, dict]:
         "flagged_frames": int(flagged.sum()), "reinitialised_frames": int(c["label.reinitialised"].sum()),
         "flagged_frames_position_error_mm": _stats(pos_mm[flagged]),
         "unflagged_frames_over_10mm": int((pos_mm[ok] > 10).sum()),
+        "action_vs_commanded_position_mm": _stats(setpoint_mm),
+        "action_vs_commanded_rotation_deg": _stats(setpoint_deg),
     }
     series = {"episode": c["episode_index"].reshape(-1), "frame": c["frame_index"].reshape(-1), "pos_mm": pos_mm,
               "rot_deg": rot_deg, "open_mm": open_mm, "flagged": flagged, "dataset": dataset}
@@ -156,6 +163,9 @@ def format_report(report: dict) -> str:
         s = report[key]
         lines.append(f"  {key.split('_error')[0]:9s} median {s['median']} {unit}, p95 {s['p95']}, max {s['max']}")
     lines.append(f"  gripper command agreement {report['gripper_command_agreement']:.1%}")
+    sp, sr = report["action_vs_commanded_position_mm"], report["action_vs_commanded_rotation_deg"]
+    lines.append(f"  action vs the demonstrator's commanded setpoints: position median {sp['median']} mm, "
+                 f"p95 {sp['p95']}; rotation median {sr['median']} deg")
     lines.append(f"  flagged frames {report['flagged_frames']}, re-initialised {report['reinitialised_frames']}, "
                  f"unflagged frames over 10 mm {report['unflagged_frames_over_10mm']}")
     lines.append(json.dumps(report))

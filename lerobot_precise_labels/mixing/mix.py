@@ -46,7 +46,7 @@ class MixConfig:
     repo_id: str | None = None  # default: local/<output_root name>
     # HD episodes must carry estimated labels (run `label` first); false admits an unlabelled
     # HD dataset, whose state/action are the simulator's ground truth (the "HD + true labels"
-    # control of benchmarks/policy_lift.py)
+    # control of benchmarks/policy_lowdim.py)
     require_labelled_hd: bool = True
     # false: no camera streams at all, for low-dimensional policies (observation.state +
     # observation.environment_state): training then decodes no video
