@@ -267,6 +267,28 @@ def run_task(task: str, work: Path, a, cached: dict | None = None) -> dict:
             "rows": table, "seconds": seconds}
 
 
+def noise_sensitivity(task: str, work: Path, levels_mm=(0.0, 0.1, 0.5, 1.0, 2.0), seed: int = 0) -> dict:
+    """Setpoint error (median / p95 mm, against the Panda's commands) of each rule on the TD
+    demonstrations' true poses plus white position noise of each level: what differentiating
+    a noisy trajectory costs (no rollouts: seconds)."""
+    from lerobot_precise_labels.geometry import matrix_from_rot6d
+    from lerobot_precise_labels.labelling.actions import apply_window_filter, rule_filter
+
+    td = read_demos(work / task / "td_panda.hdf5")
+    rules = rule_configs(work / task / "action_model.json")
+    out: dict = {}
+    for name, rule in rules.items():
+        filt, out[name] = rule_filter(rule), {}
+        for level in levels_mm:
+            rng, errs = np.random.default_rng(seed), []
+            for d in td:
+                pos = d["state"][:, :3] + rng.normal(0.0, level / 1000, (len(d["state"]), 3))
+                goal, _ = apply_window_filter(pos, matrix_from_rot6d(d["state"][:, 3:9]), filt)
+                errs.append(np.linalg.norm(goal - d["commanded"][:, :3], axis=1) * 1000)
+            out[name][str(level)] = _stats(np.concatenate(errs))
+    return out
+
+
 def verdict(result: dict) -> dict:
     """Per HD rule and loop mode: the success gap (points) and the steps ratio to the TD
     reference, and whether the issue's target holds (success within 5 points, steps within
@@ -328,6 +350,7 @@ def main() -> None:
             res.pop("verdict", None)
             cache.write_text(json.dumps(res, indent=1))
         res["verdict"] = verdict(res)
+        res["setpoint_error_mm_under_pose_noise_mm"] = noise_sensitivity(task, a.workdir)
         results.append(res)
         v = res["verdict"]
         print(f"{task}: best HD rule {v['best_hd_rule']}; meeting the target: {v['rules_meeting_target']}",

@@ -133,7 +133,8 @@ def main() -> None:
     p.add_argument("--rollouts", type=int, default=50, help="seeded Panda rollouts per evaluation")
     p.add_argument("--eval_batch", type=int, default=10, help="rollouts simulated together (sync vector env)")
     p.add_argument("--best_rule", default=None, help="action rule of the hd_best rows (default: the labeller's)")
-    p.add_argument("--sets", default="td,hd_next_pose_1,hd_best,hd_best_oracle,td_small,td_small_hd_best")
+    p.add_argument("--sets", default="td,hd_best,hd_next_pose_1,td_small_hd_best,td_small,hd_best_oracle",
+                   help="training sets, trained in this order, --parallel at a time")
     p.add_argument("--parallel", type=int, default=2, help="trainings at a time (one torch thread each)")
     p.add_argument("--workdir", type=Path, default=None)
     p.add_argument("--seed", type=int, default=0)
@@ -158,6 +159,8 @@ def main() -> None:
     def once(name: str, target: Path, cmd: list[str], threads: int | None = None, stage_log: Path | None = None):
         if target.exists():
             return
+        if cmd[1] == "label" and target.with_name(target.name + ".partial").exists():
+            cmd = [*cmd, "--resume=true"]  # an interrupted labelling run continues
         seconds[name] = round(seconds.get(name, 0.0) + _run(cmd, stage_log or log, threads), 1)
 
     t = a.task
@@ -167,9 +170,10 @@ def main() -> None:
                                              f"--seed={a.seed + 200}", f"--output={work / 'hd.hdf5'}", "--workers=2"])
     once("convert", work / "td", cli + ["convert", f"--input={work / 'td.hdf5'}", f"--output_root={work / 'td'}",
                                         f"--repo_id=local/{t}_td", "--role=td", "--reconstruction_views=false",
-                                        "--workers=2"])
+                                        "--workers=2", f"--resume={(work / 'td.partial').exists()}"])
     once("convert", work / "hd", cli + ["convert", f"--input={work / 'hd.hdf5'}", f"--output_root={work / 'hd'}",
-                                        f"--repo_id=local/{t}_hd", "--role=hd", "--workers=2"])
+                                        f"--repo_id=local/{t}_hd", "--role=hd", "--workers=2",
+                                        f"--resume={(work / 'hd.partial').exists()}"])
     rule_flags = {"next_pose_1": ["--labeller.action.type=next_pose", "--labeller.action.frames=1"],
                   best: [f"--labeller.action.type={best}"]}
     if best == "fitted":

@@ -14,9 +14,17 @@ e.g. ``lerobot-eval --policy.path=CKPT/pretrained_model
 The flag must be on the command line (it is not read from a ``--config_path`` file).
 LeRobot's other mechanism, auto-importing installed distributions named ``lerobot_env_*``,
 does not apply: this distribution is ``lerobot-precise-labels``.
+
+Importing it also installs :mod:`lerobot_precise_labels.compat.lerobot_column_query`, which
+makes LeRobot's ``delta_timestamps`` queries ~20x faster for low-dim training (the same
+tensors; ``LEROBOT_PRECISE_LABELS_COMPAT=0`` keeps LeRobot's original).
 """
+
+from lerobot_precise_labels.compat.lerobot_column_query import install as _install_column_query
 
 from lerobot_precise_labels.envs.configs import ENV_TYPE, RobosuitePreciseEnvConfig
 from lerobot_precise_labels.envs.gym_env import RobosuitePreciseEnv, robosuite_action
+
+_install_column_query()
 
 __all__ = ["ENV_TYPE", "RobosuitePreciseEnv", "RobosuitePreciseEnvConfig", "robosuite_action"]

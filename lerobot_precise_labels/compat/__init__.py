@@ -1,0 +1,6 @@
+"""Workarounds for behaviour of our dependencies, each in one module with the version it was
+checked against and a test that fails when the hooked internals change (tests/test_compat.py).
+
+- :mod:`.lerobot_column_query`: LeRobot 0.6.1 ``DatasetReader._query_hf_dataset`` spends most
+  of a low-dim training step copying Arrow schemas; a column cache makes it ~20x faster.
+"""

@@ -1,0 +1,61 @@
+"""compat/: each workaround is checked against the internals it hooks and against the original."""
+
+from __future__ import annotations
+
+import inspect
+
+import numpy as np
+import pytest
+import torch
+
+
+def test_column_query_hooks_the_lerobot_internals_it_was_written_for():
+    import lerobot
+    from lerobot.datasets import dataset_reader
+
+    from lerobot_precise_labels.compat import lerobot_column_query as fix
+
+    assert lerobot.__version__ in fix.CHECKED_LEROBOT_VERSIONS, (
+        f"LeRobot {lerobot.__version__}: re-check compat/lerobot_column_query.py and add the version")
+    original = fix._ORIGINAL.get("query", dataset_reader.DatasetReader._query_hf_dataset)
+    source = inspect.getsource(original)
+    assert fix.HOOKED_SOURCE_LINE in source, "DatasetReader._query_hf_dataset changed: re-check the fix"
+    for attr in ("_absolute_to_relative_idx", "_meta", "hf_dataset"):
+        assert attr in inspect.getsource(dataset_reader.DatasetReader), attr
+
+
+@pytest.mark.parametrize("episodes", [None, [1, 2]])
+def test_column_query_returns_what_lerobot_returns(lift_td_hd, episodes):
+    """Every item of a real low-dim mix, with delta timestamps across episode ends, is equal
+    (values, dtypes, shapes, padding) with and without the fix."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_precise_labels.compat import lerobot_column_query as fix
+    from lerobot_precise_labels.mixing.mix import MixConfig, mix
+
+    root = lift_td_hd["hd"].parent / "compat_mix"
+    if not root.exists():
+        mix(MixConfig(td_root=lift_td_hd["td"], td_episodes=3, hd_root=lift_td_hd["hd_labelled"], hd_episodes=3,
+                      seed=0, output_root=root, repo_id="local/compat_mix", images=False))
+    fps = 20
+    dt = {"observation.state": [-1 / fps, 0], "action": [i / fps for i in range(-1, 15)]}
+
+    def items(patched: bool):
+        (fix.install if patched else fix.uninstall)()
+        ds = LeRobotDataset("local/compat_mix", root=root, delta_timestamps=dt, episodes=episodes)
+        return [ds[i] for i in range(len(ds))]
+
+    try:
+        plain, fast = items(False), items(True)
+    finally:
+        fix.install()
+    assert len(plain) == len(fast) > 0
+    for a, b in zip(plain, fast):
+        assert a.keys() == b.keys()
+        for k in a:
+            if isinstance(a[k], torch.Tensor):
+                assert a[k].dtype == b[k].dtype and a[k].shape == b[k].shape, k
+                assert torch.equal(a[k], b[k]), k
+            else:
+                assert a[k] == b[k], k
+    assert any(bool(x["action_is_pad"].any()) for x in fast)  # episode ends were crossed
