@@ -166,3 +166,41 @@ def test_the_last_frames_repeat_the_final_pose():
         np.testing.assert_allclose(action[-3:, 0], 0.1, atol=1e-6)
         R = matrix_from_rot6d(action[:, 3:9])
         assert rotation_angle_deg(R, np.eye(3)[None]).max() < 1e-3
+
+
+def test_an_hd_lift_episode_labelled_with_the_default_rule_replays_on_the_panda(tmp_path):
+    """The whole chain: an iiwa demonstration, rendered, labelled from RGB-D with the default
+    rule, then its actions played open loop on the Panda from the same scene."""
+    import h5py
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_precise_labels.conversion.convert import ConvertConfig, convert
+    from lerobot_precise_labels.envs.gym_env import RobosuitePreciseEnv
+    from lerobot_precise_labels.labelling.actions import DEFAULT_RULE
+    from lerobot_precise_labels.labelling.transform import LabelConfig, label_dataset
+    from lerobot_precise_labels.sim.generate import GenerateConfig, generate
+
+    src = tmp_path / "lift_iiwa.hdf5"
+    generate(GenerateConfig(task="lift", robot="iiwa", episodes=1, seed=5, output=src, reconstruction_size_px=128),
+             show_progress=False)
+    with h5py.File(src) as f:
+        scene_seed = int(f["data/demo_0"].attrs["scene_seed"])
+    convert(ConvertConfig(input=src, output_root=tmp_path / "hd", repo_id="local/replay_hd", role="hd", workers=2),
+            show_progress=False)
+    label_dataset(LabelConfig(input_root=tmp_path / "hd", output_root=tmp_path / "labelled"), show_progress=False)
+    table = LeRobotDataset("local/replay_hd", root=tmp_path / "labelled").hf_dataset.with_format("numpy")
+    actions = np.asarray(table["action"])
+    assert LabellerConfig().action.type == DEFAULT_RULE
+    env = RobosuitePreciseEnv(task="lift", robot="panda", obs_type="environment_state_agent_pos",
+                              render_mode=None)
+    try:
+        env.reset(seed=scene_seed)
+        success = False
+        for t in range(env._max_episode_steps):
+            _, _, success, truncated, _ = env.step(actions[min(t, len(actions) - 1)])
+            if success or truncated:
+                break
+    finally:
+        env.close()
+    assert success, f"not lifted after {t + 1} steps ({len(actions)} labelled frames)"
+    assert t + 1 <= len(actions), (t + 1, len(actions))  # no slower than the demonstration
