@@ -246,6 +246,12 @@ def main() -> None:
                 "difference": round(rx["success_rate"] - ry["success_rate"], 3),
                 "intervals_separate": bool(separated)}
 
+    # the project's own report command over the same runs: the paper-style table + a curves PNG
+    from lerobot_precise_labels.training.report import ReportConfig, build_report, format_markdown
+
+    runs = [work / "train" / results[name]["run"] for name in chosen]
+    paper_table = build_report(ReportConfig(runs=runs, names=chosen, window=2, plot=work / "training_curves.png"))
+    (work / "report.md").write_text(format_markdown(paper_table))
     report = {
         "benchmark": "policy_lowdim", "task": t, "horizon_steps": spec.horizon_steps,
         "variant": "low-dim (observation.state + observation.environment_state), diffusion U-Net 64/128/256",
@@ -259,6 +265,7 @@ def main() -> None:
                         "td_small_hd_best_vs_td": compare("td_small_hd_best", "td")},
         "hd_label_accuracy": {key: accuracy.get(key) for key in ("position_error_mm", "rotation_error_deg",
                                                                 "gripper_command_agreement", "flagged_frames")},
+        "report_markdown": str(work / "report.md"), "curves_png": str(work / "training_curves.png"),
         "seconds_per_stage": seconds, "workdir": str(work),
     }
     print(json.dumps(report, indent=1))

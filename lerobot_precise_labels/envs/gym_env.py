@@ -21,6 +21,7 @@ network is accepted; the gripper is clipped to [-1, 1]; positions are not clippe
 
 from __future__ import annotations
 
+import gc
 from typing import Any
 
 import gymnasium as gym
@@ -141,6 +142,12 @@ class RobosuitePreciseEnv(gym.Env):
         scene_seed = int(seed) if seed is not None else int(self.np_random.integers(0, 2**32))
         env = self.robosuite_env
         reset_to_scene_seed(env, scene_seed)
+        # A hard reset leaves the previous MjSim and its render context in reference cycles; in
+        # LeRobot's evaluation loop (5-10 envs, a reset per episode) the cyclic GC ran too late and
+        # a lerobot-train process swung between 4 and 15 GB until it was OOM-killed. Collecting
+        # here keeps one env flat at ~2 GB of process RSS (measured over 8 resets) for ~0.1 s
+        # per episode.
+        gc.collect()
         env.sim.forward()
         self._steps = 0
         return self._observation(), {"is_success": bool(env._check_success())}
