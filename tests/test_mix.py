@@ -110,7 +110,7 @@ def test_low_dim_mix_has_no_camera_streams(lift_td_hd, tmp_path):
 
 
 def test_oracle_labels_are_the_true_states_with_the_same_construction(lift_td_hd, tmp_path):
-    from lerobot_precise_labels.labelling.episode import gripper_commands
+    from lerobot_precise_labels.labelling.episode import LabellerConfig, labels_from_ground_truth
     from lerobot_precise_labels.labelling.transform import LabelConfig, label_dataset
 
     out = tmp_path / "oracle"
@@ -121,5 +121,7 @@ def test_oracle_labels_are_the_true_states_with_the_same_construction(lift_td_hd
         true = _episode_column(ds, "audit.true_state", e)
         np.testing.assert_allclose(_episode_column(ds, "observation.state", e), true, atol=1e-6)
         action = _episode_column(ds, "action", e)
-        np.testing.assert_allclose(action[:-1, :9], true[1:, :9], atol=1e-6)
-        np.testing.assert_array_equal(action[:, 9], gripper_commands(true[:, 9]))
+        # the default action rule applied to the true trajectory
+        expected = labels_from_ground_truth(true, LabellerConfig()).action
+        np.testing.assert_allclose(action, expected, atol=1e-6)
+        assert np.abs(action[:-1, :3] - true[1:, :3]).max() > 1e-4  # not the paper's pose at t+1
