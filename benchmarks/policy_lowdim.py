@@ -123,6 +123,18 @@ def parse_log(log: Path) -> dict:
     return {"curve": curve, "update_s_per_step": updt, "data_s_per_step": data}
 
 
+def _check_hd_start(path: Path, expected: str) -> None:
+    """Refuse to resume a workdir whose HD file was generated with another start pose."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        env_kwargs = json.loads(f["data"].attrs["env_args"])["env_kwargs"]
+    has = "start_tool_pose" in env_kwargs
+    if has != (expected != "own"):
+        raise SystemExit(f"{path}: generated with{'' if has else 'out'} start_tool_pose, but "
+                         f"--hd_start_at_home_of={expected}; use another --workdir")
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", default="lift", choices=sorted(TASK_DEFAULTS))
@@ -136,6 +148,8 @@ def main() -> None:
     p.add_argument("--sets", default="td,hd_best,hd_next_pose_1,td_small_hd_best,td_small,hd_best_oracle",
                    help="training sets, trained in this order, --parallel at a time")
     p.add_argument("--parallel", type=int, default=2, help="trainings at a time (one torch thread each)")
+    p.add_argument("--hd_start_at_home_of", default="panda",
+                   help="HD episodes start with the tool at this arm's home tool pose ('own': the iiwa's home)")
     p.add_argument("--workdir", type=Path, default=None)
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args()
@@ -166,8 +180,11 @@ def main() -> None:
     t = a.task
     once("generate", work / "td.hdf5", cli + ["generate", f"--task={t}", "--robot=panda", f"--episodes={n}",
                                              f"--seed={a.seed + 100}", f"--output={work / 'td.hdf5'}", "--workers=2"])
+    hd_start = [] if a.hd_start_at_home_of == "own" else [f"--start_at_home_of={a.hd_start_at_home_of}"]
     once("generate", work / "hd.hdf5", cli + ["generate", f"--task={t}", "--robot=iiwa", f"--episodes={n}",
-                                             f"--seed={a.seed + 200}", f"--output={work / 'hd.hdf5'}", "--workers=2"])
+                                             f"--seed={a.seed + 200}", f"--output={work / 'hd.hdf5'}", "--workers=2",
+                                             *hd_start])
+    _check_hd_start(work / "hd.hdf5", a.hd_start_at_home_of)
     once("convert", work / "td", cli + ["convert", f"--input={work / 'td.hdf5'}", f"--output_root={work / 'td'}",
                                         f"--repo_id=local/{t}_td", "--role=td", "--reconstruction_views=false",
                                         "--workers=2", f"--resume={(work / 'td.partial').exists()}"])
@@ -255,7 +272,7 @@ def main() -> None:
     report = {
         "benchmark": "policy_lowdim", "task": t, "horizon_steps": spec.horizon_steps,
         "variant": "low-dim (observation.state + observation.environment_state), diffusion U-Net 64/128/256",
-        "td_episodes": n, "small_td_episodes": k, "training_steps": a.steps, "eval_every": a.eval_every,
+        "td_episodes": n, "small_td_episodes": k, "hd_start_at_home_of": a.hd_start_at_home_of, "training_steps": a.steps, "eval_every": a.eval_every,
         "rollouts_per_evaluation": a.rollouts, "best_rule": best, "sets": results,
         "comparisons": {"hd_best_over_td": compare("hd_best", "td"),
                         "hd_next_pose_1_over_td": compare("hd_next_pose_1", "td"),

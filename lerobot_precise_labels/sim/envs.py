@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 
+import numpy as np
+
 from robosuite.environments.manipulation.lift import Lift
 from robosuite.environments.manipulation.nut_assembly import NutAssemblySquare
 from robosuite.environments.manipulation.stack import Stack
@@ -19,6 +21,7 @@ from robosuite.environments.manipulation.stack import Stack
 import lerobot_precise_labels.sim.robosuite_fixes  # noqa: F401  (must precede any rendering)
 from lerobot_precise_labels.sim.paint import DEFAULT_TOOL_RGBA, paint_gripper_geoms
 from lerobot_precise_labels.sim.rig import RigConfig
+from lerobot_precise_labels.sim.start_pose import ToolPose, solve_arm_ik
 from lerobot_precise_labels.sim.coffee_env import CoffeePodMachine, CoffeePodMachineD0
 from lerobot_precise_labels.sim.three_piece_assembly_env import ThreePieceAssemblyBoxes
 from lerobot_precise_labels.sim.threading_env import ThreadingNeedleRing
@@ -31,14 +34,33 @@ class PreciseRigMixin:
     they can be stored in ``env_args``.
     """
 
-    def __init__(self, *args, tool_rgba=DEFAULT_TOOL_RGBA, rig: dict | None = None, **kwargs):
+    def __init__(self, *args, tool_rgba=DEFAULT_TOOL_RGBA, rig: dict | None = None,
+                 start_tool_pose: dict | None = None, **kwargs):
         # Set before robosuite's __init__, which builds the model through _load_model().
+        # start_tool_pose: {"pos_m", "quat_wxyz"} of the grip site at the home joint
+        # configuration (before robosuite's initialisation noise); None keeps the arm's own home
+        self.start_tool_pose = None if start_tool_pose is None else ToolPose.from_dict(start_tool_pose)
+        self._start_qpos = None
         self.tool_rgba = tuple(float(c) for c in tool_rgba)
         if len(self.tool_rgba) != 4:
             raise ValueError(f"tool_rgba must have 4 values (r, g, b, a), got {tool_rgba!r}")
         self.rig = rig if isinstance(rig, RigConfig) else RigConfig.from_dict(rig)
         self.painted_geom_names: list[str] = []
         super().__init__(*args, **kwargs)
+
+    def _setup_references(self):
+        super()._setup_references()
+        if self.start_tool_pose is None:
+            return
+        robot = self.robots[0]
+        if self._start_qpos is None:  # solved once; a hard reset rebuilds the robot with its own home
+            dof = [self.sim.model.get_joint_qvel_addr(j) for j in robot.robot_joints]
+            qpos0 = np.array(self.sim.data.qpos)
+            for a, q in zip(robot._ref_joint_pos_indexes, robot.init_qpos):
+                qpos0[a] = q
+            self._start_qpos = solve_arm_ik(self.sim.model._model, qpos0, list(robot._ref_joint_pos_indexes), dof,
+                                            robot.eef_site_id["right"], self.start_tool_pose)
+        robot.init_qpos = np.array(self._start_qpos)
 
     def _load_model(self):
         super()._load_model()

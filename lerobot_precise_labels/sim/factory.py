@@ -58,6 +58,7 @@ def env_args(
     render: bool = True,
     seed: int | None = None,
     hard_reset: bool = False,
+    start_tool_pose: dict | None = None,
 ) -> dict:
     """robomimic ``env_args`` for a scene (JSON-serialisable)."""
     spec = get_task(task)
@@ -80,6 +81,8 @@ def env_args(
         seed=seed,
         **spec.extra_env_kwargs,
     )
+    if start_tool_pose is not None:  # absent otherwise, so older files' env_args are unchanged
+        env_kwargs["start_tool_pose"] = start_tool_pose
     return {
         "env_name": spec.env_name,
         "env_version": robosuite.__version__,

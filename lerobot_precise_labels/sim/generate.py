@@ -17,9 +17,10 @@ from tqdm import tqdm
 from lerobot_precise_labels.io.robomimic_hdf5 import DemoFileWriter
 from lerobot_precise_labels.sim.episode import run_attempt
 from lerobot_precise_labels.sim.factory import env_args as make_env_args
-from lerobot_precise_labels.sim.factory import make_env_from_args
+from lerobot_precise_labels.sim.factory import make_env_from_args, robosuite_robot_name
 from lerobot_precise_labels.sim.paint import DEFAULT_TOOL_RGBA
 from lerobot_precise_labels.sim.rig import RigConfig
+from lerobot_precise_labels.sim.start_pose import home_tool_pose
 from lerobot_precise_labels.sim.tasks import get_task
 
 
@@ -38,6 +39,9 @@ class GenerateConfig:
     max_attempts: int | None = None  # default: 2 * episodes + 20
     tool_rgba: list[float] = field(default_factory=lambda: list(DEFAULT_TOOL_RGBA))
     reconstruction_size_px: int = 256  # height = width of the reconstruction cameras
+    # start every episode with the tool at this arm's home tool pose (e.g. "panda": the robot the
+    # policy will run on), as a human demonstrator starts at the robot's home; None: the arm's own
+    start_at_home_of: str | None = None
 
     def __post_init__(self):
         self.output = Path(self.output)
@@ -47,6 +51,8 @@ class GenerateConfig:
             raise ValueError(f"--workers must be >= 1, got {self.workers}")
         if self.max_attempts is not None and self.max_attempts < 1:
             raise ValueError(f"--max_attempts must be >= 1, got {self.max_attempts}")
+        if self.start_at_home_of is not None:
+            robosuite_robot_name(self.start_at_home_of)  # KeyError naming the choices
         if self.output.suffix not in (".hdf5", ".h5"):
             raise ValueError(f"--output must end in .hdf5 or .h5, got {self.output}")
 
@@ -55,7 +61,11 @@ class GenerateConfig:
             reconstruction_height_px=self.reconstruction_size_px,
             reconstruction_width_px=self.reconstruction_size_px,
         )
-        return make_env_args(self.task, self.robot, tool_rgba=self.tool_rgba, rig=rig, render=True)
+        start = None
+        if self.start_at_home_of is not None and self.start_at_home_of.lower() != self.robot.lower():
+            start = home_tool_pose(self.task, self.start_at_home_of).to_dict()
+        return make_env_args(self.task, self.robot, tool_rgba=self.tool_rgba, rig=rig, render=True,
+                             start_tool_pose=start)
 
 
 @dataclass
@@ -91,7 +101,8 @@ def _worker_attempt(attempt_index: int):
 def generate(cfg: GenerateConfig, show_progress: bool = True) -> GenerateSummary:
     spec = get_task(cfg.task)
     args = cfg.scene_args()
-    generation = {"task": spec.task_id, "robot": cfg.robot.lower(), "seed": cfg.seed}
+    generation = {"task": spec.task_id, "robot": cfg.robot.lower(), "seed": cfg.seed,
+                  "start_at_home_of": cfg.start_at_home_of}
     writer = DemoFileWriter(cfg.output, args, generation, resume=cfg.resume)
     max_attempts = cfg.max_attempts if cfg.max_attempts is not None else 2 * cfg.episodes + 20
     pending = range(writer.next_attempt, max_attempts)
