@@ -9,8 +9,9 @@ median / p95 / max, gripper-command agreement (ours only: the reference has no o
 flagged frames, and tracking frames per second per core (segmentation + registration,
 excluding video decoding: the timed loop runs pinned to one core with one OpenMP thread;
 ``--cores=2`` lets it use two). Ratios are ours / reference. A third
-row runs ours on the same frames with the depth-noise model (range noise ~1 mm at 1 m,
-dropped and flying pixels; the noise is drawn inside the timed loop).
+set of rows runs ours on the same frames seen through each rig model of ``--rigs``
+(labelling/rig_model.py: sensor presets, and the same with a calibration error per camera),
+degraded before the timed loop, with frames/s relative to the clean row.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import json
 import os
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +38,12 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=1)
     p.add_argument("--size_px", type=int, default=256)
     p.add_argument("--cores", type=int, default=1, help="cores the timed loop may use")
+    p.add_argument("--max_frames", type=int, default=None, help="first frames of each episode only")
+    p.add_argument("--rigs", default="white,structured_light,stereo,tof,structured_light+calibration",
+                   help="rows of ours on degraded views: sensor presets (labelling/rig_model.py), "
+                        "'+calibration' adds the calibration error")
+    p.add_argument("--calibration_error_mm", type=float, default=1.5)
+    p.add_argument("--calibration_error_deg", type=float, default=0.15)
     a = p.parse_args()
     # OpenMP threads of this process (Open3D): must be set before Open3D is imported
     os.environ["OMP_NUM_THREADS"] = str(a.cores)
@@ -67,28 +75,30 @@ def main() -> None:
             truth_all, cmd_all = np.asarray(table["audit.true_state"]), np.asarray(table["audit.commanded_action"])
             for e in range(ds.meta.total_episodes):
                 lo, hi = int(ds.meta.episodes[e]["dataset_from_index"]), int(ds.meta.episodes[e]["dataset_to_index"])
-                episodes.append((task, list(dataset_camera_frames(ds, e)), truth_all[lo:hi], cmd_all[lo:hi, 9]))
+                n = (hi - lo) if a.max_frames is None else min(hi - lo, a.max_frames)
+                episodes.append((task, list(dataset_camera_frames(ds, e, range(n))), truth_all[lo:lo + n],
+                                 cmd_all[lo:lo + n, 9]))
 
-    from dataclasses import replace
+    from lerobot_precise_labels.labelling.rig_model import CalibrationErrorConfig, RigDegrader, RigModelConfig
 
-    from lerobot_precise_labels.labelling.depth_noise import DepthNoiseConfig, add_depth_noise
-
-    def run(make_tracker, noise: DepthNoiseConfig | None = None):
-        rng = np.random.default_rng(0)
+    def run(make_tracker, rig: RigModelConfig | None = None):
         pos, rot, opn, agree, flagged, seconds, frames = [], [], [], [], 0, 0.0, 0
-        for _, views, truth, commanded in episodes:
+        bad_unflagged = 0
+        for k, (_, views, truth, commanded) in enumerate(episodes):
             tracker = make_tracker()
+            if rig is not None:  # a real rig's errors come with its frames: drawn outside the timed loop
+                degrade = RigDegrader(replace(rig, seed=rig.seed + k))
+                views = [degrade(v) for v in views]
             est = []
             t0 = time.perf_counter()
             for v in views:
-                if noise is not None:  # degraded outside the timed part would be fairer; it is cheap
-                    v = [replace(c, depth_m=add_depth_noise(c.depth_m, noise, rng)) for c in v]
                 est.append(tracker.update(fuse_tool_points(v, colour, erode_px=cfg.erode_px)))
             seconds += time.perf_counter() - t0
             frames += len(views)
             flagged += sum(e.flagged for e in est)
             T = np.stack([e.world_from_tool if e.world_from_tool is not None else np.eye(4) for e in est])
             pos.append(np.linalg.norm(T[:, :3, 3] - truth[:, :3], axis=1) * 1000)
+            bad_unflagged += int(np.sum((pos[-1] > 5.0) & ~np.array([e.flagged for e in est])))
             rot.append(rotation_angle_deg(T[:, :3, :3], matrix_from_rot6d(truth[:, 3:9])))
             o = np.array([e.opening_m for e in est])
             opn.append(np.abs(o - truth[:, 9]) * 1000)
@@ -97,21 +107,28 @@ def main() -> None:
             "position_error_mm": _stats(np.concatenate(pos)), "rotation_error_deg": _stats(np.concatenate(rot)),
             "opening_error_mm": _stats(np.concatenate(opn)),
             "gripper_command_agreement": round(float(np.concatenate(agree).mean()), 4),
-            "flagged_frames": int(flagged), "frames": frames, "frames_per_s_per_core" if a.cores == 1 else "frames_per_s": round(frames / seconds, 2),
+            "flagged_frames": int(flagged), "unflagged_frames_over_5mm": bad_unflagged, "frames": frames, "frames_per_s_per_core" if a.cores == 1 else "frames_per_s": round(frames / seconds, 2),
         }
 
     os.sched_setaffinity(0, set(sorted(os.sched_getaffinity(0))[: a.cores]))
     GripperTracker(model, cfg.tracker)  # look-up tables are built once per process, not per episode
     reference = run(lambda: ReferenceTracker(model))
     ours = run(lambda: GripperTracker(model, cfg.tracker))
-    ours_noisy = run(lambda: GripperTracker(model, cfg.tracker), DepthNoiseConfig(enabled=True))
+    calibration = CalibrationErrorConfig(translation_m=a.calibration_error_mm / 1000, rotation_deg=a.calibration_error_deg)
+    rigs = {name: run(lambda: GripperTracker(model, cfg.tracker),
+                      RigModelConfig(sensor=name.removesuffix("+calibration"),
+                                     calibration_error=calibration if name.endswith("+calibration") else
+                                     CalibrationErrorConfig()))
+            for name in a.rigs.split(",") if name}
     ratio = {k: round(ours[k]["median"] / max(reference[k]["median"], 1e-9), 4)
              for k in ("position_error_mm", "rotation_error_deg", "opening_error_mm")}
     fps = "frames_per_s_per_core" if a.cores == 1 else "frames_per_s"
     ratio[fps] = round(ours[fps] / reference[fps], 3)
     print(json.dumps({"benchmark": "labeling", "tasks": a.tasks.split(","), "episodes_per_task": a.episodes,
                       "reconstruction_size_px": a.size_px, "timed_cores": a.cores, "reference": reference, "ours": ours,
-                      "ours_with_depth_noise": ours_noisy,
+                      "ours_on_rig_models": rigs, "calibration_error": {"translation_mm": a.calibration_error_mm,
+                                                                        "rotation_deg": a.calibration_error_deg},
+                      "ratio_rig_over_clean_fps": {k: round(v[fps] / ours[fps], 3) for k, v in rigs.items()},
                       "ratio_ours_over_reference_medians": ratio}, indent=1))
 
 

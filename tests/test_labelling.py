@@ -70,10 +70,10 @@ def test_labels_are_accurate(episode):
 
 def test_labels_survive_depth_noise(episode):
     """Range-dependent noise (~1 mm at 1 m), dropped and flying pixels: median <= 3 mm (issue target)."""
-    from lerobot_precise_labels.labelling.depth_noise import DepthNoiseConfig
+    from lerobot_precise_labels.labelling.rig_model import RigModelConfig
 
     _, frames, truth, commanded = episode
-    labels = label_episode(frames, LabellerConfig(depth_noise=DepthNoiseConfig(enabled=True, seed=1)))
+    labels = label_episode(frames, LabellerConfig(rig=RigModelConfig(sensor="white", seed=1)))
     pos, rot, opening = _errors(labels.state, truth)
     assert labels.flagged.mean() <= 0.1
     # the default action rule differentiates the trajectory: on noisy labels its setpoints must

@@ -14,7 +14,7 @@ as the fingers start to part.
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
+from dataclasses import asdict, dataclass, field, fields, is_dataclass
 
 import numpy as np
 
@@ -27,9 +27,9 @@ from lerobot_precise_labels.labelling.actions import (
     rule_gripper_lead,
     setpoints,
 )
-from lerobot_precise_labels.labelling.depth_noise import DepthNoiseConfig, add_depth_noise
 from lerobot_precise_labels.labelling.gripper_model import MAX_OPENING_M, panda_gripper_model
 from lerobot_precise_labels.labelling.observe import CameraFrame, fuse_tool_points
+from lerobot_precise_labels.labelling.rig_model import RigDegrader, RigModelConfig
 from lerobot_precise_labels.labelling.tracker import FrameEstimate, GripperTracker, TrackerConfig
 from lerobot_precise_labels.sim.paint import DEFAULT_TOOL_RGBA, HsvColourRange
 
@@ -47,8 +47,9 @@ class LabellerConfig:
     erode_px: int = 0
     model_spacing_m: float = 0.002
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
-    # off by default; on, the clean depth is degraded before segmentation (robustness checks)
-    depth_noise: DepthNoiseConfig = field(default_factory=DepthNoiseConfig)
+    # off by default; on, clean simulated views are seen as a real rig would see them (sensor
+    # model + calibration error, labelling/rig_model.py) before segmentation
+    rig: RigModelConfig = field(default_factory=RigModelConfig)
     # How action[t] is built from the estimated trajectory (--labeller.action.type=next_pose |
     # controller_inverse | fitted). The default is the rule benchmarks/executability.py found
     # best on the Panda (docs/actions.md); next_pose with frames=1 is the paper's rule.
@@ -71,7 +72,10 @@ class LabellerConfig:
         """Inverse of :meth:`to_record`."""
         d = dict(record)
         d["tracker"] = TrackerConfig(**d["tracker"])
-        d["depth_noise"] = DepthNoiseConfig(**d["depth_noise"])
+        d["rig"] = RigModelConfig(**d["rig"]) if "rig" in d else RigModelConfig()
+        old = d.pop("depth_noise", None)  # datasets labelled before rig_model.py: the white model
+        if old and old.get("enabled"):
+            d["rig"] = RigModelConfig(sensor="white", seed=int(old.get("seed", 0)))
         d["tool_rgba"] = tuple(d["tool_rgba"])
         d["action"] = rule_from_record(d["action"])
         return cls(**d)
@@ -108,13 +112,7 @@ def label_episode(frames: Iterable[list[CameraFrame]], config: LabellerConfig | 
     cfg = config or LabellerConfig()
     colour = cfg.colour_range()
     tracker = GripperTracker(panda_gripper_model(cfg.model_spacing_m), cfg.tracker)
-    noise_rng = np.random.default_rng(cfg.depth_noise.seed)
-
-    def degrade(views: list[CameraFrame]) -> list[CameraFrame]:
-        if not cfg.depth_noise.enabled:
-            return views
-        return [replace(v, depth_m=add_depth_noise(v.depth_m, cfg.depth_noise, noise_rng)) for v in views]
-
+    degrade = RigDegrader(cfg.rig)
     estimates = [tracker.update(fuse_tool_points(degrade(views), colour, erode_px=cfg.erode_px)) for views in frames]
     if not estimates:
         raise LabellingError(f"{episode_name}: no frames")
