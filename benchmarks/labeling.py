@@ -21,7 +21,6 @@ import json
 import os
 import tempfile
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -39,9 +38,10 @@ def main() -> None:
     p.add_argument("--size_px", type=int, default=256)
     p.add_argument("--cores", type=int, default=1, help="cores the timed loop may use")
     p.add_argument("--max_frames", type=int, default=None, help="first frames of each episode only")
-    p.add_argument("--rigs", default="white,structured_light,stereo,tof,structured_light+calibration",
+    p.add_argument("--rigs", default="white,structured_light,stereo,tof,structured_light+calibration,"
+                                     "structured_light+calibration+selfcal",
                    help="rows of ours on degraded views: sensor presets (labelling/rig_model.py), "
-                        "'+calibration' adds the calibration error")
+                        "'+calibration' adds the calibration error, '+selfcal' self-calibrates first")
     p.add_argument("--calibration_error_mm", type=float, default=1.5)
     p.add_argument("--calibration_error_deg", type=float, default=0.15)
     a = p.parse_args()
@@ -80,15 +80,37 @@ def main() -> None:
                                  cmd_all[lo:lo + n, 9]))
 
     from lerobot_precise_labels.labelling.rig_model import CalibrationErrorConfig, RigDegrader, RigModelConfig
+    from lerobot_precise_labels.labelling.self_calibration import (
+        SelfCalibrationConfig,
+        apply_corrections,
+        self_calibrate,
+    )
+    from lerobot_precise_labels.labelling.transform import self_calibration_sample
 
-    def run(make_tracker, rig: RigModelConfig | None = None):
+    def run(make_tracker, rig: RigModelConfig | None = None, selfcal: bool = False):
         pos, rot, opn, agree, flagged, seconds, frames = [], [], [], [], 0, 0.0, 0
-        bad_unflagged = 0
+        bad_unflagged, calib_s, moved = 0, 0.0, []
+        degraded = []
         for k, (_, views, truth, commanded) in enumerate(episodes):
-            tracker = make_tracker()
             if rig is not None:  # a real rig's errors come with its frames: drawn outside the timed loop
-                degrade = RigDegrader(replace(rig, seed=rig.seed + k))
+                degrade = RigDegrader(rig, stream=k)
                 views = [degrade(v) for v in views]
+            degraded.append(views)
+        corrections = None
+        if selfcal:  # once per rig (all episodes), as `label` does once per dataset
+            sample = self_calibration_sample([len(v) for v in degraded], SelfCalibrationConfig().max_frames)
+            frames_cal = []
+            for e, rows in sample:
+                frames_cal += [degraded[e][i] for i in rows] + [None]
+            t0 = time.perf_counter()
+            result = self_calibrate(frames_cal, model, colour, tracker=cfg.tracker,
+                                    cfg=SelfCalibrationConfig(enabled=True))
+            calib_s = time.perf_counter() - t0
+            corrections = result.corrections
+            moved = [c.moved(v.camera_to_world) for c, v in zip(corrections, degraded[0][0])]
+        for k, (_, _, truth, commanded) in enumerate(episodes):
+            tracker = make_tracker()
+            views = [apply_corrections(v, corrections) for v in degraded[k]]
             est = []
             t0 = time.perf_counter()
             for v in views:
@@ -107,7 +129,9 @@ def main() -> None:
             "position_error_mm": _stats(np.concatenate(pos)), "rotation_error_deg": _stats(np.concatenate(rot)),
             "opening_error_mm": _stats(np.concatenate(opn)),
             "gripper_command_agreement": round(float(np.concatenate(agree).mean()), 4),
-            "flagged_frames": int(flagged), "unflagged_frames_over_5mm": bad_unflagged, "frames": frames, "frames_per_s_per_core" if a.cores == 1 else "frames_per_s": round(frames / seconds, 2),
+            "flagged_frames": int(flagged), "unflagged_frames_over_5mm": bad_unflagged, "frames": frames,
+            **({"self_calibration_s": round(calib_s, 1),
+                "self_calibration_moved_mm_deg": [[round(a, 2), round(b, 3)] for a, b in moved]} if selfcal else {}), "frames_per_s_per_core" if a.cores == 1 else "frames_per_s": round(frames / seconds, 2),
         }
 
     os.sched_setaffinity(0, set(sorted(os.sched_getaffinity(0))[: a.cores]))
@@ -115,11 +139,16 @@ def main() -> None:
     reference = run(lambda: ReferenceTracker(model))
     ours = run(lambda: GripperTracker(model, cfg.tracker))
     calibration = CalibrationErrorConfig(translation_m=a.calibration_error_mm / 1000, rotation_deg=a.calibration_error_deg)
-    rigs = {name: run(lambda: GripperTracker(model, cfg.tracker),
-                      RigModelConfig(sensor=name.removesuffix("+calibration"),
-                                     calibration_error=calibration if name.endswith("+calibration") else
-                                     CalibrationErrorConfig()))
-            for name in a.rigs.split(",") if name}
+    def rig_row(name: str) -> dict:
+        sensor, *extra = name.split("+")
+        unknown = set(extra) - {"calibration", "selfcal"}
+        if unknown:
+            raise SystemExit(f"--rigs {name!r}: unknown suffix {sorted(unknown)} (use +calibration, +selfcal)")
+        rig = RigModelConfig(sensor=sensor, calibration_error=calibration if "calibration" in extra
+                             else CalibrationErrorConfig())
+        return run(lambda: GripperTracker(model, cfg.tracker), rig, selfcal="selfcal" in extra)
+
+    rigs = {name: rig_row(name) for name in a.rigs.split(",") if name}
     ratio = {k: round(ours[k]["median"] / max(reference[k]["median"], 1e-9), 4)
              for k in ("position_error_mm", "rotation_error_deg", "opening_error_mm")}
     fps = "frames_per_s_per_core" if a.cores == 1 else "frames_per_s"

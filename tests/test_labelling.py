@@ -213,3 +213,40 @@ def test_next_pose_rule_uses_the_pose_k_frames_later():
         np.testing.assert_allclose(labels.action[: T - k, :9], true[k:, :9], atol=1e-6)
         np.testing.assert_allclose(labels.action[T - k :, :9], np.repeat(true[-1:, :9], k, axis=0), atol=1e-6)
         np.testing.assert_allclose(labels.state, true, atol=1e-6)
+
+
+def _relative_poses(Ts):
+    """Camera-to-camera poses: free of the world-frame choice that self-calibration cannot observe."""
+    return [np.linalg.inv(Ts[0]) @ T for T in Ts[1:]]
+
+
+def test_self_calibration_removes_a_calibration_error(episode):
+    """A 1.5 mm / 0.15 deg error per camera (a good checkerboard calibration): self-calibration
+    from the tool's own frames moves every camera back, and the labels follow."""
+    from lerobot_precise_labels.labelling.gripper_model import panda_gripper_model
+    from lerobot_precise_labels.labelling.rig_model import CalibrationErrorConfig, RigDegrader, RigModelConfig
+    from lerobot_precise_labels.labelling.self_calibration import SelfCalibrationConfig, apply_corrections, self_calibrate
+
+    _, frames, truth, _ = episode
+    rig = RigModelConfig(calibration_error=CalibrationErrorConfig(translation_m=0.0015, rotation_deg=0.15), seed=2)
+    cfg = LabellerConfig(rig=rig)
+    before = label_episode(frames, cfg).state
+    degraded = [RigDegrader(rig)(v) for v in frames]
+    result = self_calibrate(degraded, panda_gripper_model(cfg.model_spacing_m), cfg.colour_range(),
+                            cfg=SelfCalibrationConfig(enabled=True, max_frames=len(frames)))
+    after = label_episode(frames, cfg, corrections=result.corrections).state
+
+    # What the tool can show is how the cameras sit relative to each other (below); a motion
+    # shared by every camera is the choice of world frame, which it cannot see, so the labels
+    # keep the stored calibration's average offset: they must not get worse
+    assert np.median(_errors(after, truth)[0]) <= np.median(_errors(before, truth)[0]) + 0.05
+    true_rel = _relative_poses([v.camera_to_world for v in frames[0]])
+    stored_rel = _relative_poses([v.camera_to_world for v in degraded[0]])
+    fixed_rel = _relative_poses([v.camera_to_world for v in apply_corrections(degraded[0], result.corrections)])
+    for t, s, f in zip(true_rel, stored_rel, fixed_rel):
+        assert np.linalg.norm(f[:3, 3] - t[:3, 3]) < 0.5 * np.linalg.norm(s[:3, 3] - t[:3, 3])
+        assert rotation_angle_deg(f[None, :3, :3], t[None, :3, :3])[0] < 0.5 * rotation_angle_deg(
+            s[None, :3, :3], t[None, :3, :3])[0]
+    record = result.to_record([v.camera_to_world for v in degraded[0]])
+    assert all(0.5 < c["moved_mm"] < 10 for c in record["cameras"].values())
+    assert all(c["rms_after_mm"] < c["rms_before_mm"] for c in record["cameras"].values())

@@ -30,6 +30,11 @@ from lerobot_precise_labels.labelling.actions import (
 from lerobot_precise_labels.labelling.gripper_model import MAX_OPENING_M, panda_gripper_model
 from lerobot_precise_labels.labelling.observe import CameraFrame, fuse_tool_points
 from lerobot_precise_labels.labelling.rig_model import RigDegrader, RigModelConfig
+from lerobot_precise_labels.labelling.self_calibration import (
+    CameraCorrection,
+    SelfCalibrationConfig,
+    apply_corrections,
+)
 from lerobot_precise_labels.labelling.tracker import FrameEstimate, GripperTracker, TrackerConfig
 from lerobot_precise_labels.sim.paint import DEFAULT_TOOL_RGBA, HsvColourRange
 
@@ -50,6 +55,9 @@ class LabellerConfig:
     # off by default; on, clean simulated views are seen as a real rig would see them (sensor
     # model + calibration error, labelling/rig_model.py) before segmentation
     rig: RigModelConfig = field(default_factory=RigModelConfig)
+    # refine each camera's extrinsics and depth scale from the tool before labelling
+    # (labelling/self_calibration.py; `label` runs it once per dataset and stores the result)
+    self_calibration: SelfCalibrationConfig = field(default_factory=SelfCalibrationConfig)
     # How action[t] is built from the estimated trajectory (--labeller.action.type=next_pose |
     # controller_inverse | fitted). The default is the rule benchmarks/executability.py found
     # best on the Panda (docs/actions.md); next_pose with frames=1 is the paper's rule.
@@ -72,6 +80,7 @@ class LabellerConfig:
         """Inverse of :meth:`to_record`."""
         d = dict(record)
         d["tracker"] = TrackerConfig(**d["tracker"])
+        d["self_calibration"] = SelfCalibrationConfig(**d.get("self_calibration", {}))
         d["rig"] = RigModelConfig(**d["rig"]) if "rig" in d else RigModelConfig()
         old = d.pop("depth_noise", None)  # datasets labelled before rig_model.py: the white model
         if old and old.get("enabled"):
@@ -108,12 +117,16 @@ def gripper_commands(opening_m: np.ndarray, lookahead: int = 2, open_margin_m: f
 
 
 def label_episode(frames: Iterable[list[CameraFrame]], config: LabellerConfig | None = None,
-                  episode_name: str = "episode") -> EpisodeLabels:
+                  episode_name: str = "episode", episode_index: int = 0,
+                  corrections: list[CameraCorrection] | None = None) -> EpisodeLabels:
+    """``corrections``: per-camera calibration corrections (from self-calibration) applied to
+    every frame's views after the rig model."""
     cfg = config or LabellerConfig()
     colour = cfg.colour_range()
     tracker = GripperTracker(panda_gripper_model(cfg.model_spacing_m), cfg.tracker)
-    degrade = RigDegrader(cfg.rig)
-    estimates = [tracker.update(fuse_tool_points(degrade(views), colour, erode_px=cfg.erode_px)) for views in frames]
+    degrade = RigDegrader(cfg.rig, stream=episode_index)
+    estimates = [tracker.update(fuse_tool_points(apply_corrections(degrade(views), corrections), colour,
+                                                 erode_px=cfg.erode_px)) for views in frames]
     if not estimates:
         raise LabellingError(f"{episode_name}: no frames")
     good = np.array([not e.flagged for e in estimates])

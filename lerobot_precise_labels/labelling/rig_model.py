@@ -219,11 +219,13 @@ class RigDegrader:
     ``rgb``, ``depth_m``, ``K``, ``camera_to_world``). Per-camera draws (scale bias, calibration
     error) are made once per camera index and kept for the whole recording."""
 
-    def __init__(self, cfg: RigModelConfig):
+    def __init__(self, cfg: RigModelConfig, stream: int = 0):
+        """``stream``: e.g. the episode index, so that episodes get different per-frame noise
+        while the per-camera errors (a property of the rig) stay the same."""
         self.cfg = cfg
         self.sensor = sensor_preset(cfg.sensor)
         self._per_camera: dict[int, tuple[float, np.ndarray, np.ndarray]] = {}
-        self._rng = np.random.default_rng([cfg.seed, 1])
+        self._rng = np.random.default_rng([cfg.seed, 1, stream])
 
     def camera_errors(self, index: int, K: np.ndarray, camera_to_world: np.ndarray):
         if index not in self._per_camera:

@@ -30,6 +30,9 @@ from lerobot_precise_labels.labelling.episode import (
     label_episode,
     labels_from_ground_truth,
 )
+from lerobot_precise_labels.labelling.gripper_model import panda_gripper_model
+from lerobot_precise_labels.labelling.rig_model import RigDegrader
+from lerobot_precise_labels.labelling.self_calibration import SelfCalibrationResult, self_calibrate
 from lerobot_precise_labels.scale.config import ScaleConfig, attempt_id
 
 QUALITY_FEATURES = {
@@ -85,8 +88,8 @@ def _open(root: Path):
 _WORKER: dict = {}
 
 
-def _label_one(job: tuple[str, int, dict, str, bool]) -> int:
-    root, episode, labeller_dict, out_file, oracle = job
+def _label_one(job: tuple[str, int, dict, str, bool, dict | None]) -> int:
+    root, episode, labeller_dict, out_file, oracle, calibration = job
     if _WORKER.get("root") != root:
         _WORKER.update(root=root, dataset=_open(Path(root))[0])
     labeller = _labeller_from_dict(labeller_dict)
@@ -97,8 +100,10 @@ def _label_one(job: tuple[str, int, dict, str, bool]) -> int:
         true_state = np.asarray(dataset.hf_dataset.with_format("numpy")[AUDIT_TRUE_STATE][rows.start:rows.stop])
         labels = labels_from_ground_truth(true_state, labeller)
     else:
+        corrections = SelfCalibrationResult.from_record(calibration).corrections if calibration else None
         labels = label_episode(dataset_camera_frames(dataset, episode), labeller,
-                               episode_name=f"{root}: episode {episode}")
+                               episode_name=f"{root}: episode {episode}", episode_index=episode,
+                               corrections=corrections)
     tmp = out_file + ".tmp.npz"
     np.savez(tmp, **asdict(labels))
     os.replace(tmp, out_file)
@@ -120,8 +125,9 @@ class LabellingPlan:
     stage = "label"
 
     def __init__(self, cfg: LabelConfig, out: Path, partial: Path, run_id: str, labeller: LabellerConfig,
-                 episode_frames: list[int], repo_id: str, sidecar: dict):
+                 episode_frames: list[int], repo_id: str, sidecar: dict, calibration: dict | None = None):
         self.cfg, self.out, self.partial, self.run_id, self.labeller = cfg, out, partial, run_id, labeller
+        self.calibration = calibration  # SelfCalibrationResult record, or None
         self.frames, self.repo_id, self.sidecar = episode_frames, repo_id, sidecar
         self.files = [partial / "labels" / f"episode_{e:06d}.npz" for e in range(len(episode_frames))]
 
@@ -144,7 +150,8 @@ class LabellingPlan:
         labeller = self.labeller.to_record()
         for e in episodes:
             if not self.files[e].exists():
-                _label_one((str(self.cfg.input_root), e, labeller, str(self.files[e]), self.cfg.oracle))
+                _label_one((str(self.cfg.input_root), e, labeller, str(self.files[e]), self.cfg.oracle,
+                            self.calibration))
                 done.append(e)
         return done
 
@@ -232,6 +239,14 @@ def plan_labelling(cfg: LabelConfig) -> LabellingPlan:
     repo_id = cfg.repo_id or f"{dataset.repo_id}_labelled"
     eps = dataset.meta.episodes
     frames = [int(eps[e]["dataset_to_index"]) - int(eps[e]["dataset_from_index"]) for e in range(dataset.meta.total_episodes)]
+    calibration = None
+    if labeller.self_calibration.enabled and not cfg.oracle:
+        saved = partial / "self_calibration.json"  # computed once; a resumed run reuses it
+        if saved.exists():
+            calibration = json.loads(saved.read_text())
+        else:
+            calibration = calibrate_from_tool(dataset, labeller, frames)
+            saved.write_text(json.dumps(calibration, indent=1))
     new_sidecar = {**sidecar, "labelled": True, "repo_id": repo_id,
                    "labelling": {"method": ("ground truth (oracle control: the simulator's tool states, same label "
                                             "construction)") if cfg.oracle else
@@ -239,7 +254,50 @@ def plan_labelling(cfg: LabelConfig) -> LabellingPlan:
                                             "(pose + opening), FPFH+RANSAC re-initialisation"), "oracle": cfg.oracle,
                                  "labeller": labeller.to_record(),
                                  "action_rule": labeller.action.to_record(), "source_dataset": str(cfg.input_root.resolve())}}
-    return LabellingPlan(cfg, out, partial, attempt_id(partial), labeller, frames, repo_id, new_sidecar)
+    if calibration is not None:
+        new_sidecar["labelling"]["self_calibration"] = calibration
+    return LabellingPlan(cfg, out, partial, attempt_id(partial), labeller, frames, repo_id, new_sidecar, calibration)
+
+
+SELF_CALIBRATION_RUN_FRAMES = 30  # consecutive frames per sampled run: the tracker follows the tool within a run
+
+
+def self_calibration_sample(episode_frames: list[int], max_frames: int) -> list[tuple[int, range]]:
+    """Runs of consecutive frames spread evenly over the episodes and over each episode's length."""
+    runs = max(1, max_frames // SELF_CALIBRATION_RUN_FRAMES)
+    out = []
+    for k in range(runs):
+        e = (k * len(episode_frames)) // runs
+        length = min(SELF_CALIBRATION_RUN_FRAMES, episode_frames[e])
+        where = ((k + 0.5) * 0.6180339887) % 1.0  # golden-ratio offsets: runs cover every phase of the task
+        start = int((episode_frames[e] - length) * where)
+        out.append((e, range(start, start + length)))
+    return out
+
+
+def calibrate_from_tool(dataset, labeller: LabellerConfig, episode_frames: list[int],
+                        show_progress: bool = True) -> dict:
+    """Self-calibration (labelling/self_calibration.py) on a sample of the dataset's frames."""
+    from tqdm import tqdm
+
+    feats = dataset.meta.features
+    cams = [k.split(".", 2)[2] for k in feats if k.startswith("observation.depth.")]
+    sample = self_calibration_sample(episode_frames, labeller.self_calibration.max_frames)
+    frames, stored = [], None
+    with tqdm(total=sum(len(r) for _, r in sample), desc="self-calibration: read frames", unit="frame",
+              disable=not show_progress) as bar:
+        for e, rows in sample:
+            degrade = RigDegrader(labeller.rig, stream=e)
+            for views in dataset_camera_frames(dataset, e, rows):
+                views = degrade(views)
+                stored = stored or [v.camera_to_world for v in views]
+                frames.append(views)
+                bar.update()
+            frames.append(None)  # a break between runs
+    result = self_calibrate(frames, panda_gripper_model(labeller.model_spacing_m), labeller.colour_range(),
+                            erode_px=labeller.erode_px, tracker=labeller.tracker, cfg=labeller.self_calibration,
+                            show_progress=show_progress)
+    return result.to_record(stored, cams)
 
 
 def label_dataset(cfg: LabelConfig, show_progress: bool = True) -> dict:

@@ -1,0 +1,264 @@
+"""Self-calibration from the tool: per-camera extrinsic and depth-scale corrections.
+
+The painted gripper is a known CAD model that every camera sees in hundreds of frames. When a
+camera's stored extrinsics are off (a good checkerboard calibration: ~1.5 mm / 0.15 deg), its
+tool points sit beside the other cameras' and the multi-view fit is a compromise; when its
+depth scale is off by a few tenths of a percent, its points are stretched along its rays.
+Both are fixed per recording, so they can be estimated from the recording itself:
+
+1. track the tool on a sample of frames with the current calibration (the multi-view fit);
+2. per camera, solve for the rigid world-frame correction (and depth scale) that best
+   registers *that camera's* tool points onto the model at the fitted poses, over all sampled
+   frames at once (point-to-plane Gauss-Newton with Huber weights);
+3. remove the mean correction over cameras (a motion or depth scale shared by every camera
+   is the choice of world frame and unit, which the tool cannot pin down), apply, repeat.
+
+Result: :class:`SelfCalibrationResult` (per camera: the correction, how far it moved the
+camera, the depth scale, and the residual before and after), stored in the labelled
+dataset's sidecar; :func:`apply_corrections` gives the views as the corrected rig sees them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from lerobot_precise_labels.labelling.gripper_model import GripperModel
+from lerobot_precise_labels.labelling.observe import CameraFrame, fuse_tool_points, tool_points_from_camera
+from lerobot_precise_labels.labelling.tracker import GripperTracker, TrackerConfig, _invert, _small_motion
+
+
+@dataclass
+class SelfCalibrationConfig:
+    """``--labeller.self_calibration.enabled=true``: refine the rig's calibration from the tool."""
+
+    enabled: bool = False
+    max_frames: int = 240  # frames sampled over the dataset's episodes (evenly, in runs)
+    iterations: int = 4  # track -> solve -> apply rounds
+    gauss_newton_steps: int = 6  # per camera and round
+    inlier_distance_m: float = 0.006  # points farther from the model are not used
+    huber_m: float = 0.001  # Huber scale of the residuals (the sensor noise is ~2 mm at 1 m)
+    estimate_depth_scale: bool = True
+    min_points_per_camera: int = 200  # a camera that saw less of the tool keeps its calibration
+
+    def __post_init__(self):
+        if self.max_frames < 10:
+            raise ValueError(f"self_calibration.max_frames must be >= 10, got {self.max_frames}")
+        if self.iterations < 1:
+            raise ValueError(f"self_calibration.iterations must be >= 1, got {self.iterations}")
+
+
+@dataclass
+class CameraCorrection:
+    """``camera_to_world_corrected = world_correction @ camera_to_world_stored`` and
+    ``depth_corrected = depth_stored * depth_factor``."""
+
+    world_correction: np.ndarray = field(default_factory=lambda: np.eye(4))
+    depth_factor: float = 1.0
+    points_used: int = 0
+    rms_before_mm: float = float("nan")
+    rms_after_mm: float = float("nan")
+
+    def moved(self, camera_to_world: np.ndarray) -> tuple[float, float]:
+        """How far the correction moves the camera: (centre in mm, rotation in deg)."""
+        C = self.world_correction
+        centre = camera_to_world[:3, 3]
+        shift = np.linalg.norm(C[:3, :3] @ centre + C[:3, 3] - centre) * 1000
+        angle = np.degrees(np.arccos(np.clip((np.trace(C[:3, :3]) - 1) / 2, -1, 1)))
+        return float(shift), float(angle)
+
+    def to_record(self, camera_to_world: np.ndarray) -> dict:
+        shift_mm, angle_deg = self.moved(camera_to_world)
+        return {"world_correction": self.world_correction.round(9).tolist(), "depth_factor": round(self.depth_factor, 7),
+                "moved_mm": round(shift_mm, 3), "rotated_deg": round(angle_deg, 4), "points_used": self.points_used,
+                "rms_before_mm": round(self.rms_before_mm, 3), "rms_after_mm": round(self.rms_after_mm, 3)}
+
+
+@dataclass
+class SelfCalibrationResult:
+    corrections: list[CameraCorrection]
+    frames_used: int
+    rounds: int
+
+    def to_record(self, stored_camera_to_world: list[np.ndarray], names: list[str] | None = None) -> dict:
+        names = names or [f"camera_{i}" for i in range(len(self.corrections))]
+        return {"frames_used": self.frames_used, "rounds": self.rounds,
+                "cameras": {n: c.to_record(T) for n, c, T in zip(names, self.corrections, stored_camera_to_world)}}
+
+    @classmethod
+    def from_record(cls, record: dict) -> "SelfCalibrationResult":
+        cams = [CameraCorrection(np.asarray(c["world_correction"], dtype=np.float64), float(c["depth_factor"]),
+                                 int(c["points_used"]), float(c["rms_before_mm"]), float(c["rms_after_mm"]))
+                for c in record["cameras"].values()]
+        return cls(cams, int(record["frames_used"]), int(record["rounds"]))
+
+
+def apply_corrections(views: list[CameraFrame], corrections: list[CameraCorrection] | None) -> list[CameraFrame]:
+    if not corrections:
+        return views
+    if len(corrections) != len(views):
+        raise ValueError(f"self-calibration has {len(corrections)} cameras, the frame has {len(views)}")
+    return [replace(v, depth_m=v.depth_m * np.float32(c.depth_factor),
+                    camera_to_world=c.world_correction @ v.camera_to_world) for v, c in zip(views, corrections)]
+
+
+def _rigid_from_step(step: np.ndarray) -> np.ndarray:
+    return _small_motion(step[:6])
+
+
+def self_calibrate(frames: list[list[CameraFrame]], model: GripperModel, colour, *, erode_px: int = 0,
+                   tracker: TrackerConfig | None = None,
+                   cfg: SelfCalibrationConfig | None = None, show_progress: bool = False) -> SelfCalibrationResult:
+    """Per-camera corrections from tracked frames (see the module docstring). ``frames`` should
+    be runs of consecutive frames (the tracker follows the tool from frame to frame)."""
+    cfg = cfg or SelfCalibrationConfig(enabled=True)
+    if not frames:
+        raise ValueError("self-calibration needs frames")
+    n_cam = len(frames[0])
+    corr = [CameraCorrection() for _ in range(n_cam)]
+    trk = GripperTracker(model, tracker or TrackerConfig())
+    from tqdm import tqdm
+
+    bar = tqdm(total=(cfg.iterations + 1) * sum(f is not None for f in frames), desc="self-calibration",
+               unit="frame", disable=not show_progress)
+
+    def track():
+        """Track every frame with the current corrections: per-camera samples and the poses."""
+        trk.reset()
+        per_cam: list[list] = [[] for _ in range(n_cam)]
+        poses: dict[int, np.ndarray] = {}
+        for k, views in enumerate(frames):
+            if views is None:  # a break between runs: re-acquire
+                trk.reset()
+                continue
+            bar.update()
+            vc = apply_corrections(views, corr)
+            est = trk.update(fuse_tool_points(vc, colour, erode_px=erode_px))
+            if est.flagged:
+                continue
+            poses[k] = est.world_from_tool
+            tool_from_world = _invert(est.world_from_tool)
+            centre = est.world_from_tool[:3, 3]
+            for i, v in enumerate(vc):
+                p = tool_points_from_camera(v, colour, erode_px, (0.1, 2.99))
+                p = p[np.linalg.norm(p - centre, axis=1) < 0.13]
+                if len(p):
+                    per_cam[i].append((p, tool_from_world, v.camera_to_world[:3, 3].copy(), est.opening_m))
+        return per_cam, poses
+
+    first_poses = None
+    for round_ in range(cfg.iterations):
+        per_cam, poses = track()
+        first_poses = poses if first_poses is None else first_poses
+        steps = []
+        for i in range(n_cam):
+            step, before, _, npts = _solve_camera(trk, per_cam[i], cfg)
+            steps.append(step)
+            if round_ == 0:
+                corr[i].rms_before_mm = before
+            corr[i].points_used = npts
+        moving = [s for s in steps if s is not None]
+        if not moving:
+            break
+        # a motion or a depth scale shared by every camera is the choice of world frame and unit,
+        # which the tool cannot pin down (without this the cameras drifted together by -0.27% in
+        # depth scale on lift): the cameras' mean step is removed each round ...
+        mean_step = np.mean(moving, axis=0)
+        for i, s in enumerate(steps):
+            if s is None:
+                continue
+            s = s - mean_step
+            corr[i].world_correction = _rigid_from_step(s) @ corr[i].world_correction
+            corr[i].depth_factor *= float(1.0 + s[6])
+    # ... and at the end the world frame is put back where the stored calibration had it on
+    # average: the motion that takes the corrected fits to the uncorrected ones, over the
+    # sampled frames, is applied to every camera. (Fixing it by the cameras' mean alone moved
+    # a lift episode's labels by 0.8 mm: the multi-view fit weighs the cameras by what each
+    # constrains, not equally.)
+    per_cam, poses = track()
+    common = sorted(set(poses) & set(first_poses or {}))
+    if common:
+        from scipy.spatial.transform import Rotation
+
+        D = [first_poses[k] @ _invert(poses[k]) for k in common]
+        G = np.eye(4)
+        G[:3, :3] = Rotation.from_matrix(np.stack([d[:3, :3] for d in D])).mean().as_matrix()
+        # translation: the mean of what each frame needs once the mean rotation is applied
+        G[:3, 3] = np.mean([first_poses[k][:3, 3] - G[:3, :3] @ poses[k][:3, 3] for k in common], axis=0)
+        for c in corr:  # (a motion shared by all cameras leaves the residuals below unchanged)
+            c.world_correction = G @ c.world_correction
+    for i in range(n_cam):
+        corr[i].rms_after_mm = _rms(trk, per_cam[i], cfg)
+    bar.close()
+    return SelfCalibrationResult(corr, len(poses), cfg.iterations)
+
+
+def _rms(trk: GripperTracker, samples, cfg: SelfCalibrationConfig) -> float:
+    """RMS point-to-plane residual (mm) of one camera's inlier points at the tracked poses."""
+    res = []
+    for p, A, _, opening in samples:
+        x = p @ A[:3, :3].T + A[:3, 3]
+        q, n, d, _ = trk._nearest(x, opening)
+        ok = d <= cfg.inlier_distance_m
+        res.append(np.einsum("ij,ij->i", x[ok] - q[ok], n[ok]))
+    r = np.concatenate(res) if res else np.zeros(0)
+    return float(np.sqrt(np.mean(r ** 2)) * 1000) if len(r) else float("nan")
+
+
+def _solve_camera(trk: GripperTracker, samples, cfg: SelfCalibrationConfig):
+    """World-frame small motion + depth-scale change (7) of one camera's points onto the model."""
+    if not samples:
+        return None, float("nan"), float("nan"), 0
+    pts = [s[0] for s in samples]
+    total = sum(len(p) for p in pts)
+    if total < cfg.min_points_per_camera:
+        return None, float("nan"), float("nan"), total
+    step = np.zeros(7)
+
+    def residuals(step):
+        R = _small_motion(step[:6])
+        rows, res, weights = [], [], []
+        for (p, A, origin, opening), raw in zip(samples, pts):
+            # the candidate correction: scale along the rays, then the rigid motion
+            y = origin + (raw - origin) * (1.0 + step[6])
+            y = y @ R[:3, :3].T + R[:3, 3]
+            x = y @ A[:3, :3].T + A[:3, 3]
+            q, n, d, _ = trk._nearest(x, opening)
+            ok = d <= cfg.inlier_distance_m
+            if not ok.any():
+                continue
+            xo, qo, no, yo = x[ok], q[ok], n[ok], y[ok]
+            r = np.einsum("ij,ij->i", xo - qo, no)
+            n_w = no @ A[:3, :3]  # tool-frame normal in the world
+            ray = (yo - (R[:3, :3] @ origin + R[:3, 3])) / (1.0 + step[6])
+            rows.append(np.concatenate([np.cross(yo, n_w), n_w, np.einsum("ij,ij->i", n_w, ray)[:, None]], axis=1))
+            res.append(r)
+            weights.append(1.0 / np.maximum(1.0, np.abs(r) / cfg.huber_m))
+        if not res:
+            return None
+        return np.concatenate(rows), np.concatenate(res), np.concatenate(weights)
+
+    first = residuals(step)
+    if first is None:
+        return None, float("nan"), float("nan"), total
+    before = float(np.sqrt(np.mean(first[1] ** 2)) * 1000)
+    J, r, w = first
+    for _ in range(cfg.gauss_newton_steps):
+        if not cfg.estimate_depth_scale:
+            J = J[:, :6]
+        Jw = J * w[:, None]
+        A = Jw.T @ J + 1e-9 * np.eye(J.shape[1])
+        delta = np.linalg.solve(A, -Jw.T @ r)
+        if not cfg.estimate_depth_scale:
+            delta = np.concatenate([delta, [0.0]])
+        # compose small motions (rotation vector + translation are small: first order is exact enough)
+        step = step + delta
+        nxt = residuals(step)
+        if nxt is None:
+            break
+        J, r, w = nxt
+        if np.linalg.norm(delta[:3]) < 1e-7 and np.linalg.norm(delta[3:6]) < 1e-7 and abs(delta[6]) < 1e-7:
+            break
+    after = float(np.sqrt(np.mean(r ** 2)) * 1000)
+    return step, before, after, total
