@@ -147,10 +147,8 @@ def self_calibrate(frames: list[list[CameraFrame]], model: GripperModel, colour,
                     per_cam[i].append((p, tool_from_world, v.camera_to_world[:3, 3].copy(), est.opening_m))
         return per_cam, poses
 
-    first_poses = None
     for round_ in range(cfg.iterations):
         per_cam, poses = track()
-        first_poses = poses if first_poses is None else first_poses
         steps = []
         for i in range(n_cam):
             step, before, _, npts = _solve_camera(trk, per_cam[i], cfg)
@@ -161,9 +159,14 @@ def self_calibrate(frames: list[list[CameraFrame]], model: GripperModel, colour,
         moving = [s for s in steps if s is not None]
         if not moving:
             break
-        # a motion or a depth scale shared by every camera is the choice of world frame and unit,
-        # which the tool cannot pin down (without this the cameras drifted together by -0.27% in
-        # depth scale on lift): the cameras' mean step is removed each round ...
+        # Gauge: a motion or a depth scale shared by every camera is the choice of world frame
+        # and unit, which the tool cannot see (without this the cameras drifted together by
+        # -0.27% in depth scale on lift). The cameras' mean step is removed: with independent
+        # camera errors, the smallest corrections that make the cameras agree (the most
+        # probable ones) leave the world where the cameras' average calibration puts it. The
+        # labels keep that average error as a constant offset (for 4 cameras at 1.5 mm /
+        # 0.15 deg, ~1 mm); aligning instead to the uncorrected multi-view fit was worse on
+        # structured_light lift (1.23 against 0.66 mm median).
         mean_step = np.mean(moving, axis=0)
         for i, s in enumerate(steps):
             if s is None:
@@ -171,23 +174,7 @@ def self_calibrate(frames: list[list[CameraFrame]], model: GripperModel, colour,
             s = s - mean_step
             corr[i].world_correction = _rigid_from_step(s) @ corr[i].world_correction
             corr[i].depth_factor *= float(1.0 + s[6])
-    # ... and at the end the world frame is put back where the stored calibration had it on
-    # average: the motion that takes the corrected fits to the uncorrected ones, over the
-    # sampled frames, is applied to every camera. (Fixing it by the cameras' mean alone moved
-    # a lift episode's labels by 0.8 mm: the multi-view fit weighs the cameras by what each
-    # constrains, not equally.)
-    per_cam, poses = track()
-    common = sorted(set(poses) & set(first_poses or {}))
-    if common:
-        from scipy.spatial.transform import Rotation
-
-        D = [first_poses[k] @ _invert(poses[k]) for k in common]
-        G = np.eye(4)
-        G[:3, :3] = Rotation.from_matrix(np.stack([d[:3, :3] for d in D])).mean().as_matrix()
-        # translation: the mean of what each frame needs once the mean rotation is applied
-        G[:3, 3] = np.mean([first_poses[k][:3, 3] - G[:3, :3] @ poses[k][:3, 3] for k in common], axis=0)
-        for c in corr:  # (a motion shared by all cameras leaves the residuals below unchanged)
-            c.world_correction = G @ c.world_correction
+    per_cam, poses = track()  # the residuals after the last round
     for i in range(n_cam):
         corr[i].rms_after_mm = _rms(trk, per_cam[i], cfg)
     bar.close()
