@@ -263,3 +263,44 @@ def test_self_calibration_removes_a_calibration_error(episode):
     for c in record["cameras"].values():
         assert (0.5 < c["moved_mm"] < 10) or (0.05 < c["rotated_deg"] < 1), c
         assert c["rms_after_mm"] < 0.7 * c["rms_before_mm"], c
+
+
+def test_label_command_self_calibrates_once_and_records_it(lift_td_hd, tmp_path):
+    """`label --labeller.self_calibration.enabled=true` on a rig with a calibration error: the
+    refined calibration is stored with the dataset, and a resumed run reuses it."""
+    import json
+
+    from lerobot_precise_labels.conversion.convert import SIDECAR
+    from lerobot_precise_labels.labelling.rig_model import CalibrationErrorConfig, RigModelConfig
+    from lerobot_precise_labels.labelling.self_calibration import SelfCalibrationConfig
+    from lerobot_precise_labels.labelling.transform import LabelConfig, label_dataset, plan_labelling
+
+    labeller = LabellerConfig(
+        rig=RigModelConfig(calibration_error=CalibrationErrorConfig(translation_m=0.0015, rotation_deg=0.15)),
+        self_calibration=SelfCalibrationConfig(enabled=True, max_frames=60, iterations=2))
+    out = tmp_path / "selfcal"
+    plan = plan_labelling(LabelConfig(input_root=lift_td_hd["hd"], output_root=out, labeller=labeller))
+    saved = json.loads((out.with_name("selfcal.partial") / "self_calibration.json").read_text())
+    assert plan.calibration == saved and saved["frames_used"] >= 40
+    cams = saved["cameras"]
+    assert len(cams) >= 3 and all(c["rms_after_mm"] < c["rms_before_mm"] for c in cams.values())
+    assert all(c["moved_mm"] > 0.3 or c["rotated_deg"] > 0.03 for c in cams.values())
+    # resume: the stored result is used as it is (not recomputed)
+    (out.with_name("selfcal.partial") / "self_calibration.json").write_text(json.dumps({**saved, "frames_used": -1}))
+    label_dataset(LabelConfig(input_root=lift_td_hd["hd"], output_root=out, labeller=labeller, resume=True),
+                  show_progress=False)
+    sidecar = json.loads((out / SIDECAR).read_text())
+    assert sidecar["labelling"]["self_calibration"]["frames_used"] == -1
+    assert sidecar["labelling"]["self_calibration"]["cameras"] == cams
+
+
+def test_explicit_tool_colour_is_never_replaced(lift_td_hd, tmp_path):
+    from lerobot_precise_labels.labelling.transform import LabelConfig, plan_labelling
+
+    recorded = plan_labelling(LabelConfig(input_root=lift_td_hd["hd"], output_root=tmp_path / "a"))
+    assert recorded.labeller.tool_rgba is not None  # the dataset's own paint
+    explicit = plan_labelling(LabelConfig(input_root=lift_td_hd["hd"], output_root=tmp_path / "b",
+                                          labeller=LabellerConfig(tool_rgba=(0.0, 0.0, 1.0, 1.0))))
+    assert explicit.labeller.tool_rgba == (0.0, 0.0, 1.0, 1.0)
+    assert explicit.sidecar["labelling"]["labeller"]["tool_rgba"] == [0.0, 0.0, 1.0, 1.0] or \
+        tuple(explicit.sidecar["labelling"]["labeller"]["tool_rgba"]) == (0.0, 0.0, 1.0, 1.0)

@@ -45,7 +45,9 @@ class LabellingError(ValueError):
 
 @dataclass
 class LabellerConfig:
-    tool_rgba: tuple[float, float, float, float] = DEFAULT_TOOL_RGBA
+    # the painted tool's colour; None: the colour recorded with the dataset (its scene), else
+    # the project's default paint. An explicit value always wins.
+    tool_rgba: tuple[float, float, float, float] | None = None
     hue_tolerance_deg: float = 20.0
     min_saturation: float = 0.45
     min_value: float = 0.15
@@ -85,12 +87,16 @@ class LabellerConfig:
         old = d.pop("depth_noise", None)  # datasets labelled before rig_model.py: the white model
         if old and old.get("enabled"):
             d["rig"] = RigModelConfig(sensor="white", seed=int(old.get("seed", 0)))
-        d["tool_rgba"] = tuple(d["tool_rgba"])
+        d["tool_rgba"] = None if d.get("tool_rgba") is None else tuple(d["tool_rgba"])
         d["action"] = rule_from_record(d["action"])
         return cls(**d)
 
+    @property
+    def resolved_tool_rgba(self) -> tuple[float, float, float, float]:
+        return tuple(DEFAULT_TOOL_RGBA if self.tool_rgba is None else self.tool_rgba)
+
     def colour_range(self) -> HsvColourRange:
-        return HsvColourRange.around_rgba(self.tool_rgba, hue_tolerance_deg=self.hue_tolerance_deg,
+        return HsvColourRange.around_rgba(self.resolved_tool_rgba, hue_tolerance_deg=self.hue_tolerance_deg,
                                           min_saturation=self.min_saturation, min_value=self.min_value)
 
 
@@ -134,7 +140,7 @@ def label_episode(frames: Iterable[list[CameraFrame]], config: LabellerConfig | 
         most = max(e.num_points for e in estimates)
         raise LabellingError(
             f"{episode_name}: the tool was never found (at most {most} points of its colour "
-            f"rgba={tuple(cfg.tool_rgba)} in a frame; need {cfg.tracker.min_tool_points} and a good fit)"
+            f"rgba={tuple(cfg.resolved_tool_rgba)} in a frame; need {cfg.tracker.min_tool_points} and a good fit)"
         )
     return labels_from_estimates(estimates, cfg)
 

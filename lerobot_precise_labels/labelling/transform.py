@@ -220,8 +220,17 @@ def plan_labelling(cfg: LabelConfig) -> LabellingPlan:
         check_hub_access()
     dataset, sidecar = _open(cfg.input_root)
     labeller = cfg.labeller
-    if sidecar.get("scene_env_args"):  # the tool colour the demonstration was painted with
-        labeller.tool_rgba = tuple(sidecar["scene_env_args"]["env_kwargs"].get("tool_rgba", labeller.tool_rgba))
+    recorded = (sidecar.get("scene_env_args") or {}).get("env_kwargs", {}).get("tool_rgba")
+    if labeller.tool_rgba is None:  # the colour the demonstration was painted with is the default
+        labeller.tool_rgba = tuple(recorded) if recorded is not None else labeller.resolved_tool_rgba
+        source = "recorded with the dataset" if recorded is not None else "the default paint"
+    else:
+        source = "--labeller.tool_rgba"
+        if recorded is not None and tuple(recorded) != tuple(labeller.tool_rgba):
+            source += f"; the dataset records rgba={tuple(recorded)}"
+    import sys
+
+    print(f"label: tool colour rgba={tuple(labeller.tool_rgba)} ({source})", file=sys.stderr)
     if cfg.oracle:
         if AUDIT_TRUE_STATE not in dataset.meta.features:
             raise LabellingError(f"{cfg.input_root}: --oracle=true needs the ground truth column {AUDIT_TRUE_STATE}")
