@@ -78,6 +78,7 @@ def _json_command(module: str, config: str, function: str) -> Callable[[list[str
 SUBCOMMANDS: dict[str, tuple[Callable[[list[str]], None], str]] = {
     "generate": (_generate, "scripted demonstrations of a task on iiwa or panda -> robomimic HDF5"),
     "convert": (_json_command("lerobot_precise_labels.conversion.convert", "ConvertConfig", "convert"), "replay a demonstration file in the rig -> LeRobot v3 dataset with calibrated RGB-D"),
+    "calibrate": (_json_command("lerobot_precise_labels.labelling.rig_calibration", "CalibrateConfig", "calibrate"), "attach a rig calibration (OpenCV / ROS camera_info / JSON) to a recorded dataset's cameras"),
     "label": (_json_command("lerobot_precise_labels.labelling.transform", "LabelConfig", "label_dataset"), "estimate tool pose + opening from RGB-D for every frame -> new labelled dataset"),
     "fit-action-model": (_json_command("lerobot_precise_labels.labelling.action_model", "FitActionModelConfig", "fit_action_model"), "fit the `fitted` action rule on a TD dataset (realised poses -> commanded setpoints)"),
     "eval-labels": (_eval_labels, "label errors vs ground truth (median/p95/max), gripper agreement, plots"),

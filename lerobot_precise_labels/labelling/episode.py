@@ -18,7 +18,6 @@ from dataclasses import asdict, dataclass, field, fields, is_dataclass
 
 import numpy as np
 
-from lerobot_precise_labels.conversion.schema import depth_key, read_calibration, rgb_key
 from lerobot_precise_labels.geometry import rot6d_from_matrix
 from lerobot_precise_labels.labelling.actions import (
     ActionRuleConfig,
@@ -188,31 +187,40 @@ def labels_from_estimates(estimates: list[FrameEstimate], cfg: LabellerConfig) -
 def dataset_camera_frames(dataset, episode_index: int, frame_indices: Iterable[int] | None = None):
     """Yield each frame's reconstruction views (RGB, depth in m, calibration) from a dataset.
 
-    ``dataset`` must be a LeRobotDataset opened with ``depth_output_unit="m"``.
+    ``dataset`` must be a LeRobotDataset opened with ``depth_output_unit="m"``. Cameras are RGB +
+    depth pairs in our naming (``observation.depth.<cam>``) or lerobot-record's
+    (``observation.images.<cam>_depth``), calibrated by the converter or by ``calibrate``; views
+    whose calibration has lens distortion are undistorted to the pinhole K.
     """
+    from lerobot_precise_labels.labelling.rig_calibration import dataset_cameras, undistort_views
+
     feats = dataset.meta.features
-    cams = [k.split(".", 2)[2] for k in feats if k.startswith("observation.depth.")]
-    if not cams:
-        raise LabellingError(f"{dataset.root}: no depth features (observation.depth.*); convert with our converter")
+    pairs = dataset_cameras(feats)
+    if not pairs:
+        raise LabellingError(f"{dataset.root}: no RGB + depth camera pairs (observation.images.<cam> with "
+                             f"observation.depth.<cam> or observation.images.<cam>_depth)")
     calibration = {}
-    for cam in cams:
-        if rgb_key(cam) not in feats or "calibration" not in (feats[rgb_key(cam)].get("info") or {}):
-            raise LabellingError(f"{dataset.root}: camera {cam!r} has no RGB feature with calibration")
-        K, T = read_calibration(feats, cam)
-        if T is None:
+    for cam, (rgb, depth) in pairs.items():
+        cal = (feats[rgb].get("info") or {}).get("calibration") or (feats[depth].get("info") or {}).get("calibration")
+        if cal is None:
+            raise LabellingError(f"{dataset.root}: camera {cam!r} has no calibration; attach it with "
+                                 f"`lerobot-precise-labels calibrate --root={dataset.root} --calibration=rig.yaml`")
+        if cal.get("camera_to_world") is None:
             raise LabellingError(f"{dataset.root}: camera {cam!r} is not world-mounted (no camera_to_world)")
-        calibration[cam] = (K, T)
+        calibration[cam] = (np.asarray(cal["K"], dtype=np.float64), np.asarray(cal["camera_to_world"], dtype=np.float64),
+                            cal.get("distortion"))
     if dataset.depth_output_unit != "m":
         raise LabellingError("open the dataset with depth_output_unit='m' (millimetre read-back is rounded)")
     ep = dataset.meta.episodes[episode_index]
     start, stop = int(ep["dataset_from_index"]), int(ep["dataset_to_index"])
     for i in (range(stop - start) if frame_indices is None else frame_indices):
         item = dataset[start + i]
-        yield [
-            CameraFrame(
-                rgb=(item[rgb_key(c)].permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8),
-                depth_m=item[depth_key(c)].numpy()[0],
-                K=calibration[c][0], camera_to_world=calibration[c][1],
-            )
-            for c in cams
-        ]
+        views = []
+        for c, (rgb_k, depth_k) in pairs.items():
+            K, T, dist = calibration[c]
+            rgb = (item[rgb_k].permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8)
+            depth = item[depth_k].numpy()[0]
+            if dist is not None and np.any(dist):
+                rgb, depth = undistort_views(rgb, depth, K, dist)
+            views.append(CameraFrame(rgb=rgb, depth_m=depth, K=K, camera_to_world=T))
+        yield views

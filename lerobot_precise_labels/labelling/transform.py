@@ -289,8 +289,9 @@ def calibrate_from_tool(dataset, labeller: LabellerConfig, episode_frames: list[
     """Self-calibration (labelling/self_calibration.py) on a sample of the dataset's frames."""
     from tqdm import tqdm
 
-    feats = dataset.meta.features
-    cams = [k.split(".", 2)[2] for k in feats if k.startswith("observation.depth.")]
+    from lerobot_precise_labels.labelling.rig_calibration import dataset_cameras
+
+    cams = list(dataset_cameras(dataset.meta.features))
     sample = self_calibration_sample(episode_frames, labeller.self_calibration.max_frames)
     frames, stored = [], None
     with tqdm(total=sum(len(r) for _, r in sample), desc="self-calibration: read frames", unit="frame",
