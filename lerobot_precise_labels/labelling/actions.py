@@ -45,7 +45,7 @@ class ActionRuleConfig(draccus.ChoiceRegistry):
 
     # the gripper command at t reads the finger motion over the next this-many frames; robosuite's
     # Panda fingers start moving the frame after the command changes (measured on TD data:
-    # docs/actions.md), so 2 frames of lead match the commands 98-99% of the time
+    # docs/actions.md), so 2 frames of lead match the commands 98-99 per cent of the time
     gripper_lead_frames: int = 2
 
     @classmethod

@@ -35,7 +35,7 @@ class TrackerConfig:
     icp_max_points: int = 2000
     opening_damping: float = 1e-3
     # Huber scale of the ICP residuals: 0.5 mm halved the position error under depth noise
-    # (flying pixels) and kept the opening's gripper-command agreement at 97.5%
+    # (flying pixels) and kept the opening's gripper-command agreement at 97.5 per cent
     huber_m: float = 0.0005
     min_finger_points: int = 20
     opening_truncation_m: float = 0.005
