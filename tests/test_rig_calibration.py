@@ -19,7 +19,10 @@ from lerobot_precise_labels.labelling.rig_calibration import (
 )
 from lerobot_precise_labels.labelling.rig_model import distort_image
 
-K1 = -0.08  # barrel distortion: ~2.5 px at the corners of a 128 px image with this K
+# strong barrel distortion: the tool sits near the image centres (normalised radius ~0.15-0.2),
+# where a k1 of -0.08 (a typical RealSense colour lens) moves it by under 0.1 px; -0.3 scales
+# it by ~1% towards the centre, ~2 mm at 1 m
+K1 = -0.3
 
 
 @pytest.fixture(scope="module")
@@ -109,7 +112,7 @@ def test_recorded_dataset_is_calibrated_then_labelled(recorded):
     (root / "meta" / "info.json").write_text(json.dumps(info, indent=4))
     distorted = _labels(root)
     pos_distorted = np.linalg.norm(distorted.state[:, :3] - truth[:, :3], axis=1) * 1000
-    assert np.median(pos_distorted) > 2 * np.median(pos_mm), (np.median(pos_distorted), np.median(pos_mm))
+    assert np.median(pos_distorted) > np.median(pos_mm) + 0.5, (np.median(pos_distorted), np.median(pos_mm))
     calibrate(CalibrateConfig(root=root, calibration=rig))  # restore
 
 
