@@ -233,6 +233,9 @@ class GripperTracker:
         import open3d as o3d
 
         reg = o3d.pipelines.registration
+        # RANSAC's "too few correspondences after mutual filter" warning goes to stdout, into
+        # the JSON a command or benchmark prints; the fallback it announces is what we want
+        o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
         o3d.utility.random.seed(self.cfg.seed)
         v = self.cfg.global_voxel_m
         model_pts, _ = self.model.points(opening_m)
