@@ -7,8 +7,11 @@ attempts in parallel, and the main process stores them strictly in attempt order
 
 from __future__ import annotations
 
+import itertools
 import json
 import multiprocessing as mp
+from collections import deque
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -98,6 +101,19 @@ def _worker_attempt(attempt_index: int):
     return run_attempt(_WORKER["env"], _WORKER["task"], _WORKER["seed"], attempt_index)
 
 
+def _in_order(pool: ProcessPoolExecutor, attempts, window: int):
+    """Results of ``attempts`` in order, with at most ``window`` submitted and not yet consumed."""
+    it = iter(attempts)
+    futures: deque = deque()
+    for a in itertools.islice(it, window):
+        futures.append(pool.submit(_worker_attempt, a))
+    while futures:
+        result = futures.popleft().result()
+        for a in itertools.islice(it, 1):
+            futures.append(pool.submit(_worker_attempt, a))
+        yield result
+
+
 def generate(cfg: GenerateConfig, show_progress: bool = True) -> GenerateSummary:
     spec = get_task(cfg.task)
     args = cfg.scene_args()
@@ -112,8 +128,12 @@ def generate(cfg: GenerateConfig, show_progress: bool = True) -> GenerateSummary
     try:
         if writer.num_demos < cfg.episodes:
             if cfg.workers > 1:
-                pool = mp.get_context("spawn").Pool(cfg.workers, _worker_init, (args, spec.task_id, cfg.seed))
-                results = pool.imap(_worker_attempt, pending)
+                # A bounded window of attempts in flight, results taken in attempt order. (With
+                # multiprocessing.Pool.imap over every remaining attempt, Pool.terminate() after
+                # the last needed episode hung once in its task-handler join under heavy load.)
+                pool = ProcessPoolExecutor(cfg.workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
+                                           initargs=(args, spec.task_id, cfg.seed))
+                results = _in_order(pool, pending, window=2 * cfg.workers)
             else:
                 _worker_init(args, spec.task_id, cfg.seed)
                 results = map(_worker_attempt, pending)
@@ -129,7 +149,7 @@ def generate(cfg: GenerateConfig, show_progress: bool = True) -> GenerateSummary
     finally:
         bar.close()
         if pool is not None:
-            pool.terminate()
+            pool.shutdown(wait=True, cancel_futures=True)  # waits only for the attempts already running
         elif "env" in _WORKER:  # the in-process "worker" of --workers=1
             _WORKER.pop("env").close()
     progress = dict(writer.progress)
