@@ -19,9 +19,7 @@ from lerobot_precise_labels.labelling.rig_calibration import (
 )
 from lerobot_precise_labels.labelling.rig_model import distort_image
 
-# strong barrel distortion: the tool sits near the image centres (normalised radius ~0.15-0.2),
-# where a k1 of -0.08 (a typical RealSense colour lens) moves it by under 0.1 px; -0.3 scales
-# it by ~1% towards the centre, ~2 mm at 1 m
+# strong barrel distortion (a typical RealSense colour lens is ~-0.05 to 0.15)
 K1 = -0.3
 
 
@@ -106,15 +104,15 @@ def test_recorded_dataset_is_calibrated_then_labelled(recorded):
     pos_mm = np.linalg.norm(labels.state[:, :3] - truth[:, :3], axis=1) * 1000
     # measured: 0.13 mm median; the first 2 of 30 frames flagged (the tool enters the views)
     assert labels.flagged.mean() <= 0.1 and np.median(pos_mm[~labels.flagged]) < 1.0, np.median(pos_mm)
-    # without undistortion the same images give worse labels: the distortion is really there
-    for n in names:
-        for key in (f"observation.images.{n}", f"observation.images.{n}_depth"):
-            info["features"][key]["info"]["calibration"].pop("distortion")
-    (root / "meta" / "info.json").write_text(json.dumps(info, indent=4))
-    distorted = _labels(root)
-    pos_distorted = np.linalg.norm(distorted.state[:, :3] - truth[:, :3], axis=1) * 1000
-    assert np.median(pos_distorted) > np.median(pos_mm) + 0.5, (np.median(pos_distorted), np.median(pos_mm))
-    calibrate(CalibrateConfig(root=root, calibration=rig))  # restore
+    # undistortion really runs: the views label reads differ from the stored (distorted) frames
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    ds = LeRobotDataset("local/recorded", root=root, depth_output_unit="m")
+    views = next(dataset_camera_frames(ds, 0, [0]))
+    stored = ds[0][f"observation.images.{names[0]}"].permute(1, 2, 0).numpy() * 255.0
+    assert np.abs(views[0].rgb.astype(np.float64) - stored).max() > 20
+    # (measured: without undistortion the labels were as good, 0.07 mm median: the tool sits
+    # near every camera's optical axis, where this distortion moves it by a fraction of a pixel)
 
 
 def test_bad_calibrations_are_refused_naming_camera_and_file(recorded, tmp_path):
