@@ -199,15 +199,18 @@ def main() -> None:
         rule_flags[best].append(f"--labeller.action.model={model}")
     labelled = {"next_pose_1": work / "hd_next_pose_1", "best": work / f"hd_{best}",
                 "best_oracle": work / f"hd_{best}_oracle"}
-    # each rule is a separate `label` run, as a user would run it; tracking is deterministic,
-    # so both datasets hold the same estimated poses and differ only in their actions
-    once("label", labelled["next_pose_1"], cli + ["label", f"--input_root={work / 'hd'}",
-                                                  f"--output_root={labelled['next_pose_1']}", "--workers=2",
-                                                  *rule_flags["next_pose_1"]])
+    # the best rule's `label` run tracks the tool; the next_pose_1 labels reuse its poses
+    # (`label --poses_from`), so the two datasets hold the same estimated poses and differ only
+    # in their actions, and the tracking is paid once
     once("label", labelled["best"], cli + ["label", f"--input_root={work / 'hd'}", f"--output_root={labelled['best']}",
                                            "--workers=2", *rule_flags[best]])
-    once("label_oracle", labelled["best_oracle"], cli + ["label", f"--input_root={work / 'hd'}", "--oracle=true",
-                                                         f"--output_root={labelled['best_oracle']}", *rule_flags[best]])
+    once("label", labelled["next_pose_1"], cli + ["label", f"--input_root={work / 'hd'}",
+                                                  f"--output_root={labelled['next_pose_1']}",
+                                                  f"--poses_from={labelled['best']}", *rule_flags["next_pose_1"]])
+    if "hd_best_oracle" in a.sets.split(","):
+        once("label_oracle", labelled["best_oracle"], cli + ["label", f"--input_root={work / 'hd'}", "--oracle=true",
+                                                             f"--output_root={labelled['best_oracle']}",
+                                                             *rule_flags[best]])
     accuracy_json = labelled["best"] / "meta" / "label_accuracy.json"
     once("eval_labels", accuracy_json, cli + ["eval-labels", f"--root={labelled['best']}", "--json=true"])
     accuracy = json.loads(accuracy_json.read_text())

@@ -197,6 +197,28 @@ def test_label_command_writes_a_labelled_dataset_and_resumes(episode, tmp_path):
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert again.returncode != 0 and "exists" in again.stderr
 
+    # another action rule from the same tracked poses (--poses_from): state and quality columns
+    # are copied, only the actions follow the new rule; other tracking settings are refused
+    from lerobot_precise_labels.labelling.rig_model import RigModelConfig
+    from lerobot_precise_labels.labelling.transform import LabelConfig, label_dataset
+
+    np1 = tmp_path / "next_pose_1"
+    label_dataset(LabelConfig(input_root=ds.root, output_root=np1, poses_from=out,
+                              labeller=LabellerConfig(action=NextPoseConfig(frames=1))), show_progress=False)
+    a = labelled.hf_dataset.with_format("numpy")[:]
+    b = LeRobotDataset("local/np1", root=np1).hf_dataset.with_format("numpy")[:]
+    for key in ("observation.state", "label.fitness", "label.flagged", "label.num_points"):
+        np.testing.assert_array_equal(np.asarray(b[key]), np.asarray(a[key]), err_msg=key)
+    state, action = np.asarray(b["observation.state"]), np.asarray(b["action"])
+    np.testing.assert_allclose(action[:-1, :3], state[1:, :3], atol=1e-6)  # the pose one frame later
+    assert np.abs(np.asarray(a["action"])[:, :3] - action[:, :3]).max() > 1e-3  # the default rule differs
+    record = json.loads((np1 / "meta" / "precise_labels.json").read_text())["labelling"]
+    assert record["poses_from"] == str(out.resolve()) and record["action_rule"]["type"] == "next_pose"
+    with pytest.raises(LabellingError, match="rig"):
+        label_dataset(LabelConfig(input_root=ds.root, output_root=tmp_path / "x", poses_from=out,
+                                  labeller=LabellerConfig(rig=RigModelConfig(sensor="stereo"))), show_progress=False)
+    assert not (tmp_path / "x").exists() and not (tmp_path / "x.partial").exists()
+
 
 def test_next_pose_rule_uses_the_pose_k_frames_later():
     from lerobot_precise_labels.geometry import rot6d_from_matrix

@@ -28,11 +28,13 @@ from lerobot_precise_labels.labelling.episode import (
     LabellingError,
     dataset_camera_frames,
     label_episode,
+    labels_from_estimates,
     labels_from_ground_truth,
 )
 from lerobot_precise_labels.labelling.gripper_model import panda_gripper_model
 from lerobot_precise_labels.labelling.rig_model import RigDegrader
 from lerobot_precise_labels.labelling.self_calibration import SelfCalibrationResult, self_calibrate
+from lerobot_precise_labels.labelling.tracker import FrameEstimate
 from lerobot_precise_labels.scale.config import ScaleConfig, attempt_id
 
 QUALITY_FEATURES = {
@@ -61,6 +63,11 @@ class LabelConfig:
     # labels from the simulator's ground truth (audit.true_state) with the same construction,
     # instead of estimates: the control that isolates the estimation error in experiments
     oracle: bool = False
+    # a dataset already labelled from this same input: reuse its tracked poses, openings and
+    # quality columns and apply this run's action rule, without tracking again (another rule's
+    # labels in seconds instead of the tracking run's minutes). Every labeller setting that
+    # affects tracking must equal the one recorded there; a difference is refused, not ignored.
+    poses_from: Path | None = None
     labeller: LabellerConfig = field(default_factory=LabellerConfig)
     # where the episode shards run: datatrove's local executor with --workers processes
     # (default), or a Slurm job array (see docs/scale.md)
@@ -68,6 +75,9 @@ class LabelConfig:
 
     def __post_init__(self):
         self.input_root, self.output_root = Path(self.input_root), Path(self.output_root)
+        self.poses_from = None if self.poses_from is None else Path(self.poses_from)
+        if self.oracle and self.poses_from is not None:
+            raise ValueError("--oracle=true and --poses_from are exclusive: the oracle's poses are the ground truth")
         if self.workers < 1:
             raise ValueError(f"--workers must be >= 1, got {self.workers}")
         if self.push_to_hub and not self.repo_id:
@@ -88,11 +98,49 @@ def _open(root: Path):
 _WORKER: dict = {}
 
 
-def _label_one(job: tuple[str, int, dict, str, bool, dict | None]) -> int:
-    root, episode, labeller_dict, out_file, oracle, calibration = job
+# labeller settings that only shape the actions: everything else changes the tracked poses
+ACTION_ONLY_SETTINGS = ("action", "gripper_open_margin_m", "gripper_motion_m")
+
+
+def _episode_rows(dataset, episode: int) -> range:
+    ep = dataset.meta.episodes[episode]
+    return range(int(ep["dataset_from_index"]), int(ep["dataset_to_index"]))
+
+
+def _reused_estimates(dataset, episode: int) -> tuple[list[FrameEstimate], np.ndarray]:
+    """The per-frame estimates stored in a labelled dataset (its state and ``label.*`` columns),
+    and the stored state itself (copied as it is: the rot6d round trip moves float32 by an ulp)."""
+    from lerobot_precise_labels.geometry import matrix_from_rot6d
+
+    rows = _episode_rows(dataset, episode)
+    cols = dataset.hf_dataset.with_format("numpy")[rows.start:rows.stop]
+    state = np.asarray(cols[STATE_KEY], dtype=np.float64)
+    quality = {k.split(".", 1)[1]: np.asarray(cols[k]).reshape(len(state)) for k in QUALITY_FEATURES}
+    out = []
+    for i, s in enumerate(state):
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = matrix_from_rot6d(s[3:9]), s[:3]
+        out.append(FrameEstimate(T, float(s[9]), float(quality["fitness"][i]), float(quality["rmse_m"][i]),
+                                 int(quality["num_points"][i]), bool(quality["reinitialised"][i]),
+                                 bool(quality["flagged"][i])))
+    return out, np.asarray(cols[STATE_KEY], dtype=np.float32)
+
+
+def _label_one(job: tuple[str, int, dict, str, bool, dict | None, str | None]) -> int:
+    root, episode, labeller_dict, out_file, oracle, calibration, poses_from = job
+    labeller = _labeller_from_dict(labeller_dict)
+    if poses_from is not None:
+        if _WORKER.get("poses_from") != poses_from:
+            _WORKER.update(poses_from=poses_from, poses_dataset=_open(Path(poses_from))[0])
+        estimates, state = _reused_estimates(_WORKER["poses_dataset"], episode)
+        labels = labels_from_estimates(estimates, labeller)
+        labels.state = state
+        tmp = out_file + ".tmp.npz"
+        np.savez(tmp, **asdict(labels))
+        os.replace(tmp, out_file)
+        return episode
     if _WORKER.get("root") != root:
         _WORKER.update(root=root, dataset=_open(Path(root))[0])
-    labeller = _labeller_from_dict(labeller_dict)
     dataset = _WORKER["dataset"]
     if oracle:
         ep = dataset.meta.episodes[episode]
@@ -151,7 +199,7 @@ class LabellingPlan:
         for e in episodes:
             if not self.files[e].exists():
                 _label_one((str(self.cfg.input_root), e, labeller, str(self.files[e]), self.cfg.oracle,
-                            self.calibration))
+                            self.calibration, None if self.cfg.poses_from is None else str(self.cfg.poses_from)))
                 done.append(e)
         return done
 
@@ -234,9 +282,14 @@ def plan_labelling(cfg: LabelConfig) -> LabellingPlan:
     if cfg.oracle:
         if AUDIT_TRUE_STATE not in dataset.meta.features:
             raise LabellingError(f"{cfg.input_root}: --oracle=true needs the ground truth column {AUDIT_TRUE_STATE}")
-    else:
+    elif cfg.poses_from is None:
         next(dataset_camera_frames(dataset, 0, [0]))  # fail fast: depth, calibration, units
+    eps = dataset.meta.episodes
+    frames = [int(eps[e]["dataset_to_index"]) - int(eps[e]["dataset_from_index"]) for e in range(dataset.meta.total_episodes)]
+    reused = _check_poses_from(cfg, labeller, frames) if cfg.poses_from is not None else None
     job_record = {"input_root": str(cfg.input_root.resolve()), "labeller": labeller.to_record(), "oracle": cfg.oracle}
+    if cfg.poses_from is not None:
+        job_record["poses_from"] = str(cfg.poses_from.resolve())
     if partial.exists() and not cfg.resume:
         raise FileExistsError(f"{partial} holds an interrupted labelling run; pass --resume=true or delete it")
     if partial.exists():
@@ -246,10 +299,10 @@ def plan_labelling(cfg: LabelConfig) -> LabellingPlan:
         (partial / "labels").mkdir(parents=True)
         (partial / "job.json").write_text(json.dumps(job_record, indent=1))
     repo_id = cfg.repo_id or f"{dataset.repo_id}_labelled"
-    eps = dataset.meta.episodes
-    frames = [int(eps[e]["dataset_to_index"]) - int(eps[e]["dataset_from_index"]) for e in range(dataset.meta.total_episodes)]
     calibration = None
-    if labeller.self_calibration.enabled and not cfg.oracle:
+    if reused is not None:  # the poses were tracked with that run's calibration
+        calibration = reused.get("self_calibration")
+    elif labeller.self_calibration.enabled and not cfg.oracle:
         saved = partial / "self_calibration.json"  # computed once; a resumed run reuses it
         if saved.exists():
             calibration = json.loads(saved.read_text())
@@ -265,7 +318,37 @@ def plan_labelling(cfg: LabelConfig) -> LabellingPlan:
                                  "action_rule": labeller.action.to_record(), "source_dataset": str(cfg.input_root.resolve())}}
     if calibration is not None:
         new_sidecar["labelling"]["self_calibration"] = calibration
+    if reused is not None:
+        new_sidecar["labelling"]["method"] = reused.get("method", new_sidecar["labelling"]["method"])
+        new_sidecar["labelling"]["poses_from"] = str(cfg.poses_from.resolve())
     return LabellingPlan(cfg, out, partial, attempt_id(partial), labeller, frames, repo_id, new_sidecar, calibration)
+
+
+def _check_poses_from(cfg: LabelConfig, labeller: LabellerConfig, frames: list[int]) -> dict:
+    """Refuse a ``--poses_from`` dataset that was not labelled from this input with these tracking
+    settings; returns its ``labelling`` record."""
+    src = cfg.poses_from
+    if not (src / "meta" / "info.json").exists():
+        raise LabellingError(f"--poses_from={src}: not a LeRobot dataset (no meta/info.json)")
+    sidecar = json.loads((src / SIDECAR).read_text()) if (src / SIDECAR).exists() else {}
+    record = sidecar.get("labelling")
+    if not sidecar.get("labelled") or not record:
+        raise LabellingError(f"--poses_from={src}: not a dataset written by `label` (no labelling record in {SIDECAR})")
+    if record.get("oracle"):
+        raise LabellingError(f"--poses_from={src}: its poses are the oracle's ground truth, not estimates")
+    if Path(record.get("source_dataset", "")).resolve() != cfg.input_root.resolve():
+        raise LabellingError(f"--poses_from={src} was labelled from {record.get('source_dataset')}, "
+                             f"not from --input_root={cfg.input_root}")
+    theirs = {k: v for k, v in json.loads(json.dumps(record["labeller"])).items() if k not in ACTION_ONLY_SETTINGS}
+    ours = {k: v for k, v in json.loads(json.dumps(labeller.to_record())).items() if k not in ACTION_ONLY_SETTINGS}
+    if differ := sorted(k for k in set(theirs) | set(ours) if theirs.get(k) != ours.get(k)):
+        raise LabellingError(f"--poses_from={src} was tracked with other labeller settings ({', '.join(differ)}: "
+                             f"{ {k: theirs.get(k) for k in differ} }); pass the same ones or label without --poses_from")
+    info = json.loads((src / "meta" / "info.json").read_text())
+    if info.get("total_frames") != sum(frames) or info.get("total_episodes") != len(frames):
+        raise LabellingError(f"--poses_from={src} has {info.get('total_episodes')} episodes / "
+                             f"{info.get('total_frames')} frames; the input has {len(frames)} / {sum(frames)}")
+    return record
 
 
 SELF_CALIBRATION_RUN_FRAMES = 30  # consecutive frames per sampled run: the tracker follows the tool within a run
