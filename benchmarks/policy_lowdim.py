@@ -180,46 +180,50 @@ def main() -> None:
     t = a.task
     once("generate", work / "td.hdf5", cli + ["generate", f"--task={t}", "--robot=panda", f"--episodes={n}",
                                              f"--seed={a.seed + 100}", f"--output={work / 'td.hdf5'}", "--workers=2"])
-    hd_start = [] if a.hd_start_at_home_of == "own" else [f"--start_at_home_of={a.hd_start_at_home_of}"]
-    once("generate", work / "hd.hdf5", cli + ["generate", f"--task={t}", "--robot=iiwa", f"--episodes={n}",
-                                             f"--seed={a.seed + 200}", f"--output={work / 'hd.hdf5'}", "--workers=2",
-                                             *hd_start])
-    _check_hd_start(work / "hd.hdf5", a.hd_start_at_home_of)
     once("convert", work / "td", cli + ["convert", f"--input={work / 'td.hdf5'}", f"--output_root={work / 'td'}",
                                         f"--repo_id=local/{t}_td", "--role=td", "--reconstruction_views=false",
                                         "--workers=2", f"--resume={(work / 'td.partial').exists()}"])
-    once("convert", work / "hd", cli + ["convert", f"--input={work / 'hd.hdf5'}", f"--output_root={work / 'hd'}",
-                                        f"--repo_id=local/{t}_hd", "--role=hd", "--workers=2",
-                                        f"--resume={(work / 'hd.partial').exists()}"])
-    rule_flags = {"next_pose_1": ["--labeller.action.type=next_pose", "--labeller.action.frames=1"],
-                  best: [f"--labeller.action.type={best}"]}
-    if best == "fitted":
-        model = work / "action_model.json"
-        once("fit_action_model", model, cli + ["fit-action-model", f"--td_root={work / 'td'}", f"--output={model}"])
-        rule_flags[best].append(f"--labeller.action.model={model}")
     labelled = {"next_pose_1": work / "hd_next_pose_1", "best": work / f"hd_{best}",
                 "best_oracle": work / f"hd_{best}_oracle"}
-    # the best rule's `label` run tracks the tool; the next_pose_1 labels reuse its poses
-    # (`label --poses_from`), so the two datasets hold the same estimated poses and differ only
-    # in their actions, and the tracking is paid once
-    once("label", labelled["best"], cli + ["label", f"--input_root={work / 'hd'}", f"--output_root={labelled['best']}",
-                                           "--workers=2", *rule_flags[best]])
-    once("label", labelled["next_pose_1"], cli + ["label", f"--input_root={work / 'hd'}",
-                                                  f"--output_root={labelled['next_pose_1']}",
-                                                  f"--poses_from={labelled['best']}", *rule_flags["next_pose_1"]])
-    if "hd_best_oracle" in a.sets.split(","):
-        once("label_oracle", labelled["best_oracle"], cli + ["label", f"--input_root={work / 'hd'}", "--oracle=true",
-                                                             f"--output_root={labelled['best_oracle']}",
-                                                             *rule_flags[best]])
-    accuracy_json = labelled["best"] / "meta" / "label_accuracy.json"
-    once("eval_labels", accuracy_json, cli + ["eval-labels", f"--root={labelled['best']}", "--json=true"])
-    accuracy = json.loads(accuracy_json.read_text())
+    chosen = [s for s in a.sets.split(",") if s]
+    # HD stages only when a chosen set holds HD episodes: `--sets=td` trains while another
+    # invocation (same workdir, other sets) is still converting and labelling the HD episodes
+    accuracy = {}
+    if any("hd" in s for s in chosen):
+        hd_start = [] if a.hd_start_at_home_of == "own" else [f"--start_at_home_of={a.hd_start_at_home_of}"]
+        once("generate", work / "hd.hdf5", cli + ["generate", f"--task={t}", "--robot=iiwa", f"--episodes={n}",
+                                                 f"--seed={a.seed + 200}", f"--output={work / 'hd.hdf5'}", "--workers=2",
+                                                 *hd_start])
+        _check_hd_start(work / "hd.hdf5", a.hd_start_at_home_of)
+        once("convert", work / "hd", cli + ["convert", f"--input={work / 'hd.hdf5'}", f"--output_root={work / 'hd'}",
+                                            f"--repo_id=local/{t}_hd", "--role=hd", "--workers=2",
+                                            f"--resume={(work / 'hd.partial').exists()}"])
+        rule_flags = {"next_pose_1": ["--labeller.action.type=next_pose", "--labeller.action.frames=1"],
+                      best: [f"--labeller.action.type={best}"]}
+        if best == "fitted":
+            model = work / "action_model.json"
+            once("fit_action_model", model, cli + ["fit-action-model", f"--td_root={work / 'td'}", f"--output={model}"])
+            rule_flags[best].append(f"--labeller.action.model={model}")
+        # the best rule's `label` run tracks the tool; the next_pose_1 labels reuse its poses
+        # (`label --poses_from`), so the two datasets hold the same estimated poses and differ only
+        # in their actions, and the tracking is paid once
+        once("label", labelled["best"], cli + ["label", f"--input_root={work / 'hd'}", f"--output_root={labelled['best']}",
+                                               "--workers=2", *rule_flags[best]])
+        once("label", labelled["next_pose_1"], cli + ["label", f"--input_root={work / 'hd'}",
+                                                      f"--output_root={labelled['next_pose_1']}",
+                                                      f"--poses_from={labelled['best']}", *rule_flags["next_pose_1"]])
+        if "hd_best_oracle" in a.sets.split(","):
+            once("label_oracle", labelled["best_oracle"], cli + ["label", f"--input_root={work / 'hd'}", "--oracle=true",
+                                                                 f"--output_root={labelled['best_oracle']}",
+                                                                 *rule_flags[best]])
+        accuracy_json = labelled["best"] / "meta" / "label_accuracy.json"
+        once("eval_labels", accuracy_json, cli + ["eval-labels", f"--root={labelled['best']}", "--json=true"])
+        accuracy = json.loads(accuracy_json.read_text())
 
     k = a.small_td_episodes
     sets = {"td": ("td", n, None, 0), "hd_next_pose_1": (None, 0, labelled["next_pose_1"], n),
             "hd_best": (None, 0, labelled["best"], n), "hd_best_oracle": (None, 0, labelled["best_oracle"], n),
             "td_small": ("td", k, None, 0), "td_small_hd_best": ("td", k, labelled["best"], n)}
-    chosen = [s for s in a.sets.split(",") if s]
     unknown = set(chosen) - set(sets)
     if unknown:
         raise SystemExit(f"unknown --sets {sorted(unknown)}; choose from {', '.join(sets)}")
