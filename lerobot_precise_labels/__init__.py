@@ -1,16 +1,10 @@
 """lerobot-precise-labels: precise action labels for robot-free demonstrations.
 
-Importing the package registers its robosuite environments (``PreciseLift``, ...), so
-``robosuite.make(env_name, **env_kwargs)`` works with the ``env_args`` of our files.
+Importing the package loads no simulator: the dataset contract (``contract``), the labeller
+(``labelling``), the mixer and the Hub code run on datasets recorded anywhere. The simulated
+scenes (``PreciseLift``, ...) are registered with robosuite when ``lerobot_precise_labels.sim``
+is imported, so ``robosuite.make(env_name, **env_kwargs)`` works with our files' ``env_args``
+after ``import lerobot_precise_labels.sim``.
 """
-
-import logging
-
-from robosuite.utils.log_utils import ROBOSUITE_DEFAULT_LOGGER
-
-import lerobot_precise_labels.sim.envs  # noqa: F401
-
-# robosuite logs every controller-config load at INFO; keep our progress bars readable.
-ROBOSUITE_DEFAULT_LOGGER.setLevel(logging.WARNING)
 
 __version__ = "0.1.0"

@@ -16,8 +16,7 @@ import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
 
-from lerobot_precise_labels.conversion.convert import SIDECAR
-from lerobot_precise_labels.labelling.evaluate import ACCURACY_FILE
+from lerobot_precise_labels.contract import ACCURACY_FILE, SIDECAR, read_sidecar
 
 
 class HubPushError(RuntimeError):
@@ -84,7 +83,7 @@ def action_rule_sentence(rule: dict) -> str:
 def card_description(root: Path) -> str:
     """Markdown for the dataset card: how the labels were made and how good they are."""
     root = Path(root)
-    sidecar = json.loads((root / SIDECAR).read_text()) if (root / SIDECAR).exists() else {}
+    sidecar = read_sidecar(root)
     lines = ["Made with lerobot-precise-labels (a LeRobot dataset plugin) from simulated demonstrations "
              "(robosuite/MuJoCo)."]
     if sidecar.get("labelled"):
@@ -165,7 +164,7 @@ def push_dataset(cfg: PushConfig) -> dict:
     if not (cfg.root / "meta" / "info.json").exists():
         raise FileNotFoundError(f"{cfg.root}: not a LeRobot dataset (no meta/info.json)")
     check_hub_access(cfg.timeout_s)
-    sidecar = json.loads((cfg.root / SIDECAR).read_text()) if (cfg.root / SIDECAR).exists() else {}
+    sidecar = read_sidecar(cfg.root)
     tags = ["lerobot-precise-labels", "robosuite", "simulation"]
     if sidecar.get("labelled"):
         tags.append("estimated-actions")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import lerobot_precise_labels  # noqa: F401  (registers the Precise* environments)
+import lerobot_precise_labels.sim  # noqa: F401  (registers the Precise* environments)
 from lerobot_precise_labels.sim.factory import make_env
 
 TASKS = ("lift", "stack", "square")

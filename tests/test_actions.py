@@ -125,7 +125,7 @@ def test_a_fitted_rule_needs_its_model(tmp_path):
 @pytest.mark.parametrize("rule", [NextPoseConfig(frames=3, gripper_lead_frames=1),
                                   ControllerInverseConfig(smoothing_window_frames=10, kp=120.0)])
 def test_rule_parameters_round_trip_through_the_dataset_meta(lift_td_hd, tmp_path, rule):
-    from lerobot_precise_labels.conversion.convert import SIDECAR
+    from lerobot_precise_labels.contract import SIDECAR
     from lerobot_precise_labels.hub import card_description
     from lerobot_precise_labels.labelling.transform import LabelConfig, label_dataset
 

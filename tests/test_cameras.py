@@ -5,9 +5,8 @@ import numpy as np
 import pytest
 
 from conftest import ROBOTS, scene
+from lerobot_precise_labels.camera_geometry import backproject_depth, project_points
 from lerobot_precise_labels.sim.cameras import (
-    backproject_depth,
-    project_points,
     render_geom_segmentation,
     render_rgbd,
 )

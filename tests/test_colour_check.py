@@ -5,7 +5,7 @@ import pytest
 from conftest import ROBOTS, TASKS, scene
 from lerobot_precise_labels.sim.colour_check import ToolColourClash, check_tool_colour_unique, colour_report
 from lerobot_precise_labels.sim.factory import make_env
-from lerobot_precise_labels.sim.paint import HsvColourRange
+from lerobot_precise_labels.tool_colour import HsvColourRange
 
 
 @pytest.mark.parametrize("task", TASKS)

@@ -59,3 +59,33 @@ def test_column_query_returns_what_lerobot_returns(lift_td_hd, episodes):
             else:
                 assert a[k] == b[k], k
     assert any(bool(x["action_is_pad"].any()) for x in fast)  # episode ends were crossed
+
+
+def test_robosuite_quiet_hooks_the_logger_it_was_written_for():
+    import subprocess
+    import sys
+
+    import robosuite
+    from robosuite.utils import log_utils
+
+    from lerobot_precise_labels.compat import robosuite_quiet as fix
+
+    assert robosuite.__version__ in fix.CHECKED_ROBOSUITE_VERSIONS, (
+        f"robosuite {robosuite.__version__}: re-check compat/robosuite_quiet.py and add the version")
+    default_name = inspect.signature(log_utils.DefaultLogger.__init__).parameters["logger_name"].default
+    assert default_name == fix.LOGGER_NAME, "robosuite renamed its logger: re-check the filter"
+
+    def stderr_of_import(env_extra: dict) -> str:
+        import os
+
+        env = {**os.environ, **env_extra}
+        proc = subprocess.run([sys.executable, "-c", "import lerobot_precise_labels.sim"], capture_output=True,
+                              text=True, timeout=300, env=env)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        return proc.stderr
+
+    loud = stderr_of_import({fix.VERBOSE_ENV: "1"})
+    # the messages the filter exists for are still what robosuite prints (else the fix is dead code)
+    assert sum(m in loud for m in fix.IMPORT_TIME_MESSAGES) >= 3, loud[-2000:]
+    quiet = stderr_of_import({fix.VERBOSE_ENV: "0"})
+    assert "robosuite WARNING" not in quiet and "SyntaxWarning" not in quiet, quiet[-2000:]

@@ -23,12 +23,12 @@ from lerobot.datasets.depth_utils import dequantize_depth, quantize_depth
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from scipy.ndimage import binary_erosion
 
-from lerobot_precise_labels.conversion.convert import SIDECAR, ConvertConfig, convert
-from lerobot_precise_labels.conversion.schema import depth_key, read_calibration, rgb_key
+from lerobot_precise_labels.contract import SIDECAR, depth_key, read_calibration, rgb_key
+from lerobot_precise_labels.conversion.convert import ConvertConfig, convert
 from lerobot_precise_labels.conversion.sources import ConversionInputError
 from lerobot_precise_labels.geometry import rot6d_from_quat_xyzw, rot6d_from_rotvec
+from lerobot_precise_labels.camera_geometry import backproject_depth
 from lerobot_precise_labels.sim.cameras import (
-    backproject_depth,
     camera_to_world,
     intrinsic_matrix,
     render_geom_segmentation,

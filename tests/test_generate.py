@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import robosuite
 
-import lerobot_precise_labels  # noqa: F401
+import lerobot_precise_labels.sim  # noqa: F401 (registers the Precise* environments)
 from conftest import ROBOTS, TASKS
 from lerobot_precise_labels.io.robomimic_hdf5 import demo_names, partial_path
 from lerobot_precise_labels.sim.episode import run_attempt

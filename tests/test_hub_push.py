@@ -28,8 +28,7 @@ import pytest
 import yaml
 from hub_server import local_hub, serve_hub  # noqa: F401  (local_hub is a fixture)
 
-from lerobot_precise_labels.conversion.convert import SIDECAR
-from lerobot_precise_labels.labelling.evaluate import ACCURACY_FILE
+from lerobot_precise_labels.contract import ACCURACY_FILE, SIDECAR
 
 REPO_ID = "user/ds"
 METHOD = "colour segmentation, articulated scene->model point-to-plane ICP (pose + opening)"

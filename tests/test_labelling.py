@@ -292,7 +292,7 @@ def test_label_command_self_calibrates_once_and_records_it(lift_td_hd, tmp_path)
     refined calibration is stored with the dataset, and a resumed run reuses it."""
     import json
 
-    from lerobot_precise_labels.conversion.convert import SIDECAR
+    from lerobot_precise_labels.contract import SIDECAR
     from lerobot_precise_labels.labelling.rig_model import CalibrationErrorConfig, RigModelConfig
     from lerobot_precise_labels.labelling.self_calibration import SelfCalibrationConfig
     from lerobot_precise_labels.labelling.transform import LabelConfig, label_dataset, plan_labelling

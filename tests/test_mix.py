@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from lerobot_precise_labels.conversion.convert import SIDECAR
+from lerobot_precise_labels.contract import SIDECAR
 from lerobot_precise_labels.mixing.mix import MixConfig, MixError, mix, select_episodes
 
 POLICY_KEYS = {"observation.images.agentview", "observation.images.wrist", "observation.state", "action",

@@ -24,9 +24,9 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from _demo_files import shorten_demo_file  # noqa: E402  (tests/ helper)
 from lerobot_precise_labels.conversion import convert as convert_module
-from lerobot_precise_labels.conversion.convert import SIDECAR, ConversionPlan, ConvertConfig, convert
-from lerobot_precise_labels.conversion.schema import depth_key, rgb_key
-from lerobot_precise_labels.labelling.transform import LABEL_SUMMARY, LabelConfig, label_dataset
+from lerobot_precise_labels.contract import LABEL_SUMMARY, SIDECAR, depth_key, rgb_key
+from lerobot_precise_labels.conversion.convert import ConversionPlan, ConvertConfig, convert
+from lerobot_precise_labels.labelling.transform import LabelConfig, label_dataset
 from lerobot_precise_labels.scale.config import ScaleConfig
 from lerobot_precise_labels.scale.executors import ShardsFailed
 from lerobot_precise_labels.scale.steps import shard_episodes

@@ -9,7 +9,7 @@ from conftest import ROBOTS, scene
 from lerobot_precise_labels.sim.episode import run_attempt
 from lerobot_precise_labels.sim.factory import make_env
 from lerobot_precise_labels.sim.object_state import environment_state
-from lerobot_precise_labels.sim.paint import DEFAULT_TOOL_RGBA
+from lerobot_precise_labels.tool_colour import DEFAULT_TOOL_RGBA
 from lerobot_precise_labels.sim.tasks import get_task, task_for_source_env
 from lerobot_precise_labels.sim.three_piece_assembly_env import (
     PIECE1_PEG_LENGTH_M,

@@ -3,4 +3,6 @@ checked against and a test that fails when the hooked internals change (tests/te
 
 - :mod:`.lerobot_column_query`: LeRobot 0.6.1 ``DatasetReader._query_hf_dataset`` spends most
   of a low-dim training step copying Arrow schemas; a column cache makes it ~20x faster.
+- :mod:`.robosuite_quiet`: robosuite 1.5.2 prints five optional-package warnings and a
+  SyntaxWarning on every import; a filter on its logger drops exactly those.
 """

@@ -18,14 +18,14 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_precise_labels.conversion.render_episode import EpisodeJob, close_scenes, convert_episode
-from lerobot_precise_labels.conversion.schema import ROLE_CODES, build_features, calibration_entry
+from lerobot_precise_labels.contract import ROLE_CODES, SIDECAR, calibration_entry
+from lerobot_precise_labels.conversion.schema import build_features
 from lerobot_precise_labels.conversion.sources import SourceFile, open_source
 from lerobot_precise_labels.scale.config import ScaleConfig, attempt_id
 from lerobot_precise_labels.sim.cameras import camera_to_world, intrinsic_matrix
 from lerobot_precise_labels.sim.factory import CONTROL_FREQ_HZ, make_env_from_args
 from lerobot_precise_labels.sim.ground_truth import tool_state
 
-SIDECAR = "meta/precise_labels.json"
 CONVERTER_VERSION = 2  # 2: observation.environment_state
 
 

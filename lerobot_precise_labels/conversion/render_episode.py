@@ -17,25 +17,25 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_precise_labels.conversion.schema import (
+from lerobot_precise_labels.contract import (
     ACTION_KEY,
     AUDIT_COMMANDED_ACTION,
     AUDIT_TRUE_STATE,
     EMBODIMENT_CODES,
+    ENVIRONMENT_STATE_KEY,
     ROBOT_TYPE,
     ROLE_CODES,
     STATE_KEY,
     STATE_SOURCE_CODES,
-    action_vector,
     depth_key,
     rgb_key,
-    state_vector,
 )
+from lerobot_precise_labels.conversion.schema import action_vector, state_vector
 from lerobot_precise_labels.conversion.scene_sync import apply_recorded_geom_sizes
 from lerobot_precise_labels.conversion.sources import SourceDemo, load_demo
 from lerobot_precise_labels.sim.cameras import render_rgb, render_rgbd
 from lerobot_precise_labels.sim.ground_truth import tool_state
-from lerobot_precise_labels.sim.object_state import ENVIRONMENT_STATE_KEY, environment_state
+from lerobot_precise_labels.sim.object_state import environment_state
 
 
 @dataclass

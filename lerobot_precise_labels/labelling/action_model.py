@@ -77,7 +77,7 @@ def read_td_episodes(root: Path, repo_id: str | None = None) -> list[TdEpisode]:
     not commands (HD, relabelled or estimated), naming the dataset and what is wrong."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from lerobot_precise_labels.conversion.schema import ACTION_KEY, ROLE_CODES, STATE_KEY, STATE_SOURCE_CODES
+    from lerobot_precise_labels.contract import ACTION_KEY, ROLE_CODES, STATE_KEY, STATE_SOURCE_CODES
 
     root = Path(root)
     if not (root / "meta" / "info.json").exists():

@@ -35,7 +35,7 @@ from lerobot_precise_labels.labelling.self_calibration import (
     apply_corrections,
 )
 from lerobot_precise_labels.labelling.tracker import FrameEstimate, GripperTracker, TrackerConfig
-from lerobot_precise_labels.sim.paint import DEFAULT_TOOL_RGBA, HsvColourRange
+from lerobot_precise_labels.tool_colour import DEFAULT_TOOL_RGBA, HsvColourRange
 
 
 class LabellingError(ValueError):

@@ -16,10 +16,15 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_precise_labels.conversion.schema import AUDIT_COMMANDED_ACTION, AUDIT_TRUE_STATE, read_calibration, rgb_key
+from lerobot_precise_labels.contract import (
+    ACCURACY_FILE,
+    AUDIT_COMMANDED_ACTION,
+    AUDIT_TRUE_STATE,
+    read_calibration,
+    rgb_key,
+)
 from lerobot_precise_labels.geometry import matrix_from_rot6d, rotation_angle_deg
 
-ACCURACY_FILE = "meta/label_accuracy.json"
 
 
 @dataclass
@@ -114,7 +119,7 @@ def plot_overlays(series: dict, png: Path, count: int = 4) -> Path:
     from PIL import Image, ImageDraw
 
     from lerobot_precise_labels.labelling.gripper_model import panda_gripper_model
-    from lerobot_precise_labels.sim.cameras import project_points
+    from lerobot_precise_labels.camera_geometry import project_points
 
     dataset = series["dataset"]
     cams = [k.split(".", 2)[2] for k in dataset.meta.features if k.startswith("observation.depth.")]

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import binary_erosion
 
-from lerobot_precise_labels.sim.cameras import backproject_depth
-from lerobot_precise_labels.sim.paint import HsvColourRange
+from lerobot_precise_labels.camera_geometry import backproject_depth
+from lerobot_precise_labels.tool_colour import HsvColourRange
 
 
 @dataclass

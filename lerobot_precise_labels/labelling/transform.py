@@ -20,9 +20,19 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_precise_labels.conversion.convert import SIDECAR
-from lerobot_precise_labels.conversion.schema import ACTION_KEY, ACTION_NAMES, STATE_KEY, STATE_NAMES, STATE_SOURCE_CODES
-from lerobot_precise_labels.conversion.schema import AUDIT_TRUE_STATE
+from lerobot_precise_labels.contract import (
+    ACTION_DIM,
+    ACTION_KEY,
+    ACTION_NAMES,
+    AUDIT_TRUE_STATE,
+    LABEL_SUMMARY,
+    SIDECAR,
+    STATE_DIM,
+    STATE_KEY,
+    STATE_NAMES,
+    STATE_SOURCE_CODES,
+    read_sidecar,
+)
 from lerobot_precise_labels.labelling.episode import (
     LabellerConfig,
     LabellingError,
@@ -44,7 +54,6 @@ QUALITY_FEATURES = {
     "label.reinitialised": ("int64", "1 if global registration ran on this frame"),
     "label.flagged": ("int64", "1 if no trustworthy fit: the label repeats the nearest good frame"),
 }
-LABEL_SUMMARY = "meta/label_summary.json"
 
 
 @dataclass
@@ -90,7 +99,7 @@ def _open(root: Path):
     info = json.loads((root / "meta" / "info.json").read_text()) if (root / "meta" / "info.json").exists() else None
     if info is None:
         raise LabellingError(f"{root}: not a LeRobot dataset (no meta/info.json)")
-    sidecar = json.loads((root / SIDECAR).read_text()) if (root / SIDECAR).exists() else {}
+    sidecar = read_sidecar(root)
     repo_id = sidecar.get("repo_id") or f"local/{root.name}"
     return LeRobotDataset(repo_id, root=root, depth_output_unit="m"), sidecar
 
@@ -227,8 +236,8 @@ class LabellingPlan:
                                repo_id=repo_id)
         one = {"shape": (1,), "names": None}
         new = {
-            STATE_KEY: (cat["state"].astype(np.float32), {"dtype": "float32", "shape": (10,), "names": STATE_NAMES}),
-            ACTION_KEY: (cat["action"].astype(np.float32), {"dtype": "float32", "shape": (10,), "names": ACTION_NAMES}),
+            STATE_KEY: (cat["state"].astype(np.float32), {"dtype": "float32", "shape": (STATE_DIM,), "names": STATE_NAMES}),
+            ACTION_KEY: (cat["action"].astype(np.float32), {"dtype": "float32", "shape": (ACTION_DIM,), "names": ACTION_NAMES}),
             "audit.state_source": (np.full((n, 1), STATE_SOURCE_CODES["ground_truth_placeholder" if cfg.oracle
                                                                       else "estimated"], dtype=np.int64),
                                    {"dtype": "int64", **one, "info": {"codes": dict(STATE_SOURCE_CODES)}}),
@@ -330,7 +339,7 @@ def _check_poses_from(cfg: LabelConfig, labeller: LabellerConfig, frames: list[i
     src = cfg.poses_from
     if not (src / "meta" / "info.json").exists():
         raise LabellingError(f"--poses_from={src}: not a LeRobot dataset (no meta/info.json)")
-    sidecar = json.loads((src / SIDECAR).read_text()) if (src / SIDECAR).exists() else {}
+    sidecar = read_sidecar(src)
     record = sidecar.get("labelling")
     if not sidecar.get("labelled") or not record:
         raise LabellingError(f"--poses_from={src}: not a dataset written by `label` (no labelling record in {SIDECAR})")

@@ -21,12 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_precise_labels.conversion.convert import SIDECAR
-from lerobot_precise_labels.conversion.schema import ACTION_KEY, STATE_KEY
-from lerobot_precise_labels.sim.object_state import ENVIRONMENT_STATE_KEY
+from lerobot_precise_labels.contract import ACTION_KEY, ENVIRONMENT_STATE_KEY, POLICY_CAMERAS, SIDECAR, STATE_KEY, read_sidecar, rgb_key
 
 PROVENANCE_KEYS = ("audit.embodiment", "audit.role", "audit.state_source", "audit.source_episode")
-POLICY_CAMERAS = ("agentview", "wrist")
 
 
 class MixError(ValueError):
@@ -78,7 +75,7 @@ def _open_source(root: Path, role: str, require_labelled: bool, images: bool = T
 
     if not (root / "meta" / "info.json").exists():
         raise MixError(f"{role.upper()} source {root}: not a LeRobot dataset (no meta/info.json)")
-    sidecar = json.loads((root / SIDECAR).read_text()) if (root / SIDECAR).exists() else {}
+    sidecar = read_sidecar(root)
     if sidecar.get("role") not in (None, role):
         raise MixError(f"{role.upper()} source {root} holds {sidecar['role'].upper()} episodes "
                        f"(meta/precise_labels.json role={sidecar['role']!r})")
@@ -86,7 +83,7 @@ def _open_source(root: Path, role: str, require_labelled: bool, images: bool = T
         raise MixError(f"HD source {root} is not labelled: run `lerobot-precise-labels label --input_root={root} "
                        "...` first (or pass --require_labelled_hd=false to train on ground-truth labels)")
     dataset = LeRobotDataset(sidecar.get("repo_id") or f"local/{root.name}", root=root)
-    needed = [STATE_KEY, ACTION_KEY, *(f"observation.images.{c}" for c in POLICY_CAMERAS if images)]
+    needed = [STATE_KEY, ACTION_KEY, *(rgb_key(c) for c in POLICY_CAMERAS if images)]
     if not images:
         needed.append(ENVIRONMENT_STATE_KEY)
     for key in needed:
@@ -96,7 +93,7 @@ def _open_source(root: Path, role: str, require_labelled: bool, images: bool = T
 
 
 def _policy_keys(features: dict, images: bool = True) -> list[str]:
-    keys = [STATE_KEY, ACTION_KEY, *(f"observation.images.{c}" for c in POLICY_CAMERAS if images)]
+    keys = [STATE_KEY, ACTION_KEY, *(rgb_key(c) for c in POLICY_CAMERAS if images)]
     if ENVIRONMENT_STATE_KEY in features:
         keys.append(ENVIRONMENT_STATE_KEY)
     return keys + [k for k in PROVENANCE_KEYS if k in features]
@@ -119,7 +116,7 @@ def _check_compatible(parts: list[tuple[str, Path, object]], images: bool) -> No
             if tuple(a["shape"]) != tuple(b["shape"]) or a["dtype"] != b["dtype"] or a.get("names") != b.get("names"):
                 raise MixError(f"{root}: feature {k!r} is {b['dtype']} {tuple(b['shape'])}, "
                                f"{root0} has {a['dtype']} {tuple(a['shape'])}")
-        sidecars = [json.loads((r / SIDECAR).read_text()) if (r / SIDECAR).exists() else {} for r in (root0, root)]
+        sidecars = [read_sidecar(r) for r in (root0, root)]
         if sidecars[0].get("task") and sidecars[1].get("task") and sidecars[0]["task"] != sidecars[1]["task"]:
             raise MixError(f"{root} holds task {sidecars[1]['task']!r}, {root0} holds {sidecars[0]['task']!r}")
 

@@ -114,25 +114,3 @@ def render_geom_segmentation(sim, camera_name: str, height_px: int, width_px: in
     seg = seg[::-1]
     geom_ids = np.where(seg[..., 0] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 1], -1)
     return np.ascontiguousarray(geom_ids)
-
-
-def project_points(points_world_m: np.ndarray, K: np.ndarray, camera_to_world_T: np.ndarray):
-    """World points (N, 3) -> pixel coordinates (N, 2) as (u = column, v = row) and depths (N,)."""
-    world_to_camera = np.linalg.inv(camera_to_world_T)
-    p = points_world_m @ world_to_camera[:3, :3].T + world_to_camera[:3, 3]
-    uv = (p[:, :2] / p[:, 2:3]) @ K[:2, :2].T + K[:2, 2]
-    return uv, p[:, 2]
-
-
-def backproject_depth(depth_m: np.ndarray, K: np.ndarray, camera_to_world_T: np.ndarray,
-                      mask: np.ndarray | None = None) -> np.ndarray:
-    """Metric depth (H, W) -> world points (N, 3) for the pixels in ``mask`` (all if None)."""
-    keep = np.isfinite(depth_m) & (depth_m > 0)
-    if mask is not None:
-        keep &= mask
-    v, u = np.nonzero(keep)
-    z = depth_m[v, u]
-    x = (u - K[0, 2]) * z / K[0, 0]
-    y = (v - K[1, 2]) * z / K[1, 1]
-    p_cam = np.stack([x, y, z], axis=1)
-    return p_cam @ camera_to_world_T[:3, :3].T + camera_to_world_T[:3, 3]

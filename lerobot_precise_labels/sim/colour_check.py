@@ -18,7 +18,7 @@ from scipy.ndimage import binary_dilation
 
 from lerobot_precise_labels.sim.cameras import render_geom_segmentation, render_rgb
 from lerobot_precise_labels.sim.ground_truth import gripper_geom_ids
-from lerobot_precise_labels.sim.paint import HsvColourRange
+from lerobot_precise_labels.tool_colour import HsvColourRange
 
 
 @dataclass

@@ -19,7 +19,8 @@ from robosuite.environments.manipulation.nut_assembly import NutAssemblySquare
 from robosuite.environments.manipulation.stack import Stack
 
 import lerobot_precise_labels.sim.robosuite_fixes  # noqa: F401  (must precede any rendering)
-from lerobot_precise_labels.sim.paint import DEFAULT_TOOL_RGBA, paint_gripper_geoms
+from lerobot_precise_labels.sim.paint import paint_gripper_geoms
+from lerobot_precise_labels.tool_colour import DEFAULT_TOOL_RGBA
 from lerobot_precise_labels.sim.rig import RigConfig
 from lerobot_precise_labels.sim.start_pose import ToolPose, solve_arm_ik
 from lerobot_precise_labels.sim.coffee_env import CoffeePodMachine, CoffeePodMachineD0

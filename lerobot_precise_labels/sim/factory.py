@@ -16,7 +16,7 @@ import robosuite
 from robosuite.controllers import load_composite_controller_config
 
 import lerobot_precise_labels.sim.envs  # noqa: F401  (registers the Precise* env classes)
-from lerobot_precise_labels.sim.paint import DEFAULT_TOOL_RGBA
+from lerobot_precise_labels.tool_colour import DEFAULT_TOOL_RGBA
 from lerobot_precise_labels.sim.rig import RigConfig
 from lerobot_precise_labels.sim.tasks import get_task
 

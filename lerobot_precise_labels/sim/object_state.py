@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from lerobot_precise_labels.contract import ENVIRONMENT_STATE_KEY  # noqa: F401 (its home is the contract)
+
 # moving objects per task (robosuite body names); fixed fixtures (pegs, stands) are left out
 OBJECT_BODIES: dict[str, tuple[str, ...]] = {
     "lift": ("cube_main",),
@@ -23,7 +25,6 @@ OBJECT_BODIES: dict[str, tuple[str, ...]] = {
     "coffee_d0": ("pod_main", "coffee_machine_main", "coffee_machine_lid"),
     "three_piece_assembly_d0": ("piece1_root", "piece2_root"),
 }
-ENVIRONMENT_STATE_KEY = "observation.environment_state"
 
 
 def object_bodies(task_id: str) -> tuple[str, ...]:

@@ -1,0 +1,97 @@
+"""The dataset contract: one schema for robot (TD) and human (HD) demonstrations, so they merge.
+
+Feature keys
+- ``observation.images.agentview``, ``observation.images.wrist``: policy RGB, 84x84 video.
+- ``observation.images.<rig camera>``: reconstruction RGB (the labeller segments by colour).
+- ``observation.depth.<rig camera>``: reconstruction depth, LeRobot native depth video
+  (``info.is_depth_map``), metres in; read back in the unit ``depth_output_unit`` (mm default).
+- ``observation.state`` float32[10]: tool position (m) + 6D rotation + finger opening (m).
+- ``action`` float32[10]: target position (m) + 6D rotation + gripper command (-1 open, +1 close).
+- ``audit.*``: ground truth and provenance, never read by a policy (no ``observation.`` /
+  ``action`` prefix): ``audit.true_state`` [10], ``audit.commanded_action`` [10],
+  ``audit.embodiment`` (0 panda, 1 iiwa), ``audit.role`` (0 td, 1 hd),
+  ``audit.state_source`` (0 simulator proprioception, 1 ground-truth placeholder, 2 estimated
+  by the labeller), ``audit.source_episode`` (demo index in the source file).
+
+Calibration lives in each camera feature's ``info["calibration"]`` (it survives LeRobot's
+load, aggregation and merging; the top level of ``info.json`` does not): ``K`` (3x3),
+``camera_to_world`` (4x4, OpenCV axes) for world-mounted cameras, ``camera_to_tool`` for the
+gripper-mounted wrist camera, ``height``/``width`` in pixels.
+
+This module is a leaf (numpy and the standard library only): the labeller, the mixer
+and the Hub code read datasets through it without the simulator. The simulator side builds
+its feature specs from it in :mod:`lerobot_precise_labels.conversion.schema`.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+ROBOT_TYPE = "panda_gripper"  # the tool is the embodiment that TD and HD share
+# LeRobot's own keys (lerobot.utils.constants OBS_STATE, ACTION, OBS_ENV_STATE, OBS_IMAGES), spelled
+# out because importing that module imports torch (seconds and ~300 MB in every simulator
+# worker); tests/test_contract.py fails if LeRobot renames them
+STATE_KEY = "observation.state"
+ACTION_KEY = "action"
+ENVIRONMENT_STATE_KEY = "observation.environment_state"  # the task objects' poses, for low-dim policies
+IMAGES_PREFIX = "observation.images"
+STATE_NAMES = ["x_m", "y_m", "z_m", "r6d_0", "r6d_1", "r6d_2", "r6d_3", "r6d_4", "r6d_5", "opening_m"]
+ACTION_NAMES = ["x_m", "y_m", "z_m", "r6d_0", "r6d_1", "r6d_2", "r6d_3", "r6d_4", "r6d_5", "gripper"]
+STATE_DIM, ACTION_DIM = len(STATE_NAMES), len(ACTION_NAMES)
+POLICY_CAMERAS: tuple[str, ...] = ("agentview", "wrist")  # the views a policy sees, in TD and HD alike
+EMBODIMENT_CODES = {"panda": 0, "iiwa": 1}
+ROLE_CODES = {"td": 0, "hd": 1}
+STATE_SOURCE_CODES = {"proprioception": 0, "ground_truth_placeholder": 1, "estimated": 2}
+AUDIT_TRUE_STATE = "audit.true_state"
+AUDIT_COMMANDED_ACTION = "audit.commanded_action"
+
+# files this package writes beside LeRobot's meta/
+SIDECAR = "meta/precise_labels.json"  # provenance: source, role, robot, rig, labelling record
+LABEL_SUMMARY = "meta/label_summary.json"  # per-episode tracking quality (written by `label`)
+ACCURACY_FILE = "meta/label_accuracy.json"  # label errors against the truth (written by `eval-labels`)
+
+
+def rgb_key(camera: str) -> str:
+    return f"{IMAGES_PREFIX}.{camera}"
+
+
+def depth_key(camera: str) -> str:
+    return f"observation.depth.{camera}"
+
+
+def read_sidecar(root: Path | str) -> dict:
+    """The dataset's :data:`SIDECAR` record ({} for a dataset this package did not write)."""
+    path = Path(root) / SIDECAR
+    if not path.exists():
+        return {}
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path}: not valid JSON ({e})") from e
+
+
+def write_sidecar(root: Path | str, record: dict) -> None:
+    (Path(root) / SIDECAR).write_text(json.dumps(record, indent=1, default=str))
+
+
+def calibration_entry(K: np.ndarray, height_px: int, width_px: int, *, camera_to_world=None,
+                      camera_to_tool=None) -> dict:
+    entry = {"K": np.asarray(K).round(9).tolist(), "height": int(height_px), "width": int(width_px),
+             "convention": "opencv (x right, y down, z forward); row 0 at the top; depth = metric z"}
+    if camera_to_world is not None:
+        entry["mount"] = "world"
+        entry["camera_to_world"] = np.asarray(camera_to_world).round(9).tolist()
+    if camera_to_tool is not None:
+        entry["mount"] = "tool"
+        entry["camera_to_tool"] = np.asarray(camera_to_tool).round(9).tolist()
+    return entry
+
+
+def read_calibration(features: dict, camera: str) -> tuple[np.ndarray, np.ndarray | None]:
+    """(K, camera_to_world or None) of a camera from a dataset's features."""
+    cal = features[rgb_key(camera)]["info"]["calibration"]
+    T = cal.get("camera_to_world")
+    return np.asarray(cal["K"], dtype=np.float64), (None if T is None else np.asarray(T, dtype=np.float64))

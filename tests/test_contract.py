@@ -1,0 +1,47 @@
+"""The dataset contract is a leaf: labelling, mixing and the Hub code load without the simulator."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+LEAF_PACKAGES = ["lerobot_precise_labels", "lerobot_precise_labels.contract", "lerobot_precise_labels.cli",
+                 "lerobot_precise_labels.labelling", "lerobot_precise_labels.labelling.transform",
+                 "lerobot_precise_labels.labelling.evaluate", "lerobot_precise_labels.labelling.rig_calibration",
+                 "lerobot_precise_labels.mixing", "lerobot_precise_labels.mixing.mix", "lerobot_precise_labels.hub"]
+
+
+@pytest.mark.parametrize("module", LEAF_PACKAGES)
+def test_labelling_and_mixing_import_without_the_simulator(module):
+    code = (f"import sys, json, {module}; "
+            "print(json.dumps([m for m in ('robosuite', 'mujoco') if m in sys.modules]))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert json.loads(proc.stdout.strip().splitlines()[-1]) == [], f"{module} imports the simulator"
+
+
+def test_contract_keys_are_lerobots():
+    from lerobot.utils import constants
+
+    from lerobot_precise_labels import contract
+
+    assert contract.STATE_KEY == constants.OBS_STATE
+    assert contract.ACTION_KEY == constants.ACTION
+    assert contract.ENVIRONMENT_STATE_KEY == constants.OBS_ENV_STATE
+    assert contract.rgb_key("agentview") == f"{constants.OBS_IMAGES}.agentview"
+    assert contract.STATE_DIM == contract.ACTION_DIM == 10
+
+
+def test_sidecar_reader(tmp_path):
+    from lerobot_precise_labels.contract import SIDECAR, read_sidecar, write_sidecar
+
+    assert read_sidecar(tmp_path) == {}
+    (tmp_path / "meta").mkdir()
+    write_sidecar(tmp_path, {"role": "hd", "robot": "iiwa"})
+    assert read_sidecar(tmp_path) == {"role": "hd", "robot": "iiwa"}
+    (tmp_path / SIDECAR).write_text("{not json")
+    with pytest.raises(ValueError, match="precise_labels.json"):
+        read_sidecar(tmp_path)
