@@ -5,7 +5,8 @@
 iiwa episodes are generated and converted in a temporary folder (default rig, clean depth),
 every frame's views are decoded once, then each pipeline labels the same frames in this
 process. Reported per pipeline: position (mm), rotation (deg) and opening (mm) errors as
-median / p95 / max, gripper-command agreement (ours only: the reference has no opening),
+median / p95 / max of the labels `label` writes (ours: after the temporal smoothers; the raw
+tracker's errors under ``tracker_before_smoothing``), gripper-command agreement (ours only: the reference has no opening),
 flagged frames, and tracking frames per second per core (segmentation + registration,
 excluding video decoding: the timed loop runs pinned to one core with one OpenMP thread;
 ``--cores=2`` lets it use two). Ratios are ours / reference. A third
@@ -52,7 +53,12 @@ def main() -> None:
     from lerobot_precise_labels.conversion.convert import ConvertConfig, convert
     from lerobot_precise_labels.geometry import matrix_from_rot6d, rotation_angle_deg
     from lerobot_precise_labels.labelling.actions import rule_gripper_lead
-    from lerobot_precise_labels.labelling.episode import LabellerConfig, dataset_camera_frames, gripper_commands
+    from lerobot_precise_labels.labelling.episode import (
+        LabellerConfig,
+        dataset_camera_frames,
+        gripper_commands,
+        labels_from_estimates,
+    )
     from lerobot_precise_labels.labelling.gripper_model import panda_gripper_model
     from lerobot_precise_labels.labelling.observe import fuse_tool_points
     from lerobot_precise_labels.labelling.reference import ReferenceTracker
@@ -87,8 +93,12 @@ def main() -> None:
     )
     from lerobot_precise_labels.labelling.transform import self_calibration_sample
 
-    def run(make_tracker, rig: RigModelConfig | None = None, selfcal: bool = False):
+    def run(make_tracker, rig: RigModelConfig | None = None, selfcal: bool = False, as_labels: bool = True):
+        """``as_labels``: errors of the labels that `label` writes (labels_from_estimates: flagged
+        frames filled, temporal smoothers, gripper rule); off for the paper-literal reference,
+        whose raw per-frame estimates are its labels. Both report the raw tracker errors too."""
         pos, rot, opn, agree, flagged, seconds, frames = [], [], [], [], 0, 0.0, 0
+        raw_pos, raw_rot, raw_opn = [], [], []
         bad_unflagged, calib_s, moved = 0, 0.0, []
         degraded = []
         for k, (_, views, truth, commanded) in enumerate(episodes):
@@ -119,24 +129,37 @@ def main() -> None:
             frames += len(views)
             flagged += sum(e.flagged for e in est)
             T = np.stack([e.world_from_tool if e.world_from_tool is not None else np.eye(4) for e in est])
-            pos.append(np.linalg.norm(T[:, :3, 3] - truth[:, :3], axis=1) * 1000)
-            bad_unflagged += int(np.sum((pos[-1] > 5.0) & ~np.array([e.flagged for e in est])))
-            rot.append(rotation_angle_deg(T[:, :3, :3], matrix_from_rot6d(truth[:, 3:9])))
             o = np.array([e.opening_m for e in est])
-            opn.append(np.abs(o - truth[:, 9]) * 1000)
-            agree.append(np.sign(gripper_commands(o, rule_gripper_lead(cfg.action))) == np.sign(commanded))
+            true_rot = matrix_from_rot6d(truth[:, 3:9])
+            raw_pos.append(np.linalg.norm(T[:, :3, 3] - truth[:, :3], axis=1) * 1000)
+            raw_rot.append(rotation_angle_deg(T[:, :3, :3], true_rot))
+            raw_opn.append(np.abs(o - truth[:, 9]) * 1000)
+            if as_labels:
+                lab = labels_from_estimates(est, cfg)
+                pos.append(np.linalg.norm(lab.state[:, :3] - truth[:, :3], axis=1) * 1000)
+                rot.append(rotation_angle_deg(matrix_from_rot6d(lab.state[:, 3:9]), true_rot))
+                opn.append(np.abs(lab.state[:, 9] - truth[:, 9]) * 1000)
+                grip = lab.action[:, 9]
+            else:
+                pos.append(raw_pos[-1]), rot.append(raw_rot[-1]), opn.append(raw_opn[-1])
+                grip = gripper_commands(o, rule_gripper_lead(cfg.action))
+            bad_unflagged += int(np.sum((pos[-1] > 5.0) & ~np.array([e.flagged for e in est])))
+            agree.append(np.sign(grip) == np.sign(commanded))
         return {
             "position_error_mm": _stats(np.concatenate(pos)), "rotation_error_deg": _stats(np.concatenate(rot)),
             "opening_error_mm": _stats(np.concatenate(opn)),
             "gripper_command_agreement": round(float(np.concatenate(agree).mean()), 4),
             "flagged_frames": int(flagged), "unflagged_frames_over_5mm": bad_unflagged, "frames": frames,
+            "tracker_before_smoothing": {"position_error_mm": _stats(np.concatenate(raw_pos)),
+                                         "rotation_error_deg": _stats(np.concatenate(raw_rot)),
+                                         "opening_error_mm": _stats(np.concatenate(raw_opn))},
             **({"self_calibration_s": round(calib_s, 1),
                 "self_calibration_moved_mm_deg": [[round(a, 2), round(b, 3)] for a, b in moved]} if selfcal else {}), "frames_per_s_per_core" if a.cores == 1 else "frames_per_s": round(frames / seconds, 2),
         }
 
     os.sched_setaffinity(0, set(sorted(os.sched_getaffinity(0))[: a.cores]))
     GripperTracker(model, cfg.tracker)  # look-up tables are built once per process, not per episode
-    reference = run(lambda: ReferenceTracker(model))
+    reference = run(lambda: ReferenceTracker(model), as_labels=False)
     ours = run(lambda: GripperTracker(model, cfg.tracker))
     calibration = CalibrationErrorConfig(translation_m=a.calibration_error_mm / 1000, rotation_deg=a.calibration_error_deg)
     def rig_row(name: str) -> dict:

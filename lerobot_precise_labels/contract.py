@@ -47,6 +47,7 @@ ROLE_CODES = {"td": 0, "hd": 1}
 STATE_SOURCE_CODES = {"proprioception": 0, "ground_truth_placeholder": 1, "estimated": 2}
 AUDIT_TRUE_STATE = "audit.true_state"
 AUDIT_COMMANDED_ACTION = "audit.commanded_action"
+RAW_STATE = "label.raw_state"  # written by `label`: the tracker's pose + opening before the temporal smoothers
 
 # files this package writes beside LeRobot's meta/
 SIDECAR = "meta/precise_labels.json"  # provenance: source, role, robot, rig, labelling record

@@ -91,9 +91,11 @@ def test_labels_survive_depth_noise(episode):
     assert np.median(setpoint_mm) <= 2.5 and np.percentile(setpoint_mm, 95) <= 7.0, setpoint_mm
     assert np.median(pos) <= 3.0 and np.median(rot) <= 1.0 and np.median(opening) <= 2.0
     # the noise was really applied: the fit is measurably worse than on clean depth
+    # (the tracker's own estimates: the temporal smoother averages white noise away)
     clean = label_episode(frames[:20], LabellerConfig())
-    clean_pos, _, _ = _errors(clean.state, truth[:20])
-    assert np.median(pos[:20]) > 2.0 * np.median(clean_pos)
+    clean_pos, _, _ = _errors(clean.raw_state, truth[:20])
+    raw_pos, _, _ = _errors(labels.raw_state, truth)
+    assert np.median(raw_pos[:20]) > 2.0 * np.median(clean_pos)
     assert np.median(labels.rmse_m[:20]) > np.median(clean.rmse_m)
 
 
@@ -156,6 +158,28 @@ def test_gripper_command_rule():
     assert list(cmd[13:]) == [-1] * 7  # releasing: the command leads the fingers by the lookahead
 
 
+def test_gripper_command_rule_reads_fingers_not_depth_noise():
+    """Opening noise of a real rig (0.5 mm, heavy-tailed) must not read as finger motion."""
+    from lerobot_precise_labels.labelling.episode import opening_noise_m
+
+    # fully open, close at 4 mm/frame onto a 40 mm object, hold, release at 4 mm/frame, open
+    o = np.concatenate([np.full(30, 0.080), np.linspace(0.080, 0.040, 11)[1:], np.full(50, 0.040),
+                        np.linspace(0.040, 0.080, 11)[1:], np.full(30, 0.080)])
+    truth = gripper_commands(o, lookahead=2)
+    rng = np.random.default_rng(0)
+    noisy = o + rng.standard_t(3, size=len(o)) * 0.0005
+    assert 0.0001 < opening_noise_m(noisy) < 0.0008 and opening_noise_m(o) == 0.0  # ~0.45x the std (median residual)
+    new = (gripper_commands(noisy, lookahead=2) == truth).mean()
+    old = (gripper_commands(noisy, lookahead=2, smoothing_frames=1, noise_multiple=0.0) == truth).mean()
+    assert new >= 0.97 and old < 0.9, (new, old)
+    # on clean openings the filter changes nothing
+    np.testing.assert_array_equal(gripper_commands(o, lookahead=2, smoothing_frames=1, noise_multiple=0.0), truth)
+    with pytest.raises(ValueError, match="odd"):
+        LabellerConfig(opening_smoothing_frames=4)
+    assert LabellerConfig.from_record({**LabellerConfig().to_record(), "opening_smoothing_frames": 7}) \
+        .opening_smoothing_frames == 7
+
+
 def test_label_command_writes_a_labelled_dataset_and_resumes(episode, tmp_path):
     import json
     import subprocess
@@ -171,7 +195,8 @@ def test_label_command_writes_a_labelled_dataset_and_resumes(episode, tmp_path):
     assert summary["frames"] == FRAMES and summary["episodes"] == 1
     labelled = LeRobotDataset("local/labelled", root=out)
     feats = labelled.meta.features
-    for key in ("label.fitness", "label.rmse_m", "label.num_points", "label.reinitialised", "label.flagged"):
+    for key in ("label.fitness", "label.rmse_m", "label.num_points", "label.reinitialised", "label.flagged",
+                "label.raw_state"):
         assert key in feats
     item = labelled[40]
     assert int(item["audit.state_source"]) == 2
@@ -200,6 +225,7 @@ def test_label_command_writes_a_labelled_dataset_and_resumes(episode, tmp_path):
     # another action rule from the same tracked poses (--poses_from): state and quality columns
     # are copied, only the actions follow the new rule; other tracking settings are refused
     from lerobot_precise_labels.labelling.rig_model import RigModelConfig
+    from lerobot_precise_labels.labelling.smoothing import PoseSmoothingConfig
     from lerobot_precise_labels.labelling.transform import LabelConfig, label_dataset
 
     np1 = tmp_path / "next_pose_1"
@@ -214,6 +240,16 @@ def test_label_command_writes_a_labelled_dataset_and_resumes(episode, tmp_path):
     assert np.abs(np.asarray(a["action"])[:, :3] - action[:, :3]).max() > 1e-3  # the default rule differs
     record = json.loads((np1 / "meta" / "precise_labels.json").read_text())["labelling"]
     assert record["poses_from"] == str(out.resolve()) and record["action_rule"]["type"] == "next_pose"
+    # without the smoothers: the state is the raw track (the tracker's poses as they were)
+    raw = tmp_path / "raw"
+    label_dataset(LabelConfig(input_root=ds.root, output_root=raw, poses_from=out,
+                              labeller=LabellerConfig(opening_smoothing_frames=1,
+                                                      pose_smoothing=PoseSmoothingConfig(window_frames=1))),
+                  show_progress=False)
+    raw_state = np.asarray(LeRobotDataset("local/raw", root=raw).hf_dataset.with_format("numpy")[:]["observation.state"])
+    np.testing.assert_allclose(raw_state, np.asarray(a["label.raw_state"]), atol=1e-6)
+    smoothing_mm = np.linalg.norm(raw_state[:, :3] - state[:, :3], axis=1) * 1000
+    assert 0 < np.median(smoothing_mm) < 0.2, np.median(smoothing_mm)  # clean depth: the smoother barely moves it
     with pytest.raises(LabellingError, match="rig"):
         label_dataset(LabelConfig(input_root=ds.root, output_root=tmp_path / "x", poses_from=out,
                                   labeller=LabellerConfig(rig=RigModelConfig(sensor="stereo"))), show_progress=False)

@@ -115,6 +115,27 @@ def test_recorded_dataset_is_calibrated_then_labelled(recorded):
     # near every camera's optical axis, where this distortion moves it by a fraction of a pixel)
 
 
+    # the `label` command on the recorded dataset (no action, no audit columns, a robot state of
+    # another shape), then `eval-labels` without ground truth: the labeller's own quality report
+    from lerobot_precise_labels.labelling.evaluate import EvalLabelsConfig, eval_labels
+    from lerobot_precise_labels.labelling.transform import LabelConfig, label_dataset
+
+    out = root.parent / "recorded_labelled"
+    label_dataset(LabelConfig(input_root=root, output_root=out), show_progress=False)
+    labelled = LeRobotDataset("local/recorded_labelled", root=out)
+    state = np.asarray(labelled.hf_dataset.with_format("numpy")["observation.state"])
+    assert state.shape == (len(truth), 10)
+    assert np.median(np.linalg.norm(state[:, :3] - truth[:, :3], axis=1)) * 1000 < 1.0
+    report = eval_labels(EvalLabelsConfig(root=out, figures_dir=root.parent / "fig"))
+    assert report["ground_truth"] is False and report["frames"] == len(truth)
+    # measured: RMS distance 1.65 mm median (points to a model sampled every 2 mm), 2 entry frames flagged
+    assert report["flagged_frames"] <= 3 and report["fit_rmse_mm"]["median"] < 2.5, report
+    assert report["suspect_frames"] == [], report["suspect_frames"]  # clean depth: nothing suspect
+    assert 0 < report["smoother_moved_position_mm"]["median"] < 0.5, report["smoother_moved_position_mm"]
+    assert (root.parent / "fig" / "label_quality.png").stat().st_size > 10_000
+    assert (root.parent / "fig" / "label_overlays.png").stat().st_size > 10_000
+
+
 def test_bad_calibrations_are_refused_naming_camera_and_file(recorded, tmp_path):
     import yaml
 

@@ -8,7 +8,14 @@ Gripper command rule (the person's intent, read off the fingers): at frame t the
 *close* (+1) when the fingers close over the next ``lookahead`` frames, or when they are held
 short of fully open and are not opening; otherwise *open* (-1). A gripper that holds an
 object stays short of fully open, so holding reads as close; releasing reads as open as soon
-as the fingers start to part.
+as the fingers start to part. The opening is first median-filtered over
+``opening_smoothing_frames`` (it removes single-frame noise and keeps the fingers' ramps and
+steps where they are), and "moving" means a change larger than ``gripper_noise_multiple``
+times the episode's own opening noise (robust spread of the residual to that filter), never
+less than ``gripper_motion_m``: on a noisy rig the 1 mm threshold alone read depth noise as
+finger motion (measured, lift/stack/square with ``structured_light`` + calibration error +
+self-calibration, 409 frames: agreement with the true commands 81.4% -> 98.0%, the same as
+the rule reaches on the true openings; clean depth unchanged).
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 
 import numpy as np
+from scipy.ndimage import median_filter
 
 from lerobot_precise_labels.geometry import rot6d_from_matrix
 from lerobot_precise_labels.labelling.actions import (
@@ -34,6 +42,7 @@ from lerobot_precise_labels.labelling.self_calibration import (
     SelfCalibrationConfig,
     apply_corrections,
 )
+from lerobot_precise_labels.labelling.smoothing import PoseSmoothingConfig, smooth_track
 from lerobot_precise_labels.labelling.tracker import FrameEstimate, GripperTracker, TrackerConfig
 from lerobot_precise_labels.tool_colour import DEFAULT_TOOL_RGBA, HsvColourRange
 
@@ -65,9 +74,21 @@ class LabellerConfig:
     action: ActionRuleConfig = field(default_factory=default_rule)
     gripper_open_margin_m: float = 0.004  # "fully open" = within this of the maximum opening
     gripper_motion_m: float = 0.001  # smaller changes over the lookahead are "not moving"
+    # median window over the estimated opening, for the state and the gripper rule (1: none).
+    # Measured (structured_light + calibration error + self-calibration, 409 frames): opening
+    # error p95 2.24 -> 1.29 mm; the true openings move by at most 0.26 mm under it
+    opening_smoothing_frames: int = 5
+    gripper_noise_multiple: float = 5.0  # "moving" threshold in units of the opening noise (0: off)
+    # local-polynomial smoother over the estimated pose track (labelling/smoothing.py)
+    pose_smoothing: PoseSmoothingConfig = field(default_factory=PoseSmoothingConfig)
 
     def __post_init__(self):
         self.action.validate()
+        if self.opening_smoothing_frames < 1 or self.opening_smoothing_frames % 2 == 0:
+            raise ValueError(f"--labeller.opening_smoothing_frames must be odd and >= 1, "
+                             f"got {self.opening_smoothing_frames}")
+        if self.gripper_noise_multiple < 0:
+            raise ValueError(f"--labeller.gripper_noise_multiple must be >= 0, got {self.gripper_noise_multiple}")
 
     def to_record(self) -> dict:
         """JSON-ready parameters (the action rule with its ``type`` and, for ``fitted``, the model)."""
@@ -88,6 +109,10 @@ class LabellerConfig:
             d["rig"] = RigModelConfig(sensor="white", seed=int(old.get("seed", 0)))
         d["tool_rgba"] = None if d.get("tool_rgba") is None else tuple(d["tool_rgba"])
         d["action"] = rule_from_record(d["action"])
+        # records from before the smoothers and the noise-aware gripper rule: what made their labels
+        d.setdefault("opening_smoothing_frames", 1)
+        d.setdefault("gripper_noise_multiple", 0.0)
+        d["pose_smoothing"] = PoseSmoothingConfig(**d.get("pose_smoothing", {"window_frames": 1}))
         return cls(**d)
 
     @property
@@ -108,12 +133,26 @@ class EpisodeLabels:
     num_points: np.ndarray  # (T,)
     reinitialised: np.ndarray  # (T,) bool
     flagged: np.ndarray  # (T,) bool: no trustworthy estimate; the state repeats the nearest good one
+    raw_state: np.ndarray | None = None  # (T, 10) float32: the same before the temporal smoothers
+
+
+def opening_noise_m(opening_m: np.ndarray, smoothing_frames: int = 5) -> float:
+    """Robust spread (1.4826 x MAD) of an opening trajectory around its running median: the
+    rig's noise floor on the opening, without ground truth (clean simulated depth ~0.05 mm;
+    ``structured_light`` + calibration error + self-calibration 0.17-0.47 mm)."""
+    o = np.asarray(opening_m, dtype=np.float64)
+    if smoothing_frames <= 1 or len(o) < smoothing_frames:
+        return 0.0
+    r = o - median_filter(o, size=smoothing_frames, mode="nearest")
+    return float(1.4826 * np.median(np.abs(r - np.median(r))))
 
 
 def gripper_commands(opening_m: np.ndarray, lookahead: int = 2, open_margin_m: float = 0.004,
-                     motion_m: float = 0.001) -> np.ndarray:
+                     motion_m: float = 0.001, smoothing_frames: int = 5, noise_multiple: float = 5.0) -> np.ndarray:
     """-1 (open) / +1 (close) per frame from an opening trajectory; see the module docstring."""
-    o = np.asarray(opening_m, dtype=np.float64)
+    raw = np.asarray(opening_m, dtype=np.float64)
+    o = median_filter(raw, size=smoothing_frames, mode="nearest") if smoothing_frames > 1 else raw
+    motion_m = max(motion_m, noise_multiple * opening_noise_m(raw, smoothing_frames))
     future = np.concatenate([o[lookahead:], np.repeat(o[-1:], lookahead)]) if lookahead else o
     change = future - o
     closing = change < -motion_m
@@ -168,11 +207,15 @@ def labels_from_estimates(estimates: list[FrameEstimate], cfg: LabellerConfig) -
     good_idx = np.flatnonzero(good)
     nearest = good_idx[np.clip(np.searchsorted(good_idx, np.arange(len(estimates))), 0, len(good_idx) - 1)]
     poses = np.stack([estimates[i].world_from_tool for i in nearest])
-    opening = np.array([estimates[i].opening_m for i in nearest])
-    pose9 = np.concatenate([poses[:, :3, 3], rot6d_from_matrix(poses[:, :3, :3])], axis=1)
-    state = np.concatenate([pose9, opening[:, None]], axis=1).astype(np.float32)
-    goal_pos, goal_rot = setpoints(poses[:, :3, 3], poses[:, :3, :3], cfg.action)
-    grip = gripper_commands(opening, rule_gripper_lead(cfg.action), cfg.gripper_open_margin_m, cfg.gripper_motion_m)
+    raw_opening = np.array([estimates[i].opening_m for i in nearest])
+    raw_state = np.concatenate([poses[:, :3, 3], rot6d_from_matrix(poses[:, :3, :3]), raw_opening[:, None]], axis=1)
+    pos, rot = smooth_track(poses[:, :3, 3], poses[:, :3, :3], cfg.pose_smoothing)
+    w = cfg.opening_smoothing_frames
+    opening = median_filter(raw_opening, size=w, mode="nearest") if w > 1 and len(raw_opening) >= w else raw_opening
+    state = np.concatenate([pos, rot6d_from_matrix(rot), opening[:, None]], axis=1).astype(np.float32)
+    goal_pos, goal_rot = setpoints(pos, rot, cfg.action)
+    grip = gripper_commands(raw_opening, rule_gripper_lead(cfg.action), cfg.gripper_open_margin_m, cfg.gripper_motion_m,
+                            cfg.opening_smoothing_frames, cfg.gripper_noise_multiple)
     action = np.concatenate([goal_pos, rot6d_from_matrix(goal_rot), grip[:, None]], axis=1).astype(np.float32)
     return EpisodeLabels(
         state=state, action=action,
@@ -181,6 +224,7 @@ def labels_from_estimates(estimates: list[FrameEstimate], cfg: LabellerConfig) -
         num_points=np.array([e.num_points for e in estimates], dtype=np.int64),
         reinitialised=np.array([e.reinitialised for e in estimates]),
         flagged=~good,
+        raw_state=raw_state.astype(np.float32),
     )
 
 

@@ -1,10 +1,19 @@
-"""`lerobot-precise-labels eval-labels`: labels vs the ground truth kept in ``audit.*``.
+"""`lerobot-precise-labels eval-labels`: how good the labels are, with or without ground truth.
 
-Prints position (mm), rotation (deg) and opening (mm) errors as median / p95 / max over the
-frames that were not flagged, the gripper-command agreement with the commanded gripper, and
-the counts of flagged and re-initialised frames (and flagged frames are also scored, so a
-loss never hides). Figures: error over time per episode, and the estimated gripper model
-drawn over a reconstruction camera's image for a few frames.
+With the ground truth kept in ``audit.*`` (simulated data): position (mm), rotation (deg) and
+opening (mm) errors as median / p95 / max over the frames that were not flagged, the
+gripper-command agreement with the commanded gripper, and the counts of flagged and
+re-initialised frames (flagged frames are also scored, so a loss never hides). Figures: error
+over time per episode, and the estimated gripper model (green) and the true one (red) drawn
+over a reconstruction camera's image.
+
+Without ground truth (a real recording): what the labeller knows about each frame: the fit's
+fitness and RMS distance, the tool points seen, flagged and re-initialised frames, and how far
+the temporal smoother moved the tracker's estimate (``label.raw_state`` -> state: a per-frame
+noise reading in mm and deg). Unflagged frames the smoother moved far more than the episode's
+typical frame are listed as *suspect* (a short wrong excursion of the track looks like that).
+Figures: those quantities over time, and the estimated model over the camera images, which is
+the check a person makes by eye.
 """
 
 from __future__ import annotations
@@ -20,6 +29,7 @@ from lerobot_precise_labels.contract import (
     ACCURACY_FILE,
     AUDIT_COMMANDED_ACTION,
     AUDIT_TRUE_STATE,
+    RAW_STATE,
     read_calibration,
     rgb_key,
 )
@@ -45,8 +55,10 @@ def _stats(x: np.ndarray) -> dict:
 
 def _columns(dataset) -> dict[str, np.ndarray]:
     table = dataset.hf_dataset.with_format("numpy")
-    cols = {k: np.asarray(table[k]) for k in ("observation.state", "action", AUDIT_TRUE_STATE,
-                                              AUDIT_COMMANDED_ACTION, "episode_index", "frame_index")}
+    keys = ["observation.state", "action", "episode_index", "frame_index"]
+    keys += [k for k in (AUDIT_TRUE_STATE, AUDIT_COMMANDED_ACTION, RAW_STATE, "label.fitness", "label.rmse_m",
+                         "label.num_points") if k in dataset.meta.features]
+    cols = {k: np.asarray(table[k]) for k in keys}
     for k in ("label.flagged", "label.reinitialised"):
         cols[k] = np.asarray(table[k]).reshape(-1) if k in dataset.meta.features else np.zeros(len(cols["action"]))
     return cols
@@ -59,7 +71,7 @@ def evaluate(root: Path) -> tuple[dict, dict]:
         raise FileNotFoundError(f"{root}: not a LeRobot dataset (no meta/info.json)")
     dataset = LeRobotDataset(f"local/{Path(root).name}", root=root)
     if AUDIT_TRUE_STATE not in dataset.meta.features:
-        raise ValueError(f"{root}: no ground truth ({AUDIT_TRUE_STATE}) to compare the labels with")
+        return evaluate_without_truth(dataset, root)
     c = _columns(dataset)
     est, true = c["observation.state"], c[AUDIT_TRUE_STATE]
     pos_mm = np.linalg.norm(est[:, :3] - true[:, :3], axis=1) * 1000
@@ -89,24 +101,72 @@ def evaluate(root: Path) -> tuple[dict, dict]:
     return report, series
 
 
+# an unflagged frame that the smoother moved by more than this many times the episode's median
+# move (and by more than SUSPECT_MIN_MM) is listed as suspect. Measured on lift/stack/square
+# (150 frames each): true trajectories 4.9-6.0x at the fastest motion (max 0.27 mm);
+# structured_light + calibration error + self-calibration 2.6-2.9x (max 1.4 mm)
+SUSPECT_RATIO = 10.0
+SUSPECT_MIN_MM = 2.0
+
+
+def evaluate_without_truth(dataset, root: Path) -> tuple[dict, dict]:
+    """The quality report of a labelled dataset that has no ground truth (module docstring)."""
+    if "label.flagged" not in dataset.meta.features:
+        raise ValueError(f"{root}: neither ground truth ({AUDIT_TRUE_STATE}) nor the labeller's quality columns "
+                         f"(label.*): label it with `lerobot-precise-labels label` first")
+    c = _columns(dataset)
+    state = c["observation.state"]
+    raw = c.get(RAW_STATE, state)
+    flagged = c["label.flagged"].astype(bool)
+    episode = c["episode_index"].reshape(-1)
+    moved_mm = np.linalg.norm(state[:, :3] - raw[:, :3], axis=1) * 1000
+    moved_deg = rotation_angle_deg(matrix_from_rot6d(state[:, 3:9]), matrix_from_rot6d(raw[:, 3:9]))
+    suspect = np.zeros(len(state), dtype=bool)
+    for e in np.unique(episode):
+        sel = episode == e
+        typical = max(float(np.median(moved_mm[sel])), 1e-6)
+        suspect[sel] = (moved_mm[sel] > SUSPECT_RATIO * typical) & (moved_mm[sel] > SUSPECT_MIN_MM) & ~flagged[sel]
+    fitness = c["label.fitness"].reshape(-1)
+    rmse_mm = c["label.rmse_m"].reshape(-1) * 1000
+    ok = ~flagged
+    report = {
+        "root": str(root), "ground_truth": False, "episodes": int(dataset.meta.total_episodes),
+        "frames": int(len(state)),
+        "fitness": _stats(fitness[ok]), "fit_rmse_mm": _stats(rmse_mm[ok]),
+        "tool_points": {"min": int(c["label.num_points"].min()), "median": int(np.median(c["label.num_points"]))},
+        "flagged_frames": int(flagged.sum()), "reinitialised_frames": int(c["label.reinitialised"].sum()),
+        "smoother_moved_position_mm": _stats(moved_mm[ok]), "smoother_moved_rotation_deg": _stats(moved_deg[ok]),
+        "suspect_frames": [{"episode_index": int(episode[i]), "frame_index": int(c["frame_index"].reshape(-1)[i]),
+                            "smoother_moved_mm": round(float(moved_mm[i]), 2)} for i in np.flatnonzero(suspect)],
+        "gripper_closed_fraction": round(float((c["action"][:, 9] > 0).mean()), 4),
+    }
+    series = {"episode": episode, "frame": c["frame_index"].reshape(-1), "truth": False, "dataset": dataset,
+              "curves": {"fit RMS distance (mm)": rmse_mm, "fitness": fitness,
+                         "smoother moved (mm)": moved_mm, "smoother moved (deg)": moved_deg},
+              "flagged": flagged}
+    return report, series
+
+
 def plot_errors(series: dict, png: Path) -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    curves = series.get("curves") or {"position error (mm)": series["pos_mm"], "rotation error (deg)": series["rot_deg"],
+                                      "opening error (mm)": series["open_mm"]}
+    fig, axes = plt.subplots(len(curves), 1, figsize=(9, 2.3 * len(curves)), sharex=True)
     for ep in np.unique(series["episode"]):
         sel = series["episode"] == ep
-        for ax, key, label in zip(axes, ("pos_mm", "rot_deg", "open_mm"),
-                                  ("position error (mm)", "rotation error (deg)", "opening error (mm)")):
-            ax.plot(series["frame"][sel], series[key][sel], lw=1, label=f"episode {ep}")
-            ax.set_ylabel(label)
+        for ax, (label, values) in zip(axes, curves.items()):
+            ax.plot(series["frame"][sel], values[sel], lw=1, label=f"episode {ep}")
+            ax.set_ylabel(label, fontsize=8)
     for ax in axes:
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7, ncol=4)
     axes[-1].set_xlabel("frame")
-    fig.suptitle("label error vs ground truth")
+    fig.suptitle("label error vs ground truth" if series.get("truth", True) else
+                 "label quality (no ground truth): fit and smoother per frame")
     fig.tight_layout()
     png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(png, dpi=110)
@@ -122,8 +182,10 @@ def plot_overlays(series: dict, png: Path, count: int = 4) -> Path:
     from lerobot_precise_labels.camera_geometry import project_points
 
     dataset = series["dataset"]
-    cams = [k.split(".", 2)[2] for k in dataset.meta.features if k.startswith("observation.depth.")]
-    cam = cams[0]
+    from lerobot_precise_labels.labelling.rig_calibration import dataset_cameras
+
+    cam_rgb, _ = next(iter(dataset_cameras(dataset.meta.features).values()))
+    cam = cam_rgb.split(".", 2)[2]
     K, T = read_calibration(dataset.meta.features, cam)
     model = panda_gripper_model(0.004)
     idx = np.linspace(0, len(series["frame"]) - 1, count).astype(int)
@@ -132,7 +194,8 @@ def plot_overlays(series: dict, png: Path, count: int = 4) -> Path:
         item = dataset[int(i)]
         img = Image.fromarray((item[rgb_key(cam)].permute(1, 2, 0).numpy() * 255).astype(np.uint8)).convert("RGB")
         draw = ImageDraw.Draw(img)
-        for key, colour, r in (("observation.state", (0, 255, 0), 0), (AUDIT_TRUE_STATE, (255, 0, 0), 0)):
+        drawn = [("observation.state", (0, 255, 0))] + ([(AUDIT_TRUE_STATE, (255, 0, 0))] if series.get("truth", True) else [])
+        for key, colour in drawn:
             s = item[key].numpy()
             pts, _ = model.points(float(s[9]))
             world = pts @ matrix_from_rot6d(s[3:9]).T + s[:3]
@@ -151,7 +214,8 @@ def eval_labels(cfg: EvalLabelsConfig) -> dict:
     report, series = evaluate(root)
     figures = Path(cfg.figures_dir) if cfg.figures_dir else root.parent / f"{root.name}_eval"
     report["figures"] = {
-        "errors_over_time": str(plot_errors(series, figures / "label_errors.png")),
+        ("errors_over_time" if series.get("truth", True) else "quality_over_time"):
+            str(plot_errors(series, figures / ("label_errors.png" if series.get("truth", True) else "label_quality.png"))),
         "overlays": str(plot_overlays(series, figures / "label_overlays.png", cfg.overlay_frames)),
     }
     if cfg.save:
@@ -164,6 +228,14 @@ def eval_labels(cfg: EvalLabelsConfig) -> dict:
 
 def format_report(report: dict) -> str:
     lines = [f"labels of {report['root']}: {report['episodes']} episodes, {report['frames']} frames"]
+    if report.get("ground_truth") is False:
+        f, r, m = report["fitness"], report["fit_rmse_mm"], report["smoother_moved_position_mm"]
+        lines += [f"  no ground truth: fit fitness median {f['median']}, RMS distance median {r['median']} mm "
+                  f"(p95 {r['p95']})",
+                  f"  the smoother moved the tracker's pose by median {m['median']} mm, p95 {m['p95']}, max {m['max']}",
+                  f"  flagged frames {report['flagged_frames']}, re-initialised {report['reinitialised_frames']}, "
+                  f"suspect frames {len(report['suspect_frames'])}", json.dumps(report)]
+        return "\n".join(lines)
     for key, unit in (("position_error_mm", "mm"), ("rotation_error_deg", "deg"), ("opening_error_mm", "mm")):
         s = report[key]
         lines.append(f"  {key.split('_error')[0]:9s} median {s['median']} {unit}, p95 {s['p95']}, max {s['max']}")

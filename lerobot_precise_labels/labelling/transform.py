@@ -26,6 +26,7 @@ from lerobot_precise_labels.contract import (
     ACTION_NAMES,
     AUDIT_TRUE_STATE,
     LABEL_SUMMARY,
+    RAW_STATE,
     SIDECAR,
     STATE_DIM,
     STATE_KEY,
@@ -107,8 +108,11 @@ def _open(root: Path):
 _WORKER: dict = {}
 
 
-# labeller settings that only shape the actions: everything else changes the tracked poses
-ACTION_ONLY_SETTINGS = ("action", "gripper_open_margin_m", "gripper_motion_m")
+# labeller settings applied after tracking (smoothers, action and gripper rules): --poses_from
+# may change them; every other setting changes the tracked poses and must match
+SETTINGS_AFTER_TRACKING = ("action", "gripper_open_margin_m", "gripper_motion_m", "opening_smoothing_frames",
+                           "gripper_noise_multiple", "pose_smoothing")
+SMOOTHING_SETTINGS = ("opening_smoothing_frames", "pose_smoothing")
 
 
 def _episode_rows(dataset, episode: int) -> range:
@@ -117,33 +121,35 @@ def _episode_rows(dataset, episode: int) -> range:
 
 
 def _reused_estimates(dataset, episode: int) -> tuple[list[FrameEstimate], np.ndarray]:
-    """The per-frame estimates stored in a labelled dataset (its state and ``label.*`` columns),
-    and the stored state itself (copied as it is: the rot6d round trip moves float32 by an ulp)."""
+    """The per-frame estimates stored in a labelled dataset (its raw state, or its state when it
+    was labelled before the smoothers existed, and its ``label.*`` columns), and its state."""
     from lerobot_precise_labels.geometry import matrix_from_rot6d
 
     rows = _episode_rows(dataset, episode)
     cols = dataset.hf_dataset.with_format("numpy")[rows.start:rows.stop]
-    state = np.asarray(cols[STATE_KEY], dtype=np.float64)
-    quality = {k.split(".", 1)[1]: np.asarray(cols[k]).reshape(len(state)) for k in QUALITY_FEATURES}
+    state = np.asarray(cols[STATE_KEY], dtype=np.float32)
+    raw = np.asarray(cols[RAW_STATE] if RAW_STATE in cols else state, dtype=np.float64)
+    quality = {k.split(".", 1)[1]: np.asarray(cols[k]).reshape(len(raw)) for k in QUALITY_FEATURES}
     out = []
-    for i, s in enumerate(state):
+    for i, s in enumerate(raw):
         T = np.eye(4)
         T[:3, :3], T[:3, 3] = matrix_from_rot6d(s[3:9]), s[:3]
         out.append(FrameEstimate(T, float(s[9]), float(quality["fitness"][i]), float(quality["rmse_m"][i]),
                                  int(quality["num_points"][i]), bool(quality["reinitialised"][i]),
                                  bool(quality["flagged"][i])))
-    return out, np.asarray(cols[STATE_KEY], dtype=np.float32)
+    return out, state
 
 
-def _label_one(job: tuple[str, int, dict, str, bool, dict | None, str | None]) -> int:
-    root, episode, labeller_dict, out_file, oracle, calibration, poses_from = job
+def _label_one(job: tuple[str, int, dict, str, bool, dict | None, str | None, bool]) -> int:
+    root, episode, labeller_dict, out_file, oracle, calibration, poses_from, same_smoothing = job
     labeller = _labeller_from_dict(labeller_dict)
     if poses_from is not None:
         if _WORKER.get("poses_from") != poses_from:
             _WORKER.update(poses_from=poses_from, poses_dataset=_open(Path(poses_from))[0])
         estimates, state = _reused_estimates(_WORKER["poses_dataset"], episode)
         labels = labels_from_estimates(estimates, labeller)
-        labels.state = state
+        if same_smoothing:  # the stored state as it is (recomputing it moves float32 by an ulp)
+            labels.state = state
         tmp = out_file + ".tmp.npz"
         np.savez(tmp, **asdict(labels))
         os.replace(tmp, out_file)
@@ -187,6 +193,7 @@ class LabellingPlan:
         self.calibration = calibration  # SelfCalibrationResult record, or None
         self.frames, self.repo_id, self.sidecar = episode_frames, repo_id, sidecar
         self.files = [partial / "labels" / f"episode_{e:06d}.npz" for e in range(len(episode_frames))]
+        self.same_smoothing = False  # --poses_from with the source's smoothers: its state is reused as it is
 
     def __repr__(self) -> str:
         return f"LabellingPlan({self.cfg.input_root} -> {self.out}, {self.num_episodes} episodes)"
@@ -208,7 +215,8 @@ class LabellingPlan:
         for e in episodes:
             if not self.files[e].exists():
                 _label_one((str(self.cfg.input_root), e, labeller, str(self.files[e]), self.cfg.oracle,
-                            self.calibration, None if self.cfg.poses_from is None else str(self.cfg.poses_from)))
+                            self.calibration, None if self.cfg.poses_from is None else str(self.cfg.poses_from),
+                            self.same_smoothing))
                 done.append(e)
         return done
 
@@ -232,8 +240,10 @@ class LabellingPlan:
         n = len(cat["state"])
         if n != dataset.meta.total_frames:
             raise RuntimeError(f"labels cover {n} frames, the dataset has {dataset.meta.total_frames}")
-        stage = remove_feature(dataset, [STATE_KEY, ACTION_KEY, "audit.state_source"], output_dir=partial / "stage",
-                               repo_id=repo_id)
+        # a dataset recorded elsewhere (lerobot-record) may hold none of these, or a robot's state
+        replaced = [k for k in (STATE_KEY, ACTION_KEY, "audit.state_source") if k in dataset.meta.features]
+        stage = (remove_feature(dataset, replaced, output_dir=partial / "stage", repo_id=repo_id) if replaced
+                 else dataset)
         one = {"shape": (1,), "names": None}
         new = {
             STATE_KEY: (cat["state"].astype(np.float32), {"dtype": "float32", "shape": (STATE_DIM,), "names": STATE_NAMES}),
@@ -246,9 +256,12 @@ class LabellingPlan:
             column = key.split(".", 1)[1]
             values = cat[column].astype(np.float32 if dtype == "float32" else np.int64).reshape(n, 1)
             new[key] = (values, {"dtype": dtype, **one, "info": {"doc": doc}})
+        new[RAW_STATE] = (cat["raw_state"].astype(np.float32),
+                          {"dtype": "float32", "shape": (STATE_DIM,), "names": STATE_NAMES,
+                           "info": {"doc": "the tracker's pose + opening before the temporal smoothers"}})
         labelled = add_features(stage, new, output_dir=partial / "dataset", repo_id=repo_id)
         recompute_stats(labelled)
-        shutil.rmtree(partial / "stage")
+        shutil.rmtree(partial / "stage", ignore_errors=True)
 
         summary = episode_summary(per_episode)
         (partial / "dataset" / LABEL_SUMMARY).write_text(json.dumps(summary, indent=1))
@@ -330,7 +343,12 @@ def plan_labelling(cfg: LabelConfig) -> LabellingPlan:
     if reused is not None:
         new_sidecar["labelling"]["method"] = reused.get("method", new_sidecar["labelling"]["method"])
         new_sidecar["labelling"]["poses_from"] = str(cfg.poses_from.resolve())
-    return LabellingPlan(cfg, out, partial, attempt_id(partial), labeller, frames, repo_id, new_sidecar, calibration)
+    plan = LabellingPlan(cfg, out, partial, attempt_id(partial), labeller, frames, repo_id, new_sidecar, calibration)
+    if reused is not None:
+        theirs = LabellerConfig.from_record(reused["labeller"])
+        plan.same_smoothing = bool(reused.get("has_raw_state")) and all(
+            getattr(theirs, k) == getattr(labeller, k) for k in SMOOTHING_SETTINGS)
+    return plan
 
 
 def _check_poses_from(cfg: LabelConfig, labeller: LabellerConfig, frames: list[int]) -> dict:
@@ -348,8 +366,8 @@ def _check_poses_from(cfg: LabelConfig, labeller: LabellerConfig, frames: list[i
     if Path(record.get("source_dataset", "")).resolve() != cfg.input_root.resolve():
         raise LabellingError(f"--poses_from={src} was labelled from {record.get('source_dataset')}, "
                              f"not from --input_root={cfg.input_root}")
-    theirs = {k: v for k, v in json.loads(json.dumps(record["labeller"])).items() if k not in ACTION_ONLY_SETTINGS}
-    ours = {k: v for k, v in json.loads(json.dumps(labeller.to_record())).items() if k not in ACTION_ONLY_SETTINGS}
+    theirs = {k: v for k, v in json.loads(json.dumps(record["labeller"])).items() if k not in SETTINGS_AFTER_TRACKING}
+    ours = {k: v for k, v in json.loads(json.dumps(labeller.to_record())).items() if k not in SETTINGS_AFTER_TRACKING}
     if differ := sorted(k for k in set(theirs) | set(ours) if theirs.get(k) != ours.get(k)):
         raise LabellingError(f"--poses_from={src} was tracked with other labeller settings ({', '.join(differ)}: "
                              f"{ {k: theirs.get(k) for k in differ} }); pass the same ones or label without --poses_from")
@@ -357,7 +375,7 @@ def _check_poses_from(cfg: LabelConfig, labeller: LabellerConfig, frames: list[i
     if info.get("total_frames") != sum(frames) or info.get("total_episodes") != len(frames):
         raise LabellingError(f"--poses_from={src} has {info.get('total_episodes')} episodes / "
                              f"{info.get('total_frames')} frames; the input has {len(frames)} / {sum(frames)}")
-    return record
+    return {**record, "has_raw_state": RAW_STATE in info.get("features", {})}
 
 
 SELF_CALIBRATION_RUN_FRAMES = 30  # consecutive frames per sampled run: the tracker follows the tool within a run

@@ -1,12 +1,9 @@
-"""Camera calibration and rendering in OpenCV conventions.
+"""Camera calibration and rendering of the simulated rig, in OpenCV conventions.
 
-Conventions (used everywhere in the project and written into datasets):
-- Images have row 0 at the top (MuJoCo's OpenGL read-out is bottom-up; we flip it).
-- ``K`` is the 3x3 pinhole intrinsic matrix for pixel centres at integer coordinates,
-  ``u = fx * x / z + cx`` with ``cx = (W - 1) / 2``.
-- The extrinsic is the 4x4 camera-to-world transform whose camera axes are OpenCV's:
-  x right, y down, z forward (MuJoCo cameras look along -z with y up).
-- Depth is metric z-depth along the optical axis, in metres (not distance along the ray).
+The conventions (row 0 at the top, ``K`` for integer pixel centres, camera-to-world with
+OpenCV axes, metric z-depth) are written once in :mod:`lerobot_precise_labels.camera_geometry`,
+with the projection and back-projection the labeller uses; this module reads ``K`` and the
+extrinsic off MuJoCo's cameras and renders RGB-D in those conventions.
 """
 
 from __future__ import annotations
