@@ -90,6 +90,28 @@ SUBCOMMANDS: dict[str, tuple[Callable[[list[str]], None], str]] = {
 }
 
 
+def _take_verbose(name: str, args: list[str]) -> list[str]:
+    """Remove ``--verbose[=true|false]`` from ``args``; when true, the libraries' console logging
+    that compat/ filters out stays on, in this process and in its workers (environment)."""
+    import os
+
+    from lerobot_precise_labels.compat import ffmpeg_quiet, robosuite_quiet
+
+    rest, flag = [], None
+    for a in args:
+        if a == "--verbose" or a.startswith("--verbose="):
+            value = a.partition("=")[2].lower() or "true"
+            if value not in ("true", "false", "1", "0"):
+                sys.exit(f"lerobot-precise-labels {name}: error: --verbose takes true or false, got {value!r}")
+            flag = value in ("true", "1")
+        else:
+            rest.append(a)
+    if flag is not None:
+        os.environ[robosuite_quiet.VERBOSE_ENV] = "1" if flag else "0"
+    ffmpeg_quiet.install()
+    return rest
+
+
 def main(argv: list[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help"):
@@ -97,10 +119,12 @@ def main(argv: list[str] | None = None) -> None:
         for name, (_, doc) in SUBCOMMANDS.items():
             print(f"  {name:12s} {doc}")
         print("\n`lerobot-precise-labels <subcommand> --help` lists a subcommand's options.")
+        print("`--verbose=true` (any subcommand) shows robosuite, datatrove and FFmpeg logging (off by default).")
         return
     name, rest = argv[0], argv[1:]
     if name not in SUBCOMMANDS:
         sys.exit(f"unknown subcommand {name!r}; choose one of: {', '.join(SUBCOMMANDS)}")
+    rest = _take_verbose(name, rest)
     try:
         SUBCOMMANDS[name][0](rest)
     except draccus.utils.ParsingError as e:

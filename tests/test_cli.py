@@ -23,3 +23,27 @@ def test_label_help_lists_the_real_rig_options(capsys):
     out = capsys.readouterr().out
     for flag in ("--labeller.rig.sensor", "--labeller.self_calibration.enabled", "--labeller.action.type"):
         assert flag in out
+
+
+def test_commands_keep_the_console_quiet(lift_td_hd, tmp_path):
+    """One progress bar counting frames, and none of robosuite's, datatrove's or FFmpeg's lines,
+    unless --verbose=true."""
+    import subprocess
+    import sys
+
+    src = lift_td_hd["hd"].parent / "lift_iiwa.hdf5"  # 3 episodes x 30 frames
+
+    def convert(out, *extra):
+        cmd = [sys.executable, "-m", "lerobot_precise_labels.cli", "convert", f"--input={src}", f"--output_root={out}",
+               "--repo_id=local/quiet", "--workers=2", "--reconstruction_views=false", *extra]
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+
+    quiet = convert(tmp_path / "quiet")
+    assert quiet.returncode == 0, quiet.stderr[-2000:]
+    console = quiet.stdout + quiet.stderr
+    for chatter in ("robosuite WARNING", "SyntaxWarning", "[libx264", "[mp4 @", "Launching pipeline", "PIPELINE"):
+        assert chatter not in console, (chatter, console[-3000:])
+    assert "90/90" in quiet.stderr and "frame" in quiet.stderr, quiet.stderr[-2000:]
+    loud = convert(tmp_path / "loud", "--verbose=true")
+    assert loud.returncode == 0, loud.stderr[-2000:]
+    assert "Launching pipeline" in loud.stderr and "robosuite WARNING" in loud.stderr

@@ -89,3 +89,36 @@ def test_robosuite_quiet_hooks_the_logger_it_was_written_for():
     assert sum(m in loud for m in fix.IMPORT_TIME_MESSAGES) >= 3, loud[-2000:]
     quiet = stderr_of_import({fix.VERBOSE_ENV: "0"})
     assert "robosuite WARNING" not in quiet and "SyntaxWarning" not in quiet, quiet[-2000:]
+
+
+def test_datatrove_quiet_hooks_the_functions_it_was_written_for():
+    from importlib.metadata import version
+
+    import datatrove.executor.base as base
+    import datatrove.utils.logging as dt_logging
+
+    from lerobot_precise_labels.compat import datatrove_quiet as fix
+
+    assert version("datatrove") in fix.CHECKED_DATATROVE_VERSIONS, "re-check compat/datatrove_quiet.py"
+    original = fix._ORIGINAL.get("add_task_logger", dt_logging.add_task_logger)
+    assert list(inspect.signature(original).parameters) == ["logging_dir", "rank", "local_rank", "node_rank"]
+    source = inspect.getsource(original)
+    assert '"INFO" if local_rank == 0 else "ERROR"' in source, "datatrove's console level rule changed"
+    # the executor looks the function up in its own module at call time (what the hook replaces)
+    assert "add_task_logger(self.logging_dir, rank, local_rank" in inspect.getsource(base.PipelineExecutor)
+    assert "setup_default_logger()" in inspect.getsource(fix._ORIGINAL.get("setup_default_logger") and
+                                                         dt_logging.close_task_logger)
+
+
+def test_ffmpeg_quiet_sets_the_level_lerobot_leaves_in_place():
+    from importlib.metadata import version
+
+    import av.logging
+    from lerobot.datasets import video_utils
+
+    from lerobot_precise_labels.compat import ffmpeg_quiet as fix
+
+    assert version("av") in fix.CHECKED_AV_VERSIONS, "re-check compat/ffmpeg_quiet.py"
+    assert "av.logging.restore_default_callback()" in inspect.getsource(video_utils), (
+        "LeRobot no longer restores FFmpeg's printer: re-check whether the fix is still needed")
+    assert hasattr(av.logging, "set_libav_level")

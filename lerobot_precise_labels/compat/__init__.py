@@ -5,4 +5,10 @@ checked against and a test that fails when the hooked internals change (tests/te
   of a low-dim training step copying Arrow schemas; a column cache makes it ~20x faster.
 - :mod:`.robosuite_quiet`: robosuite 1.5.2 prints five optional-package warnings and a
   SyntaxWarning on every import; a filter on its logger drops exactly those.
+- :mod:`.datatrove_quiet`: datatrove 0.10.1 logs banners and INFO lines of every shard to the
+  console; they go to the task logs only (warnings and errors still show).
+- :mod:`.ffmpeg_quiet`: LeRobot 0.6.1 returns FFmpeg's logging to FFmpeg's INFO printer
+  after each video; libav's threshold is raised to ERROR.
+
+All three step aside when ``LEROBOT_PRECISE_LABELS_VERBOSE=1`` (``--verbose=true``).
 """

@@ -72,7 +72,8 @@ def forget_stale_completions(folder: Path, plan, tasks: int) -> list[int]:
 def execute(plan, scale: ScaleConfig, workers: int = 1, show_progress: bool = True) -> dict:
     """Process every episode of ``plan`` on the configured executor, then finish the dataset.
 
-    Locally, a progress bar counts finished shards (datatrove's own log lines go to stderr too).
+    Locally, one progress bar counts the frames of finished episodes; datatrove's log lines go
+    to the task logs (compat/datatrove_quiet.py).
     """
     root = logging_root(plan, scale)
     if scale.executor == "local":
@@ -96,23 +97,25 @@ class AllTasksLocalExecutor(LocalPipelineExecutor):
 
 
 @contextmanager
-def _shard_progress(folder: Path, tasks: int, desc: str, enabled: bool):
-    """A tqdm bar over finished shards, read from datatrove's completion markers every 0.5 s
-    (the workers are separate processes; the markers are what they leave when a task is done)."""
+def _frame_progress(plan, desc: str, enabled: bool):
+    """One tqdm bar over the plan's frames, advanced as episodes finish: the workers are separate
+    processes, and an episode's output file (what ``plan.missing()`` looks for) is what they
+    leave when it is done. Counts frames, not shards, so a run cut into two shards still moves."""
     if not enabled:
         yield
         return
     from tqdm import tqdm
 
+    frames = [plan.episode_frames(e) for e in range(plan.num_episodes)]
+    total = sum(frames)
     stop = threading.Event()
-    done_dir = folder / "completions"
 
     def poll() -> None:
-        with tqdm(total=tasks, desc=desc, unit="shard") as bar:
+        with tqdm(total=total, desc=desc, unit="frame", unit_scale=False, smoothing=0.05) as bar:
             while True:
                 finished = stop.wait(0.5)
-                n = len(list(done_dir.iterdir())) if done_dir.is_dir() else 0
-                bar.update(min(n, tasks) - bar.n)
+                done = total - sum(frames[e] for e in plan.missing())
+                bar.update(done - bar.n)
                 if finished:
                     return
 
@@ -137,7 +140,7 @@ def run_local(plan, scale: ScaleConfig, workers: int, root: Path, show_progress:
     )
     failed: list[int] = []
     try:
-        with _shard_progress(folder, tasks, f"{plan.stage} {plan.partial.name.removesuffix('.partial')}", show_progress):
+        with _frame_progress(plan, f"{plan.stage} {plan.partial.name.removesuffix('.partial')}", show_progress):
             for _attempt in range(1 + scale.retries):
                 executor.run()
                 failed = executor.get_incomplete_ranks()
