@@ -46,6 +46,9 @@ def test_mix_holds_exactly_the_picked_episodes_and_only_policy_streams(lift_td_h
     picks = sidecar["mix"]["sources"]
     assert picks["td"]["episodes"] == select_episodes(3, 2, 3, 0)
     assert picks["hd"]["episodes"] == select_episodes(3, 2, 3, 1)
+    # each source's provenance survives the mix (robot, role, labelling record with its action rule)
+    assert picks["td"]["robot"] == "panda" and picks["hd"]["robot"] == "iiwa" and picks["hd"]["role"] == "hd"
+    assert picks["hd"]["labelling"]["action_rule"]["type"] and "scene_env_args" in picks["hd"]
     sources = {"td": LeRobotDataset("local/lift_td", root=lift_td_hd["td"]),
                "hd": LeRobotDataset("local/lift_hd_labelled", root=lift_td_hd["hd_labelled"])}
     for rec in sidecar["mix"]["episodes"]:
@@ -119,9 +122,12 @@ def test_oracle_labels_are_the_true_states_with_the_same_construction(lift_td_hd
     assert json.loads((out / SIDECAR).read_text())["labelling"]["oracle"] is True
     for e in range(ds.meta.total_episodes):
         true = _episode_column(ds, "audit.true_state", e)
-        np.testing.assert_allclose(_episode_column(ds, "observation.state", e), true, atol=1e-6)
+        # the tracker's place holds the truth; state and action are the same construction
+        # (temporal smoothers, action rule) applied to it
+        np.testing.assert_allclose(_episode_column(ds, "label.raw_state", e), true, atol=1e-6)
+        expected = labels_from_ground_truth(true, LabellerConfig())
+        np.testing.assert_allclose(_episode_column(ds, "observation.state", e), expected.state, atol=1e-6)
+        assert np.abs(expected.state[:, :3] - true[:, :3]).max() < 5e-4  # the smoother moves the truth < 0.5 mm
         action = _episode_column(ds, "action", e)
-        # the default action rule applied to the true trajectory
-        expected = labels_from_ground_truth(true, LabellerConfig()).action
-        np.testing.assert_allclose(action, expected, atol=1e-6)
+        np.testing.assert_allclose(action, expected.action, atol=1e-6)
         assert np.abs(action[:-1, :3] - true[1:, :3]).max() > 1e-4  # not the paper's pose at t+1

@@ -21,9 +21,20 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_precise_labels.contract import ACTION_KEY, ENVIRONMENT_STATE_KEY, POLICY_CAMERAS, SIDECAR, STATE_KEY, read_sidecar, rgb_key
+from lerobot_precise_labels.contract import (
+    ACTION_KEY,
+    ENVIRONMENT_STATE_KEY,
+    POLICY_CAMERAS,
+    SIDECAR,
+    STATE_KEY,
+    read_sidecar,
+    rgb_key,
+)
 
 PROVENANCE_KEYS = ("audit.embodiment", "audit.role", "audit.state_source", "audit.source_episode")
+# sidecar entries of a source that its mix keeps (under mix.sources.<role>)
+SOURCE_RECORD_KEYS = ("repo_id", "role", "robot", "labelled", "labelling", "scene_env_args", "source_file",
+                      "source_sha256", "converter_version")
 
 
 class MixError(ValueError):
@@ -193,8 +204,11 @@ def mix(cfg: MixConfig, show_progress: bool = True) -> dict:
     first = sources[0][3]
     sidecar = {"repo_id": repo_id, "task": first.get("task"), "instruction": first.get("instruction"),
                "mix": {"seed": cfg.seed, "images": cfg.images, "td_episodes": cfg.td_episodes, "hd_episodes": cfg.hd_episodes,
-                       "sources": {role: {"root": str(root.resolve()), "episodes": picked}
-                                   for role, root, _, _, picked in sources},
+                       # each source's provenance as its own sidecar records it: a mix keeps which
+                       # robot, rig and labelling (action rule, labeller, calibration) made its episodes
+                       "sources": {role: {"root": str(root.resolve()), "episodes": picked,
+                                          **{k: src[k] for k in SOURCE_RECORD_KEYS if k in src}}
+                                   for role, root, _, src, picked in sources},
                        "episodes": episodes}}
     (partial / "dataset" / SIDECAR).write_text(json.dumps(sidecar, indent=1))
     os.replace(partial / "dataset", out)
