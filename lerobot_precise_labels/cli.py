@@ -75,6 +75,22 @@ def _json_command(module: str, config: str, function: str) -> Callable[[list[str
     return run
 
 
+# every subcommand's config (draccus: flags, `--config_path=file.yaml` with flags overriding it,
+# and scoped `--help`)
+CONFIG_CLASSES: dict[str, tuple[str, str]] = {
+    "generate": ("lerobot_precise_labels.sim.generate", "GenerateConfig"),
+    "convert": ("lerobot_precise_labels.conversion.convert", "ConvertConfig"),
+    "calibrate": ("lerobot_precise_labels.labelling.rig_calibration", "CalibrateConfig"),
+    "label": ("lerobot_precise_labels.labelling.transform", "LabelConfig"),
+    "fit-action-model": ("lerobot_precise_labels.labelling.action_model", "FitActionModelConfig"),
+    "eval-labels": ("lerobot_precise_labels.labelling.evaluate", "EvalLabelsConfig"),
+    "mix": ("lerobot_precise_labels.mixing.mix", "MixConfig"),
+    "push": ("lerobot_precise_labels.hub", "PushConfig"),
+    "check-colour": ("lerobot_precise_labels.sim.colour_check", "ColourCheckConfig"),
+    "report": ("lerobot_precise_labels.training.report", "ReportConfig"),
+    "summarise": ("lerobot_precise_labels.sim.summary", "SummariseConfig"),
+}
+
 SUBCOMMANDS: dict[str, tuple[Callable[[list[str]], None], str]] = {
     "generate": (_generate, "scripted demonstrations of a task on iiwa or panda -> robomimic HDF5"),
     "convert": (_json_command("lerobot_precise_labels.conversion.convert", "ConvertConfig", "convert"), "replay a demonstration file in the rig -> LeRobot v3 dataset with calibrated RGB-D"),

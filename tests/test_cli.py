@@ -47,3 +47,33 @@ def test_commands_keep_the_console_quiet(lift_td_hd, tmp_path):
     loud = convert(tmp_path / "loud", "--verbose=true")
     assert loud.returncode == 0, loud.stderr[-2000:]
     assert "Launching pipeline" in loud.stderr and "robosuite WARNING" in loud.stderr
+
+
+def test_every_command_reads_a_config_file(tmp_path):
+    """`--config_path=file.yaml` (draccus, as LeRobot's commands): a command's whole config from
+    a file, flags overriding it."""
+    import importlib
+    from dataclasses import fields
+
+    import draccus
+
+    from lerobot_precise_labels.cli import CONFIG_CLASSES
+
+    assert set(CONFIG_CLASSES) == set(SUBCOMMANDS)
+    for name, (module, cls_name) in CONFIG_CLASSES.items():
+        cls = getattr(importlib.import_module(module), cls_name)
+        try:
+            default = cls()
+        except (ValueError, TypeError):  # a config whose defaults need a flag (e.g. a required path)
+            continue
+        path = tmp_path / f"{name}.yaml"
+        with open(path, "w") as f:
+            draccus.dump(default, f)
+        loaded = draccus.parse(config_class=cls, config_path=path, args=[])
+        assert loaded == default, name
+    label_cls = getattr(importlib.import_module(CONFIG_CLASSES["label"][0]), "LabelConfig")
+    path = tmp_path / "label.yaml"
+    path.write_text("workers: 3\nlabeller:\n  opening_smoothing_frames: 7\n  action:\n    type: next_pose\n    frames: 2\n")
+    cfg = draccus.parse(config_class=label_cls, config_path=path, args=["--workers=4"])
+    assert cfg.workers == 4 and cfg.labeller.opening_smoothing_frames == 7 and cfg.labeller.action.frames == 2
+    assert "workers" in {f.name for f in fields(label_cls)}
