@@ -43,8 +43,11 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 ENV_PLUGIN = "lerobot_precise_labels.envs"
-# per task: (TD demonstrations, training steps); sized so that the TD policy clears 80% (docs/actions.md)
-TASK_DEFAULTS = {"lift": (50, 4000), "stack": (100, 8000), "square": (100, 8000)}
+# per task: (TD demonstrations, training steps); sized so that the TD policy clears 80% (docs/actions.md).
+# lift: 50 demos x ~120 frames, 4,000 steps of 64 = ~42 epochs: TD 86%. square with 100 demos x
+# ~330 frames and 8,000 steps (~15 epochs) reached 0 / 0 / 8% at 2k / 4k / 6k steps: under-trained,
+# so square and stack get lift's ~45 epochs (about 2.5 h of training per policy here).
+TASK_DEFAULTS = {"lift": (50, 4000), "stack": (100, 14000), "square": (100, 24000)}
 
 
 def _bin(name: str) -> str:
@@ -239,10 +242,15 @@ def main() -> None:
         once(f"mix_{name}", root, mix_cmd, stage_log=work / "train" / f"{run}.mix.log")
         out = work / "train" / run
         cfg_file = work / "train" / f"{run}.json"
-        cfg_file.write_text(json.dumps(train_config(t, spec.horizon_steps, env_dim, root, f"local/{run}", out, a),
-                                       indent=1))
+        config = json.loads(json.dumps(train_config(t, spec.horizon_steps, env_dim, root, f"local/{run}", out, a)))
+        trained = (out / "checkpoints" / "last").exists()
+        if trained and cfg_file.exists() and json.loads(cfg_file.read_text()) != config:
+            # a finished run of other settings (e.g. --steps) must not be reported as this one
+            raise SystemExit(f"{out} was trained with another configuration than {cfg_file} would now hold "
+                             f"(steps, evaluation or data); delete {out} to retrain it, or pass the flags it used")
+        cfg_file.write_text(json.dumps(config, indent=1))
         train_log = work / "train" / f"{run}.log"
-        if not (out / "checkpoints" / "last").exists():
+        if not trained:
             shutil.rmtree(out, ignore_errors=True)
             train_log.unlink(missing_ok=True)
         once(f"train_{name}", out, [_bin("lerobot-train"), f"--config_path={cfg_file}",
