@@ -35,18 +35,19 @@ def test_commands_keep_the_console_quiet(lift_td_hd, tmp_path):
 
     def convert(out, *extra):
         cmd = [sys.executable, "-m", "lerobot_precise_labels.cli", "convert", f"--input={src}", f"--output_root={out}",
-               "--repo_id=local/quiet", "--workers=2", "--reconstruction_views=false", *extra]
+               "--repo_id=local/quiet", "--workers=2", *extra]
         return subprocess.run(cmd, capture_output=True, text=True, timeout=900)
 
     quiet = convert(tmp_path / "quiet")
     assert quiet.returncode == 0, quiet.stderr[-2000:]
     console = quiet.stdout + quiet.stderr
-    for chatter in ("robosuite WARNING", "SyntaxWarning", "[libx264", "[mp4 @", "Launching pipeline", "PIPELINE"):
+    for chatter in ("robosuite WARNING", "SyntaxWarning", "[libx264", "x265 [info]", "encoded ", "[mp4 @",
+                    "Launching pipeline", "PIPELINE"):
         assert chatter not in console, (chatter, console[-3000:])
     assert "90/90" in quiet.stderr and "frame" in quiet.stderr, quiet.stderr[-2000:]
     loud = convert(tmp_path / "loud", "--verbose=true")
     assert loud.returncode == 0, loud.stderr[-2000:]
-    assert "Launching pipeline" in loud.stderr and "robosuite WARNING" in loud.stderr
+    assert "Launching pipeline" in loud.stderr and "robosuite WARNING" in loud.stderr and "x265 [info]" in loud.stderr
 
 
 def test_every_command_reads_a_config_file(tmp_path):

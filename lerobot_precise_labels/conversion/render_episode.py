@@ -78,6 +78,15 @@ def close_scenes() -> None:
         _SCENES.popitem()[1].close()
 
 
+def _quiet(encoder):
+    """The encoder config with x265's console banner and statistics off (compat/ffmpeg_quiet.py)."""
+    import dataclasses
+
+    from lerobot_precise_labels.compat.ffmpeg_quiet import quiet_x265_options
+
+    return dataclasses.replace(encoder, extra_options=quiet_x265_options(encoder.extra_options))
+
+
 def commanded_actions(states_tool: np.ndarray, actions: np.ndarray, kind: str) -> np.ndarray:
     """(T, 10) commanded targets: the file's absolute actions, or the next reached pose."""
     if kind == "absolute":
@@ -118,7 +127,7 @@ def convert_episode(job: EpisodeJob) -> str:
     source = "proprioception" if job.role == "td" else "ground_truth_placeholder"
     ds = LeRobotDataset.create(
         repo_id=f"shard/{shard_dir.name}", fps=job.fps, features=job.features, root=tmp_dir,
-        robot_type=ROBOT_TYPE, use_videos=True, depth_encoder=DepthEncoderConfig(**job.depth_encoder),
+        robot_type=ROBOT_TYPE, use_videos=True, depth_encoder=_quiet(DepthEncoderConfig(**job.depth_encoder)),
         rgb_encoder=RGBEncoderConfig(**job.rgb_encoder),
     )
     for t, frame in enumerate(frames):

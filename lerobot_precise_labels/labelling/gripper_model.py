@@ -58,8 +58,15 @@ def _sample_triangles(vertices: np.ndarray, faces: np.ndarray, spacing_m: float,
 
 @lru_cache(maxsize=4)
 def panda_gripper_model(spacing_m: float = 0.0015, seed: int = 0) -> GripperModel:
-    """Dense surface samples of the Panda gripper (robosuite's meshes), tool frame."""
+    """Dense surface samples of the Panda gripper (robosuite's meshes), tool frame.
+
+    The CAD model is read from robosuite's package (its MJCF and meshes, compiled by MuJoCo), so
+    labelling needs both installed at run time, though importing the labeller loads neither."""
     import mujoco
+
+    from lerobot_precise_labels.compat import robosuite_quiet
+
+    robosuite_quiet.install()  # before robosuite's first import: its optional-package warnings
     from robosuite.models.grippers import PandaGripper
 
     gripper = PandaGripper(idn=0)
