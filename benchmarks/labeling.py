@@ -141,7 +141,9 @@ def main() -> None:
                 opn.append(np.abs(lab.state[:, 9] - truth[:, 9]) * 1000)
                 grip = lab.action[:, 9]
             else:
-                pos.append(raw_pos[-1]), rot.append(raw_rot[-1]), opn.append(raw_opn[-1])
+                pos.append(raw_pos[-1])
+                rot.append(raw_rot[-1])
+                opn.append(raw_opn[-1])
                 grip = gripper_commands(o, rule_gripper_lead(cfg.action))
             bad_unflagged += int(np.sum((pos[-1] > 5.0) & ~np.array([e.flagged for e in est])))
             agree.append(np.sign(grip) == np.sign(commanded))

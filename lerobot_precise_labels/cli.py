@@ -111,7 +111,7 @@ def _take_verbose(name: str, args: list[str]) -> list[str]:
     that compat/ filters out stays on, in this process and in its workers (environment)."""
     import os
 
-    from lerobot_precise_labels.compat import ffmpeg_quiet, robosuite_quiet
+    from lerobot_precise_labels.compat import VERBOSE_ENV, ffmpeg_quiet
 
     rest, flag = [], None
     for a in args:
@@ -123,7 +123,7 @@ def _take_verbose(name: str, args: list[str]) -> list[str]:
         else:
             rest.append(a)
     if flag is not None:
-        os.environ[robosuite_quiet.VERBOSE_ENV] = "1" if flag else "0"
+        os.environ[VERBOSE_ENV] = "1" if flag else "0"
     ffmpeg_quiet.install()
     return rest
 

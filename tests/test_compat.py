@@ -106,8 +106,8 @@ def test_datatrove_quiet_hooks_the_functions_it_was_written_for():
     assert '"INFO" if local_rank == 0 else "ERROR"' in source, "datatrove's console level rule changed"
     # the executor looks the function up in its own module at call time (what the hook replaces)
     assert "add_task_logger(self.logging_dir, rank, local_rank" in inspect.getsource(base.PipelineExecutor)
-    assert "setup_default_logger()" in inspect.getsource(fix._ORIGINAL.get("setup_default_logger") and
-                                                         dt_logging.close_task_logger)
+    # close_task_logger looks setup_default_logger up in its module (what the second hook replaces)
+    assert "setup_default_logger()" in inspect.getsource(dt_logging.close_task_logger)
 
 
 def test_ffmpeg_quiet_sets_the_level_lerobot_leaves_in_place():

@@ -12,3 +12,12 @@ checked against and a test that fails when the hooked internals change (tests/te
 
 All three step aside when ``LEROBOT_PRECISE_LABELS_VERBOSE=1`` (``--verbose=true``).
 """
+
+import os
+
+VERBOSE_ENV = "LEROBOT_PRECISE_LABELS_VERBOSE"  # set by every subcommand's --verbose=true
+
+
+def verbose() -> bool:
+    """Whether the libraries' console logging should stay as they make it (no filtering)."""
+    return os.environ.get(VERBOSE_ENV, "") not in ("", "0", "false", "False")

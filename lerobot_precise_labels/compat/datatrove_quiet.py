@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import sys
 
-from lerobot_precise_labels.compat.robosuite_quiet import verbose
+from lerobot_precise_labels.compat import verbose
 
 CHECKED_DATATROVE_VERSIONS = ("0.10.1",)
 _ORIGINAL: dict = {}

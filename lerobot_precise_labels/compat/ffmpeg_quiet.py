@@ -15,7 +15,7 @@ them. ``LEROBOT_PRECISE_LABELS_VERBOSE=1`` (``--verbose=true``) leaves both alon
 
 from __future__ import annotations
 
-from lerobot_precise_labels.compat.robosuite_quiet import verbose
+from lerobot_precise_labels.compat import verbose
 
 CHECKED_AV_VERSIONS = ("15.1.0",)
 

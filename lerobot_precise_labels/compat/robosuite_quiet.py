@@ -13,8 +13,9 @@ that drops exactly these messages; every other robosuite warning still shows. Se
 from __future__ import annotations
 
 import logging
-import os
 import warnings
+
+from lerobot_precise_labels.compat import VERBOSE_ENV, verbose  # noqa: F401 (VERBOSE_ENV: tests use it)
 
 CHECKED_ROBOSUITE_VERSIONS = ("1.5.2",)
 LOGGER_NAME = "robosuite_logs"  # robosuite/utils/log_utils.py DefaultLogger's default name
@@ -25,7 +26,6 @@ IMPORT_TIME_MESSAGES = (
     "Could not import robosuite_models",
     "Could not load the mink-based whole-body IK",
 )
-VERBOSE_ENV = "LEROBOT_PRECISE_LABELS_VERBOSE"
 
 
 class _DropImportChatter(logging.Filter):
@@ -35,10 +35,6 @@ class _DropImportChatter(logging.Filter):
 
 
 FILTER = _DropImportChatter()
-
-
-def verbose() -> bool:
-    return os.environ.get(VERBOSE_ENV, "") not in ("", "0", "false", "False")
 
 
 def install() -> None:

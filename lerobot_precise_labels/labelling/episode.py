@@ -189,15 +189,24 @@ def labels_from_ground_truth(true_state: np.ndarray, config: LabellerConfig | No
     A control for experiments: a policy trained on these labels differs from one trained on
     the estimated labels only by the estimation error.
     """
+    return labels_from_estimates(estimates_from_states(true_state), config or LabellerConfig())
+
+
+def estimates_from_states(states: np.ndarray, quality: dict[str, np.ndarray] | None = None) -> list[FrameEstimate]:
+    """Per-frame estimates from (T, 10) states (pose + opening) and, optionally, the quality
+    columns of a labelled dataset (``fitness``, ``rmse_m``, ``num_points``, ``reinitialised``,
+    ``flagged``); without them every frame is a perfect, unflagged fit."""
     from lerobot_precise_labels.geometry import matrix_from_rot6d
 
-    true_state = np.asarray(true_state, dtype=np.float64)
-    estimates = []
-    for s in true_state:
-        T = np.eye(4)
-        T[:3, :3], T[:3, 3] = matrix_from_rot6d(s[3:9]), s[:3]
-        estimates.append(FrameEstimate(T, float(s[9]), 1.0, 0.0, 0, False, False))
-    return labels_from_estimates(estimates, config or LabellerConfig())
+    states = np.asarray(states, dtype=np.float64)
+    n = len(states)
+    q = quality or {"fitness": np.ones(n), "rmse_m": np.zeros(n), "num_points": np.zeros(n, int),
+                    "reinitialised": np.zeros(n, bool), "flagged": np.zeros(n, bool)}
+    T = np.repeat(np.eye(4)[None], n, axis=0)
+    T[:, :3, :3], T[:, :3, 3] = matrix_from_rot6d(states[:, 3:9]), states[:, :3]
+    return [FrameEstimate(T[i], float(states[i, 9]), float(q["fitness"][i]), float(q["rmse_m"][i]),
+                          int(q["num_points"][i]), bool(q["reinitialised"][i]), bool(q["flagged"][i]))
+            for i in range(n)]
 
 
 def labels_from_estimates(estimates: list[FrameEstimate], cfg: LabellerConfig) -> EpisodeLabels:

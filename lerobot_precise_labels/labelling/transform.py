@@ -38,6 +38,7 @@ from lerobot_precise_labels.labelling.episode import (
     LabellerConfig,
     LabellingError,
     dataset_camera_frames,
+    estimates_from_states,
     label_episode,
     labels_from_estimates,
     labels_from_ground_truth,
@@ -123,50 +124,37 @@ def _episode_rows(dataset, episode: int) -> range:
 def _reused_estimates(dataset, episode: int) -> tuple[list[FrameEstimate], np.ndarray]:
     """The per-frame estimates stored in a labelled dataset (its raw state, or its state when it
     was labelled before the smoothers existed, and its ``label.*`` columns), and its state."""
-    from lerobot_precise_labels.geometry import matrix_from_rot6d
-
     rows = _episode_rows(dataset, episode)
     cols = dataset.hf_dataset.with_format("numpy")[rows.start:rows.stop]
     state = np.asarray(cols[STATE_KEY], dtype=np.float32)
     raw = np.asarray(cols[RAW_STATE] if RAW_STATE in cols else state, dtype=np.float64)
     quality = {k.split(".", 1)[1]: np.asarray(cols[k]).reshape(len(raw)) for k in QUALITY_FEATURES}
-    out = []
-    for i, s in enumerate(raw):
-        T = np.eye(4)
-        T[:3, :3], T[:3, 3] = matrix_from_rot6d(s[3:9]), s[:3]
-        out.append(FrameEstimate(T, float(s[9]), float(quality["fitness"][i]), float(quality["rmse_m"][i]),
-                                 int(quality["num_points"][i]), bool(quality["reinitialised"][i]),
-                                 bool(quality["flagged"][i])))
-    return out, state
+    return estimates_from_states(raw, quality), state
 
 
 def _label_one(job: tuple[str, int, dict, str, bool, dict | None, str | None, bool]) -> int:
     root, episode, labeller_dict, out_file, oracle, calibration, poses_from, same_smoothing = job
     labeller = _labeller_from_dict(labeller_dict)
-    if poses_from is not None:
+    if poses_from is not None:  # another dataset's tracked poses: no tracking
         if _WORKER.get("poses_from") != poses_from:
             _WORKER.update(poses_from=poses_from, poses_dataset=_open(Path(poses_from))[0])
         estimates, state = _reused_estimates(_WORKER["poses_dataset"], episode)
         labels = labels_from_estimates(estimates, labeller)
         if same_smoothing:  # the stored state as it is (recomputing it moves float32 by an ulp)
             labels.state = state
-        tmp = out_file + ".tmp.npz"
-        np.savez(tmp, **asdict(labels))
-        os.replace(tmp, out_file)
-        return episode
-    if _WORKER.get("root") != root:
-        _WORKER.update(root=root, dataset=_open(Path(root))[0])
-    dataset = _WORKER["dataset"]
-    if oracle:
-        ep = dataset.meta.episodes[episode]
-        rows = range(int(ep["dataset_from_index"]), int(ep["dataset_to_index"]))
-        true_state = np.asarray(dataset.hf_dataset.with_format("numpy")[AUDIT_TRUE_STATE][rows.start:rows.stop])
-        labels = labels_from_ground_truth(true_state, labeller)
     else:
-        corrections = SelfCalibrationResult.from_record(calibration).corrections if calibration else None
-        labels = label_episode(dataset_camera_frames(dataset, episode), labeller,
-                               episode_name=f"{root}: episode {episode}", episode_index=episode,
-                               corrections=corrections)
+        if _WORKER.get("root") != root:
+            _WORKER.update(root=root, dataset=_open(Path(root))[0])
+        dataset = _WORKER["dataset"]
+        if oracle:
+            rows = _episode_rows(dataset, episode)
+            true_state = np.asarray(dataset.hf_dataset.with_format("numpy")[AUDIT_TRUE_STATE][rows.start:rows.stop])
+            labels = labels_from_ground_truth(true_state, labeller)
+        else:
+            corrections = SelfCalibrationResult.from_record(calibration).corrections if calibration else None
+            labels = label_episode(dataset_camera_frames(dataset, episode), labeller,
+                                   episode_name=f"{root}: episode {episode}", episode_index=episode,
+                                   corrections=corrections)
     tmp = out_file + ".tmp.npz"
     np.savez(tmp, **asdict(labels))
     os.replace(tmp, out_file)
@@ -306,8 +294,7 @@ def plan_labelling(cfg: LabelConfig) -> LabellingPlan:
             raise LabellingError(f"{cfg.input_root}: --oracle=true needs the ground truth column {AUDIT_TRUE_STATE}")
     elif cfg.poses_from is None:
         next(dataset_camera_frames(dataset, 0, [0]))  # fail fast: depth, calibration, units
-    eps = dataset.meta.episodes
-    frames = [int(eps[e]["dataset_to_index"]) - int(eps[e]["dataset_from_index"]) for e in range(dataset.meta.total_episodes)]
+    frames = [len(_episode_rows(dataset, e)) for e in range(dataset.meta.total_episodes)]
     reused = _check_poses_from(cfg, labeller, frames) if cfg.poses_from is not None else None
     job_record = {"input_root": str(cfg.input_root.resolve()), "labeller": labeller.to_record(), "oracle": cfg.oracle}
     if cfg.poses_from is not None:

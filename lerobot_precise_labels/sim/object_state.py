@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from lerobot_precise_labels.contract import ENVIRONMENT_STATE_KEY  # noqa: F401 (its home is the contract)
-
 # moving objects per task (robosuite body names); fixed fixtures (pegs, stands) are left out
 OBJECT_BODIES: dict[str, tuple[str, ...]] = {
     "lift": ("cube_main",),
