@@ -43,11 +43,20 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 ENV_PLUGIN = "lerobot_precise_labels.envs"
-# per task: (TD demonstrations, training steps); sized so that the TD policy clears 80% (docs/actions.md).
-# lift: 50 demos x ~120 frames, 4,000 steps of 64 = ~42 epochs: TD 86%. square with 100 demos x
-# ~330 frames and 8,000 steps (~15 epochs) reached 0 / 0 / 8% at 2k / 4k / 6k steps: under-trained,
-# so square and stack get lift's ~45 epochs (about 2.5 h of training per policy here).
-TASK_DEFAULTS = {"lift": (50, 4000), "stack": (100, 14000), "square": (100, 24000)}
+# Per task: TD (and HD) demonstrations, training steps, U-Net widths; sized so that the TD policy
+# clears 80% and one task's whole run fits the 150 minutes on 2 cores (docs/actions.md).
+# lift: 50 demos x ~120 frames, 4,000 steps of 64 (~42 epochs) with widths 64/128/256: TD 86%.
+# square: 100 demos x ~330 frames at 8,000 steps (~15 epochs) reached 0 / 0 / 8 / 18% at 2k-8k:
+# under-trained, and ~45 epochs of that network (24,000 steps, 0.3 s per step on one core) alone
+# take 2 h. A step is compute-bound (the 4.3 M-parameter U-Net's forward + backward; the data
+# query is fixed in compat/), so square gets the 1.2 M-parameter 32/64/128 U-Net (3.1x faster a
+# step here) and 50 demos at ~45 epochs, the HD conversion of 100 iiwa episodes alone being
+# ~80 min on both cores.
+TASK_DEFAULTS = {
+    "lift": {"demos": 50, "steps": 4000, "down_dims": (64, 128, 256)},
+    "stack": {"demos": 50, "steps": 8000, "down_dims": (32, 64, 128)},
+    "square": {"demos": 50, "steps": 12000, "down_dims": (32, 64, 128)},
+}
 
 
 def _bin(name: str) -> str:
@@ -95,7 +104,7 @@ def train_config(task: str, horizon_steps: int, env_dim: int, dataset_root: Path
             "output_features": {"action": {"type": "ACTION", "shape": [10]}},
             "n_obs_steps": n_obs, "horizon": horizon, "n_action_steps": n_act,
             "drop_n_last_frames": horizon - n_act - n_obs + 1,
-            "down_dims": [64, 128, 256], "diffusion_step_embed_dim": 64,
+            "down_dims": list(a.down_dims), "diffusion_step_embed_dim": 64,
             "noise_scheduler_type": "DDIM", "num_inference_steps": 10,
             "optimizer_lr": 3e-4, "scheduler_warmup_steps": 200,
         },
@@ -144,6 +153,7 @@ def main() -> None:
     p.add_argument("--td_episodes", type=int, default=None, help="TD (and HD) demonstrations per full set")
     p.add_argument("--small_td_episodes", type=int, default=10)
     p.add_argument("--steps", type=int, default=None, help="training steps per policy")
+    p.add_argument("--down_dims", default=None, help="U-Net widths, e.g. 64,128,256 (default: the task's)")
     p.add_argument("--eval_every", type=int, default=None, help="evaluate every this many steps (default steps/4)")
     p.add_argument("--rollouts", type=int, default=50, help="seeded Panda rollouts per evaluation")
     p.add_argument("--eval_batch", type=int, default=10, help="rollouts simulated together (sync vector env)")
@@ -160,9 +170,10 @@ def main() -> None:
     from lerobot_precise_labels.sim.object_state import object_bodies
     from lerobot_precise_labels.sim.tasks import get_task
 
-    n_default, steps_default = TASK_DEFAULTS[a.task]
-    n = a.td_episodes or n_default
-    a.steps = a.steps or steps_default
+    sizing = TASK_DEFAULTS[a.task]
+    n = a.td_episodes or sizing["demos"]
+    a.steps = a.steps or sizing["steps"]
+    a.down_dims = tuple(int(w) for w in a.down_dims.split(",")) if a.down_dims else sizing["down_dims"]
     a.eval_every = a.eval_every or max(1, a.steps // 4)
     best = a.best_rule or DEFAULT_RULE
     spec = get_task(a.task)
@@ -184,7 +195,7 @@ def main() -> None:
     once("generate", work / "td.hdf5", cli + ["generate", f"--task={t}", "--robot=panda", f"--episodes={n}",
                                              f"--seed={a.seed + 100}", f"--output={work / 'td.hdf5'}", "--workers=2"])
     once("convert", work / "td", cli + ["convert", f"--input={work / 'td.hdf5'}", f"--output_root={work / 'td'}",
-                                        f"--repo_id=local/{t}_td", "--role=td", "--reconstruction_views=false",
+                                        f"--repo_id=local/{t}_td", "--role=td", "--reconstruction_views=false", "--policy_views=false",
                                         "--workers=2", f"--resume={(work / 'td.partial').exists()}"])
     labelled = {"next_pose_1": work / "hd_next_pose_1", "best": work / f"hd_{best}",
                 "best_oracle": work / f"hd_{best}_oracle"}
@@ -199,7 +210,7 @@ def main() -> None:
                                                  *hd_start])
         _check_hd_start(work / "hd.hdf5", a.hd_start_at_home_of)
         once("convert", work / "hd", cli + ["convert", f"--input={work / 'hd.hdf5'}", f"--output_root={work / 'hd'}",
-                                            f"--repo_id=local/{t}_hd", "--role=hd", "--workers=2",
+                                            f"--repo_id=local/{t}_hd", "--role=hd", "--workers=2", "--policy_views=false",
                                             f"--resume={(work / 'hd.partial').exists()}"])
         rule_flags = {"next_pose_1": ["--labeller.action.type=next_pose", "--labeller.action.frames=1"],
                       best: [f"--labeller.action.type={best}"]}
@@ -286,7 +297,8 @@ def main() -> None:
     (work / "report.md").write_text(format_markdown(paper_table))
     report = {
         "benchmark": "policy_lowdim", "task": t, "horizon_steps": spec.horizon_steps,
-        "variant": "low-dim (observation.state + observation.environment_state), diffusion U-Net 64/128/256",
+        "variant": "low-dim (observation.state + observation.environment_state), diffusion U-Net "
+                   + "/".join(map(str, a.down_dims)),
         "td_episodes": n, "small_td_episodes": k, "hd_start_at_home_of": a.hd_start_at_home_of, "training_steps": a.steps, "eval_every": a.eval_every,
         "rollouts_per_evaluation": a.rollouts, "best_rule": best, "sets": results,
         "comparisons": {"hd_best_over_td": compare("hd_best", "td"),

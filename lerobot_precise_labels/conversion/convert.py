@@ -53,6 +53,9 @@ class ConvertConfig:
     # false: only the policy views (no rig RGB-D): enough for TD datasets that are never
     # labelled, and about three times faster to convert
     reconstruction_views: bool = True
+    # false: no policy-view videos (agentview, wrist): for low-dim training sets, which `mix
+    # --images=false` would drop anyway; rendering them is about a third of a full conversion
+    policy_views: bool = True
     # where the episode shards run: datatrove's local executor with --workers processes
     # (default), or a Slurm job array (see docs/scale.md)
     scale: ScaleConfig = field(default_factory=ScaleConfig)
@@ -210,7 +213,7 @@ def plan_conversion(cfg: ConvertConfig) -> ConversionPlan:
                                      reconstruction_size_px=cfg.reconstruction_size_px)
     demos = source.demos[: cfg.max_episodes] if cfg.max_episodes else source.demos
     features = build_features(source.rig, calibration, task_id=source.task.task_id,
-                              reconstruction=cfg.reconstruction_views)
+                              reconstruction=cfg.reconstruction_views, policy=cfg.policy_views)
     fps = int(source.scene_args["env_kwargs"].get("control_freq", CONTROL_FREQ_HZ))
     job_record = {
         "converter_version": CONVERTER_VERSION, "input": str(Path(cfg.input).resolve()),

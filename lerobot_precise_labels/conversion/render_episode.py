@@ -118,7 +118,7 @@ def convert_episode(job: EpisodeJob) -> str:
             rgbd = render_rgbd(sim, cam, rig.reconstruction_height_px, rig.reconstruction_width_px)
             frame[rgb_key(cam)] = rgbd.rgb
             frame[depth_key(cam)] = rgbd.depth_m[..., None]
-        for cam in rig.policy_cameras:
+        for cam in (c for c in rig.policy_cameras if rgb_key(c) in job.features):
             frame[rgb_key(cam)] = render_rgb(sim, cam, rig.policy_height_px, rig.policy_width_px)
         frames.append(frame)
     true_states = np.stack([f[AUDIT_TRUE_STATE] for f in frames])

@@ -35,15 +35,16 @@ def _int_feature(codes: dict | None = None) -> dict:
 
 
 def build_features(rig: RigConfig, calibration: dict[str, dict], task_id: str | None = None,
-                   reconstruction: bool = True) -> dict:
+                   reconstruction: bool = True, policy: bool = True) -> dict:
     """LeRobot feature spec for a rig; ``calibration`` maps camera name -> calibration dict.
 
     With ``task_id``, ``observation.environment_state`` (the task objects' poses, for
-    low-dimensional policies) is included.
+    low-dimensional policies) is included. ``reconstruction`` / ``policy`` false leave out the
+    rig's RGB-D views / the policy's RGB views.
     """
     hw = ["height", "width", "channels"]
     features: dict = {}
-    for cam in rig.policy_cameras:
+    for cam in rig.policy_cameras if policy else ():
         features[rgb_key(cam)] = {
             "dtype": "video", "shape": (rig.policy_height_px, rig.policy_width_px, 3), "names": hw,
             "info": {"calibration": calibration[cam]},
