@@ -111,7 +111,7 @@ def _take_verbose(name: str, args: list[str]) -> list[str]:
     that compat/ filters out stays on, in this process and in its workers (environment)."""
     import os
 
-    from lerobot_precise_labels.compat import VERBOSE_ENV, ffmpeg_quiet
+    from lerobot_precise_labels.compat import VERBOSE_ENV, ffmpeg_quiet, lerobot_bars_quiet
 
     rest, flag = [], None
     for a in args:
@@ -125,6 +125,7 @@ def _take_verbose(name: str, args: list[str]) -> list[str]:
     if flag is not None:
         os.environ[VERBOSE_ENV] = "1" if flag else "0"
     ffmpeg_quiet.install()
+    lerobot_bars_quiet.install()
     return rest
 
 

@@ -122,3 +122,51 @@ def test_ffmpeg_quiet_sets_the_level_lerobot_leaves_in_place():
     assert "av.logging.restore_default_callback()" in inspect.getsource(video_utils), (
         "LeRobot no longer restores FFmpeg's printer: re-check whether the fix is still needed")
     assert hasattr(av.logging, "set_libav_level")
+
+
+def test_lerobot_bars_quiet_hooks_the_names_lerobot_imported(monkeypatch):
+    """The bars' modules still import tqdm the way the fix replaces it, and after install their
+    bars (and HF datasets' "Map" bars) are constructed disabled while a bar of ours is not."""
+    import importlib
+
+    import datasets
+    import lerobot
+    import tqdm as tqdm_module
+
+    from lerobot_precise_labels.compat import VERBOSE_ENV, lerobot_bars_quiet as fix
+
+    assert lerobot.__version__ in fix.CHECKED_LEROBOT_VERSIONS, (
+        f"LeRobot {lerobot.__version__}: re-check compat/lerobot_bars_quiet.py and add the version")
+    monkeypatch.delenv(VERBOSE_ENV, raising=False)
+    fix.uninstall()
+    try:
+        for name, kind in fix.HOOKED_MODULES.items():
+            module = importlib.import_module(name)
+            expected = tqdm_module if kind == "module" else tqdm_module.tqdm
+            assert module.tqdm is expected, f"{name} no longer imports tqdm as a {kind}: re-check the fix"
+            assert "tqdm" in inspect.getsource(module), name
+        assert "Copy data and videos" in inspect.getsource(importlib.import_module("lerobot.datasets.aggregate"))
+        fix.install()
+        aggregate = importlib.import_module("lerobot.datasets.aggregate")
+        tools = importlib.import_module("lerobot.datasets.dataset_tools")
+        assert aggregate.tqdm.tqdm(range(3)).disable and tools.tqdm(range(3)).disable
+        assert not datasets.utils.logging.is_progress_bar_enabled()
+        assert not tqdm_module.tqdm(range(3), disable=False).disable
+    finally:
+        fix.install()
+
+
+def test_lerobot_bars_stay_under_verbose(monkeypatch):
+    import datasets
+
+    from lerobot_precise_labels.compat import VERBOSE_ENV, lerobot_bars_quiet as fix
+
+    fix.uninstall()
+    monkeypatch.setenv(VERBOSE_ENV, "1")
+    try:
+        fix.install()
+        assert datasets.utils.logging.is_progress_bar_enabled()
+        assert not fix._ORIGINAL
+    finally:
+        monkeypatch.delenv(VERBOSE_ENV)
+        fix.install()

@@ -7,10 +7,12 @@ checked against and a test that fails when the hooked internals change (tests/te
   SyntaxWarning on every import; a filter on its logger drops exactly those.
 - :mod:`.datatrove_quiet`: datatrove 0.10.1 logs banners and INFO lines of every shard to the
   console; they go to the task logs only (warnings and errors still show).
+- :mod:`.lerobot_bars_quiet`: LeRobot 0.6.1 and HF ``datasets`` draw a bar per saved episode
+  ("Map") and per merge step ("Copy data and videos"); they are constructed disabled.
 - :mod:`.ffmpeg_quiet`: LeRobot 0.6.1 returns FFmpeg's logging to FFmpeg's INFO printer
   after each video; libav's threshold is raised to ERROR.
 
-All three step aside when ``LEROBOT_PRECISE_LABELS_VERBOSE=1`` (``--verbose=true``).
+All four step aside when ``LEROBOT_PRECISE_LABELS_VERBOSE=1`` (``--verbose=true``).
 """
 
 import os

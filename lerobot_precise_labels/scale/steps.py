@@ -16,11 +16,12 @@ from pathlib import Path
 from datatrove.pipeline.base import PipelineStep
 from datatrove.utils.logging import logger
 
-from lerobot_precise_labels.compat import datatrove_quiet, ffmpeg_quiet
+from lerobot_precise_labels.compat import datatrove_quiet, ffmpeg_quiet, lerobot_bars_quiet
 
 # here because every worker process imports this module (unpickling its pipeline) before it runs
 datatrove_quiet.install()
 ffmpeg_quiet.install()
+lerobot_bars_quiet.install()
 
 
 def shard_episodes(num_episodes: int, rank: int, world_size: int) -> range:

@@ -1,0 +1,66 @@
+"""Progress bars of LeRobot 0.6.1 and HF ``datasets`` 4.x inside our commands.
+
+What goes wrong: every episode a command saves runs ``datasets.Dataset.map`` in LeRobot's
+``embed_images`` (``lerobot/datasets/io_utils.py``), which draws a "Map: 100%|..." bar, and
+``mix`` (LeRobot's ``aggregate_datasets``) and the dataset tools draw "Validate all meta data",
+"Copy data and videos" and "Processing data files" bars. A 50-episode ``convert`` printed 50
+"Map" bars around its one frame-counting bar.
+
+The fix: HF ``datasets``' own switch (``datasets.disable_progress_bars()``, public API), and
+LeRobot's bars constructed with ``disable=True`` by replacing the ``tqdm`` names that its
+``aggregate`` (the module) and ``dataset_tools`` (the class) modules imported. Our own bars
+(tqdm imported by our modules) are untouched. ``--verbose=true`` keeps them all.
+"""
+
+from __future__ import annotations
+
+import functools
+
+from lerobot_precise_labels.compat import verbose
+
+CHECKED_LEROBOT_VERSIONS = ("0.6.1",)
+# module -> how it imported tqdm ("module": ``import tqdm``; "class": ``from tqdm import tqdm``)
+HOOKED_MODULES = {"lerobot.datasets.aggregate": "module", "lerobot.datasets.dataset_tools": "class"}
+_ORIGINAL: dict = {}
+
+
+class _QuietTqdmModule:
+    """Stands in for the ``tqdm`` module in a module that calls ``tqdm.tqdm(...)``."""
+
+    def __init__(self, module):
+        self._module = module
+        self.tqdm = functools.partial(module.tqdm, disable=True)
+
+    def __getattr__(self, name):
+        return getattr(self._module, name)
+
+
+def install() -> None:
+    """Silence the bars (idempotent; a no-op under ``--verbose=true`` or another LeRobot)."""
+    if verbose() or _ORIGINAL:
+        return
+    import importlib
+
+    import datasets
+    import lerobot
+
+    datasets.disable_progress_bars()
+    _ORIGINAL["datasets"] = True
+    if lerobot.__version__ not in CHECKED_LEROBOT_VERSIONS:
+        return
+    for name, kind in HOOKED_MODULES.items():
+        module = importlib.import_module(name)
+        original = module.tqdm
+        _ORIGINAL[name] = original
+        module.tqdm = _QuietTqdmModule(original) if kind == "module" else functools.partial(original, disable=True)
+
+
+def uninstall() -> None:
+    import importlib
+
+    import datasets
+
+    if _ORIGINAL.pop("datasets", None):
+        datasets.enable_progress_bars()
+    for name in list(_ORIGINAL):
+        importlib.import_module(name).tqdm = _ORIGINAL.pop(name)
