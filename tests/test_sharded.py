@@ -319,3 +319,19 @@ def test_slurm_labelling_tasks_run_as_slurm_would(labelled, monkeypatch):
     assert not out.with_name(out.name + ".partial").exists()
     _assert_same_tables(single, out, "data")
     _assert_same_stats(single, out)
+
+
+def test_conversion_without_any_video(source, converted, tmp_path):
+    """--reconstruction_views=false --policy_views=false (the low-dim benchmarks' TD sets): no
+    video feature or file, and the state, action and environment state equal a full conversion's."""
+    from lerobot_precise_labels.contract import ACTION_KEY, ENVIRONMENT_STATE_KEY, STATE_KEY
+
+    out = tmp_path / "novideo"
+    convert(_fast(source, out, policy_views=False), show_progress=False)
+    ds = LeRobotDataset("local/fast", root=out)
+    assert ds.meta.video_keys == [] and not (out / "videos").exists()
+    full = LeRobotDataset("local/lift_hd", root=converted["single"][0])
+    assert ds.num_frames == full.num_frames > 0 and ds.num_episodes == EPISODES
+    for key in (STATE_KEY, ACTION_KEY, ENVIRONMENT_STATE_KEY):
+        assert key in ds.features
+        np.testing.assert_array_equal(np.stack(ds.hf_dataset[key]), np.stack(full.hf_dataset[key]), err_msg=key)
