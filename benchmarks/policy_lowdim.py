@@ -24,7 +24,7 @@ torch thread. Every stage is skipped when its output exists, so an interrupted r
 
 Output: JSON with success rates and Wilson 95% intervals per set, HD/TD ratios, whether each
 comparison the issue asks about is separated by the intervals, success against training step,
-seconds per stage, and the data-loading share of a training step (LeRobot's ``data_s`` /
+seconds per stage, and the data-loading share of a training step (medians of LeRobot's ``data_s`` /
 ``updt_s`` from the training log). A curves PNG is written by the report command.
 """
 
@@ -36,6 +36,7 @@ import math
 import os
 import re
 import shutil
+import statistics
 import subprocess
 import sys
 import time
@@ -120,7 +121,7 @@ _TIMES = re.compile(r"updt_s:([0-9.]+) data_s:([0-9.]+)")
 
 
 def parse_log(log: Path) -> dict:
-    """Evaluations (step -> success %) and the mean update / data-loading seconds per step."""
+    """Evaluations (step -> success %) and the median update / data-loading seconds per step."""
     text = log.read_text() if log.exists() else ""
     curve, step = {}, None
     for line in text.splitlines():
@@ -129,9 +130,11 @@ def parse_log(log: Path) -> dict:
         elif step is not None and "Suite overall aggregated" in line and (m := _SUCCESS.search(line)):
             curve[step] = float(m.group(1))
             step = None
+    # medians over the log lines (each a mean over log_freq steps): a run paused or slowed for a
+    # while (another job on the cores) moves a mean, not the median
     times = [(float(u), float(d)) for u, d in _TIMES.findall(text)]
-    updt = sum(t[0] for t in times) / len(times) if times else None
-    data = sum(t[1] for t in times) / len(times) if times else None
+    updt = statistics.median(t[0] for t in times) if times else None
+    data = statistics.median(t[1] for t in times) if times else None
     return {"curve": curve, "update_s_per_step": updt, "data_s_per_step": data}
 
 

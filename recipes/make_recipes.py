@@ -32,9 +32,8 @@ where each number comes from); once a mix exists, ``--use_datasets=true`` reads 
 ``total_frames`` from ``<data_root>/mix/<name>/meta/info.json`` and rewrites the file. Each file
 says in its header which of the two it used.
 
-Every task in ``TASKS`` now has an environment and a scripted demonstrator (``has_env``); a
-task added later with ``has_env=False`` gets a note in its recipes that its ``generate`` command
--- and ``lerobot-train`` on its recipes -- fail with "unknown task" until it is added.
+Every task's evaluation horizon (``env.episode_length``) is read from the task registry
+(``lerobot_precise_labels.sim.tasks``), not copied here.
 
 Usage::
 
@@ -56,6 +55,10 @@ import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+
+import yaml
+
+from lerobot_precise_labels.sim.tasks import get_task
 
 RECIPES_DIR = Path(__file__).resolve().parent
 
@@ -79,20 +82,20 @@ class TaskRecipe:
     name: str  # the paper's task id, used in every path and passed as --task / env.task
     frames_per_episode: int  # mean demo length at 20 Hz, for the step estimate
     frames_source: str  # where frames_per_episode comes from
-    episode_length: int  # evaluation rollout limit (env.episode_length), 20 Hz steps
-    has_env: bool  # False until issue 7 adds the task
+
+    @property
+    def episode_length(self) -> int:
+        """Evaluation rollout limit (env.episode_length, 20 Hz steps): the task's own horizon."""
+        return get_task(self.name).horizon_steps
 
 
 TASKS: tuple[TaskRecipe, ...] = (
-    TaskRecipe("square_d0", 330, "measured: 10 scripted demos per arm, panda 328 / iiwa 333 frames", 500, True),
-    TaskRecipe("stack_d0", 192, "measured: 10 scripted demos per arm, panda 192 / iiwa 192 frames", 400, True),
-    TaskRecipe("coffee_d1", 344, "measured: 20 scripted demos per arm, median panda 330 / iiwa 357 frames", 400, True),
-    TaskRecipe("threading_d0", 257, "measured: 10 scripted demos per arm, panda 260 / iiwa 254 frames", 400, True),
-    TaskRecipe("three_piece_assembly_d0", 412, "measured: 20 scripted demos per arm, median panda 408 / iiwa 416 frames",
-               500, True),
+    TaskRecipe("square_d0", 330, "measured: 10 scripted demos per arm, panda 328 / iiwa 333 frames"),
+    TaskRecipe("stack_d0", 192, "measured: 10 scripted demos per arm, panda 192 / iiwa 192 frames"),
+    TaskRecipe("coffee_d1", 344, "measured: 20 scripted demos per arm, median panda 330 / iiwa 357 frames"),
+    TaskRecipe("threading_d0", 257, "measured: 10 scripted demos per arm, panda 260 / iiwa 254 frames"),
+    TaskRecipe("three_piece_assembly_d0", 412, "measured: 20 scripted demos per arm, median panda 408 / iiwa 416 frames"),
 )
-# episode_length: the task's attempt budget in lerobot_precise_labels/sim/tasks.py (Stack 400,
-# Square 500, which is also the env's default); for the MimicGen tasks MimicGen's rollout horizons.
 
 IMAGE_INPUTS = {
     "observation.images.agentview": {"type": "VISUAL", "shape": [3, 84, 84]},
@@ -101,11 +104,6 @@ IMAGE_INPUTS = {
 }
 ACTION_OUTPUT = {"action": {"type": "ACTION", "shape": [10]}}
 CLI = "lerobot-precise-labels"
-NO_ENV_NOTE = (
-    "NO ENVIRONMENT YET (issue 7): {task} has neither a scripted demonstrator nor a robosuite_precise\n"
-    "env, so `generate --task={task}` and lerobot-train on this recipe fail with \"unknown task\"\n"
-    "until issue 7 adds it. The recipe is ready for that day."
-)
 
 
 def mix_name(task: str, td: int, hd: int) -> str:
@@ -244,35 +242,17 @@ SMOKE_DATA_COMMANDS = [
 ]
 
 
-# --- YAML writing (no PyYAML dependency; flow style for the small mappings) -------------------
-def _scalar(v) -> str:
-    if v is None:
-        return "null"
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        return repr(v)
-    if isinstance(v, list):
-        return "[" + ", ".join(_scalar(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{" + ", ".join(f"{k}: {_scalar(x)}" for k, x in v.items()) + "}"
-    return json.dumps(str(v))  # a JSON string is a valid YAML double-quoted scalar
+# --- YAML writing -------------------------------------------------------------------------------
+class _RecipeDumper(yaml.SafeDumper):
+    """PyYAML's safe dumper with lists in flow style (``shape: [3, 84, 84]``), mappings as blocks."""
 
 
-def _yaml(d: dict, indent: int = 0) -> list[str]:
-    lines = []
-    for k, v in d.items():
-        pad = " " * indent
-        # a feature map (values are {type, shape}) reads best one feature per line
-        if isinstance(v, dict) and v and not all(isinstance(x, dict) and "type" in x and "shape" in x for x in v.values()):
-            lines.append(f"{pad}{k}:")
-            lines += _yaml(v, indent + 2)
-        elif isinstance(v, dict) and v:
-            lines.append(f"{pad}{k}:")
-            lines += [f"{pad}  {fk}: {_scalar(fv)}" for fk, fv in v.items()]
-        else:
-            lines.append(f"{pad}{k}: {_scalar(v)}")
-    return lines
+_RecipeDumper.add_representer(
+    list, lambda dumper, value: dumper.represent_sequence("tag:yaml.org,2002:seq", value, flow_style=True))
+
+
+def _yaml(cfg: dict) -> str:
+    return yaml.dump(cfg, Dumper=_RecipeDumper, sort_keys=False, default_flow_style=False, width=120)
 
 
 def _comment(text: str) -> list[str]:
@@ -280,7 +260,7 @@ def _comment(text: str) -> list[str]:
 
 
 def render(header: str, cfg: dict) -> str:
-    return "\n".join([*_comment(header), *_yaml(cfg)]) + "\n"
+    return "\n".join(_comment(header)) + "\n" + _yaml(cfg)
 
 
 def reference_file(t: TaskRecipe, td: int, hd: int, data_root: Path | None) -> tuple[str, str]:
@@ -296,7 +276,7 @@ def reference_file(t: TaskRecipe, td: int, hd: int, data_root: Path | None) -> t
                        "`python recipes/make_recipes.py --use_datasets=true` for the exact count")
     header = "\n".join([
         f"lerobot-train recipe: {t.name}, {td} TD + {hd} HD. GENERATED by recipes/make_recipes.py: edit that, not this.",
-        *([NO_ENV_NOTE.format(task=t.name), ""] if not t.has_env else [""]),
+        "",
         "Run (from the repository root; the plugin flag imports the robosuite_precise env):",
         f"  mkdir -p outputs/train && lerobot-train --config_path=recipes/{t.name}/{td}td_{hd}hd.yaml \\",
         "      --env.discover_packages_path=lerobot_precise_labels.envs 2>&1 | tee outputs/train/" + name + ".log",
@@ -348,9 +328,7 @@ def readme_table(data_root: Path | None = None) -> str:
             exact = dataset_frames(data_root, name) if data_root is not None else None
             steps = schedule(exact if exact is not None else (td + hd) * t.frames_per_episode)["steps"]
             cells.append(f"[`{td}td_{hd}hd`]({t.name}/{td}td_{hd}hd.yaml) {steps / 1e6:.2f}M")
-        fpe = f"{t.frames_per_episode}" + (" (guess)" if not t.has_env else "")
-        label = t.name + ("" if t.has_env else " (no env yet, issue 7)")
-        lines.append(f"| {label} | {fpe} | " + " | ".join(cells) + " |")
+        lines.append(f"| {t.name} | {t.frames_per_episode} | " + " | ".join(cells) + " |")
     return "\n".join([TABLE_START, *lines, TABLE_END])
 
 
@@ -403,10 +381,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{len(files)} recipes up to date")
         return 0
     print(f"wrote {len(files)} recipes under {a.out}")
-    missing = [t.name for t in TASKS if not t.has_env]
-    if missing:
-        print(f"note: {', '.join(missing)} have no environment yet (issue 7): their generate commands and "
-              "lerobot-train on their recipes fail with \"unknown task\" until then")
     return 0
 
 

@@ -1,13 +1,8 @@
 """Every recipe under recipes/ parses with LeRobot's own ``TrainPipelineConfig`` (draccus, the
 same call ``lerobot-train --config_path=FILE`` makes) and holds the values the paper's table
-depends on. Nothing is skipped: no dataset or env is built, but a malformed file fails here.
-
-Tasks without an environment yet (issue 7) cannot build their ``env`` section -- the
-``robosuite_precise`` config rejects an unknown task at parse time, exactly as ``lerobot-train``
-would -- so for them the rest of the file is parsed with ``env`` removed, the ``env`` section
-is checked field by field, and the test asserts that the failure really is "unknown task".
-When issue 7 registers a task, the same test demands the full parse and flags the recipe's
-"no environment yet" note as stale.
+depends on. Nothing is skipped: no dataset or env is built, but a malformed file fails here
+(the ``robosuite_precise`` env config rejects an unknown task at parse time, as ``lerobot-train``
+would).
 """
 
 from __future__ import annotations
@@ -40,23 +35,9 @@ REFERENCE = [(t, td, hd) for t in make_recipes.TASKS for td, hd in make_recipes.
 SMOKE = ["lift_smoke", "lift_smoke_lowdim"]
 
 
-def _has_env(task: str) -> bool:
-    try:
-        get_task(task)
-        return True
-    except KeyError:
-        return False
-
-
-def _parse(path: Path, drop_env: bool = False) -> TrainPipelineConfig:
+def _parse(path: Path) -> TrainPipelineConfig:
     """``TrainPipelineConfig.from_pretrained(FILE)``: what ``lerobot-train --config_path=FILE`` runs."""
-    if not drop_env:
-        return TrainPipelineConfig.from_pretrained(str(path), cli_args=[])
-    raw = yaml.safe_load(path.read_text())
-    raw.pop("env")
-    with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as f:
-        yaml.safe_dump(raw, f)
-    return TrainPipelineConfig.from_pretrained(f.name, cli_args=[])
+    return TrainPipelineConfig.from_pretrained(str(path), cli_args=[])
 
 
 def test_files_on_disk_are_what_the_generator_writes():
@@ -87,27 +68,13 @@ def test_reference_recipe(task, td, hd):
     name = f"{task.name}_{td}td_{hd}hd"
     text = path.read_text()
     raw = yaml.safe_load(text)
-    assert task.has_env == _has_env(task.name), (
-        f"{task.name}: make_recipes.TASKS says has_env={task.has_env} but the task registry says "
-        f"{_has_env(task.name)}; flip it and rerun python recipes/make_recipes.py")
-
-    if task.has_env:
-        cfg = _parse(path)
-        env = cfg.env
-        assert type(env).__name__ == "RobosuitePreciseEnvConfig"
-        assert (env.type, env.task, env.robot, env.obs_type, env.image_size_px, env.fps) == (
-            "robosuite_precise", task.name, "panda", "pixels_agent_pos", 84, 20)
-        assert env.episode_length == task.episode_length == get_task(task.name).horizon_steps
-        assert "NO ENVIRONMENT YET" not in text
-    else:
-        # what lerobot-train would say today: the env section names a task nobody registered
-        with pytest.raises(Exception, match="unknown task"):
-            _parse(path)
-        cfg = _parse(path, drop_env=True)
-        assert raw["env"] == {"type": "robosuite_precise", "task": task.name, "robot": "panda", "fps": 20,
-                              "episode_length": task.episode_length, "obs_type": "pixels_agent_pos",
-                              "image_size_px": 84}
-        assert "NO ENVIRONMENT YET (issue 7)" in text and "unknown task" in text
+    cfg = _parse(path)
+    env = cfg.env
+    assert type(env).__name__ == "RobosuitePreciseEnvConfig"
+    assert (env.type, env.task, env.robot, env.obs_type, env.image_size_px, env.fps) == (
+        "robosuite_precise", task.name, "panda", "pixels_agent_pos", 84, 20)
+    assert env.episode_length == task.episode_length == get_task(task.name).horizon_steps
+    assert raw["env"]["episode_length"] == env.episode_length
 
     # dataset = the mix the mix command writes
     assert cfg.dataset.repo_id == f"local/{name}"
@@ -195,9 +162,7 @@ def test_readme_lists_every_recipe():
     for t, td, hd in REFERENCE:
         assert f"recipes/{t.name}/{td}td_{hd}hd.yaml" in readme or f"{t.name}/{td}td_{hd}hd.yaml" in readme
     for t in make_recipes.TASKS:
-        if not t.has_env:
-            assert t.name in readme
-    assert "issue 7" in readme and "unknown task" in readme
+        assert f"| {t.name} | {t.frames_per_episode} |" in readme
     assert "--env.discover_packages_path=lerobot_precise_labels.envs" in readme
 
 

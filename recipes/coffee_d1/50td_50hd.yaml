@@ -20,39 +20,47 @@
 #   (measured: 20 scripted demos per arm, median panda 330 / iiwa 357 frames); after the mix exists, rerun `python recipes/make_recipes.py --use_datasets=true` for the exact count
 #   env_eval_freq = ceil(50 * frames / 64) = 26875; steps = 60 * env_eval_freq = 1612500; save_freq = 10 * env_eval_freq = 268750
 dataset:
-  repo_id: "local/coffee_d1_50td_50hd"
-  root: "data/mix/coffee_d1_50td_50hd"
+  repo_id: local/coffee_d1_50td_50hd
+  root: data/mix/coffee_d1_50td_50hd
 env:
-  type: "robosuite_precise"
-  task: "coffee_d1"
-  robot: "panda"
+  type: robosuite_precise
+  task: coffee_d1
+  robot: panda
   fps: 20
   episode_length: 400
-  obs_type: "pixels_agent_pos"
+  obs_type: pixels_agent_pos
   image_size_px: 84
 policy:
-  type: "diffusion"
-  device: "cuda"
+  type: diffusion
+  device: cuda
   push_to_hub: false
   input_features:
-    observation.images.agentview: {type: "VISUAL", shape: [3, 84, 84]}
-    observation.images.wrist: {type: "VISUAL", shape: [3, 84, 84]}
-    observation.state: {type: "STATE", shape: [10]}
+    observation.images.agentview:
+      type: VISUAL
+      shape: [3, 84, 84]
+    observation.images.wrist:
+      type: VISUAL
+      shape: [3, 84, 84]
+    observation.state:
+      type: STATE
+      shape: [10]
   output_features:
-    action: {type: "ACTION", shape: [10]}
+    action:
+      type: ACTION
+      shape: [10]
   n_obs_steps: 2
   horizon: 16
   n_action_steps: 8
   drop_n_last_frames: 7
-  vision_backbone: "resnet18"
+  vision_backbone: resnet18
   pretrained_backbone_weights: null
   use_group_norm: true
   crop_shape: [76, 76]
   crop_is_random: true
   use_separate_rgb_encoder_per_camera: true
   down_dims: [512, 1024, 2048]
-output_dir: "outputs/train/coffee_d1_50td_50hd"
-job_name: "coffee_d1_50td_50hd"
+output_dir: outputs/train/coffee_d1_50td_50hd
+job_name: coffee_d1_50td_50hd
 seed: 1000
 batch_size: 64
 num_workers: 8

@@ -12,25 +12,31 @@
 #   lerobot-precise-labels label --input_root=data/lift_hd --output_root=data/lift_hd_labelled
 #   lerobot-precise-labels mix --td_root=data/lift_td --td_episodes=2 --hd_root=data/lift_hd_labelled --hd_episodes=2 --seed=0 --output_root=data/mix/lift_2td_2hd --repo_id=local/lift_2td_2hd
 dataset:
-  repo_id: "local/lift_2td_2hd"
-  root: "data/mix/lift_2td_2hd"
+  repo_id: local/lift_2td_2hd
+  root: data/mix/lift_2td_2hd
 env:
-  type: "robosuite_precise"
-  task: "lift"
-  robot: "panda"
+  type: robosuite_precise
+  task: lift
+  robot: panda
   fps: 20
   episode_length: 10
-  obs_type: "environment_state_agent_pos"
+  obs_type: environment_state_agent_pos
   image_size_px: 84
 policy:
-  type: "diffusion"
-  device: "cpu"
+  type: diffusion
+  device: cpu
   push_to_hub: false
   input_features:
-    observation.environment_state: {type: "ENV", shape: [7]}
-    observation.state: {type: "STATE", shape: [10]}
+    observation.environment_state:
+      type: ENV
+      shape: [7]
+    observation.state:
+      type: STATE
+      shape: [10]
   output_features:
-    action: {type: "ACTION", shape: [10]}
+    action:
+      type: ACTION
+      shape: [10]
   n_obs_steps: 2
   horizon: 8
   n_action_steps: 4
@@ -41,8 +47,8 @@ policy:
   diffusion_step_embed_dim: 32
   spatial_softmax_num_keypoints: 8
   num_inference_steps: 5
-output_dir: "outputs/smoke/lift_smoke_lowdim"
-job_name: "lift_smoke_lowdim"
+output_dir: outputs/smoke/lift_smoke_lowdim
+job_name: lift_smoke_lowdim
 seed: 1000
 batch_size: 2
 num_workers: 0

@@ -17,39 +17,47 @@
 #   (measured: 20 scripted demos per arm, median panda 408 / iiwa 416 frames); after the mix exists, rerun `python recipes/make_recipes.py --use_datasets=true` for the exact count
 #   env_eval_freq = ceil(50 * frames / 64) = 16094; steps = 60 * env_eval_freq = 965640; save_freq = 10 * env_eval_freq = 160940
 dataset:
-  repo_id: "local/three_piece_assembly_d0_50td_0hd"
-  root: "data/mix/three_piece_assembly_d0_50td_0hd"
+  repo_id: local/three_piece_assembly_d0_50td_0hd
+  root: data/mix/three_piece_assembly_d0_50td_0hd
 env:
-  type: "robosuite_precise"
-  task: "three_piece_assembly_d0"
-  robot: "panda"
+  type: robosuite_precise
+  task: three_piece_assembly_d0
+  robot: panda
   fps: 20
   episode_length: 500
-  obs_type: "pixels_agent_pos"
+  obs_type: pixels_agent_pos
   image_size_px: 84
 policy:
-  type: "diffusion"
-  device: "cuda"
+  type: diffusion
+  device: cuda
   push_to_hub: false
   input_features:
-    observation.images.agentview: {type: "VISUAL", shape: [3, 84, 84]}
-    observation.images.wrist: {type: "VISUAL", shape: [3, 84, 84]}
-    observation.state: {type: "STATE", shape: [10]}
+    observation.images.agentview:
+      type: VISUAL
+      shape: [3, 84, 84]
+    observation.images.wrist:
+      type: VISUAL
+      shape: [3, 84, 84]
+    observation.state:
+      type: STATE
+      shape: [10]
   output_features:
-    action: {type: "ACTION", shape: [10]}
+    action:
+      type: ACTION
+      shape: [10]
   n_obs_steps: 2
   horizon: 16
   n_action_steps: 8
   drop_n_last_frames: 7
-  vision_backbone: "resnet18"
+  vision_backbone: resnet18
   pretrained_backbone_weights: null
   use_group_norm: true
   crop_shape: [76, 76]
   crop_is_random: true
   use_separate_rgb_encoder_per_camera: true
   down_dims: [512, 1024, 2048]
-output_dir: "outputs/train/three_piece_assembly_d0_50td_0hd"
-job_name: "three_piece_assembly_d0_50td_0hd"
+output_dir: outputs/train/three_piece_assembly_d0_50td_0hd
+job_name: three_piece_assembly_d0_50td_0hd
 seed: 1000
 batch_size: 64
 num_workers: 8
