@@ -7,6 +7,8 @@ are set just above what the labeller achieves, so they fail when labels degrade.
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -250,10 +252,33 @@ def test_label_command_writes_a_labelled_dataset_and_resumes(episode, tmp_path):
     np.testing.assert_allclose(raw_state, np.asarray(a["label.raw_state"]), atol=1e-6)
     smoothing_mm = np.linalg.norm(raw_state[:, :3] - state[:, :3], axis=1) * 1000
     assert 0 < np.median(smoothing_mm) < 0.2, np.median(smoothing_mm)  # clean depth: the smoother barely moves it
-    with pytest.raises(LabellingError, match="rig"):
+    with pytest.raises(LabellingError, match=r"--labeller\.rig\.sensor=None \(this run: stereo\)"):
         label_dataset(LabelConfig(input_root=ds.root, output_root=tmp_path / "x", poses_from=out,
                                   labeller=LabellerConfig(rig=RigModelConfig(sensor="stereo"))), show_progress=False)
     assert not (tmp_path / "x").exists() and not (tmp_path / "x.partial").exists()
+
+
+def test_tracker_settings_are_nested_records_and_validated():
+    """The tracker's settings round-trip as nested records; the flat records of datasets labelled
+    before the nested configs read back to the same values; nonsense is refused by name."""
+    from lerobot_precise_labels.labelling.tracker import FitResult, IcpCriteria, TrackerConfig
+
+    cfg = TrackerConfig()
+    record = json.loads(json.dumps(cfg.to_record()))
+    assert set(record) >= {"icp", "opening", "global_registration"} and record["icp"]["max_iterations"] == 30
+    assert TrackerConfig.from_record(record) == cfg
+    flat = {"icp_max_correspondence_m": 0.008, "icp_max_iterations": 30, "icp_max_points": 2000,
+            "opening_damping": 1e-3, "huber_m": 0.0005, "min_finger_points": 20, "opening_truncation_m": 0.005,
+            "min_tool_points": 60, "fitness_min": 0.9, "rmse_max_m": 0.003, "grid_cell_m": 0.001,
+            "global_voxel_m": 0.005, "ransac_iterations": 100000, "seed": 0}
+    assert TrackerConfig.from_record(flat) == cfg
+    assert TrackerConfig.from_record({**flat, "icp_max_iterations": 12}).icp.max_iterations == 12
+    with pytest.raises(ValueError, match=r"--labeller\.tracker\.fitness_min must be in \(0, 1\], got 1.5"):
+        TrackerConfig(fitness_min=1.5)
+    with pytest.raises(ValueError, match=r"icp\.max_points"):
+        IcpCriteria(max_points=3)
+    a, b = FitResult(np.eye(4), 0.02, 0.95, 0.001), FitResult(np.eye(4), 0.02, 0.95, 0.002)
+    assert a.better_than(b) and not b.better_than(a) and a.better_than(None)
 
 
 def test_next_pose_rule_uses_the_pose_k_frames_later():

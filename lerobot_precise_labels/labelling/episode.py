@@ -101,7 +101,7 @@ class LabellerConfig:
     def from_record(cls, record: dict) -> "LabellerConfig":
         """Inverse of :meth:`to_record`."""
         d = dict(record)
-        d["tracker"] = TrackerConfig(**d["tracker"])
+        d["tracker"] = TrackerConfig.from_record(d["tracker"])
         d["self_calibration"] = SelfCalibrationConfig(**d.get("self_calibration", {}))
         d["rig"] = RigModelConfig(**d["rig"]) if "rig" in d else RigModelConfig()
         old = d.pop("depth_noise", None)  # datasets labelled before rig_model.py: the white model

@@ -26,7 +26,7 @@ import numpy as np
 
 from lerobot_precise_labels.labelling.gripper_model import GripperModel
 from lerobot_precise_labels.labelling.observe import CameraFrame, fuse_tool_points, tool_points_from_camera
-from lerobot_precise_labels.labelling.tracker import GripperTracker, TrackerConfig, _invert, _small_motion
+from lerobot_precise_labels.labelling.tracker import GripperTracker, TrackerConfig, invert, small_motion
 
 
 @dataclass
@@ -104,7 +104,7 @@ def apply_corrections(views: list[CameraFrame], corrections: list[CameraCorrecti
 
 
 def _rigid_from_step(step: np.ndarray) -> np.ndarray:
-    return _small_motion(step[:6])
+    return small_motion(step[:6])
 
 
 def self_calibrate(frames: list[list[CameraFrame]], model: GripperModel, colour, *, erode_px: int = 0,
@@ -138,7 +138,7 @@ def self_calibrate(frames: list[list[CameraFrame]], model: GripperModel, colour,
             if est.flagged:
                 continue
             poses[k] = est.world_from_tool
-            tool_from_world = _invert(est.world_from_tool)
+            tool_from_world = invert(est.world_from_tool)
             centre = est.world_from_tool[:3, 3]
             for i, v in enumerate(vc):
                 p = tool_points_from_camera(v, colour, erode_px, (0.1, 2.99))
@@ -204,7 +204,7 @@ def _solve_camera(trk: GripperTracker, samples, cfg: SelfCalibrationConfig):
     step = np.zeros(7)
 
     def residuals(step):
-        R = _small_motion(step[:6])
+        R = small_motion(step[:6])
         rows, res, weights = [], [], []
         for (p, A, origin, opening), raw in zip(samples, pts):
             # the candidate correction: scale along the rays, then the rigid motion

@@ -17,7 +17,7 @@ where both arms start.
 from __future__ import annotations
 
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -27,30 +27,143 @@ from lerobot_precise_labels.labelling.nearest_grid import NearestSampleGrid
 _HALF_TURN_Z = np.diag([-1.0, -1.0, 1.0])
 
 
+def _require(ok: bool, message: str) -> None:
+    if not ok:
+        raise ValueError(f"--labeller.tracker.{message}")
+
+
 @dataclass
-class TrackerConfig:
-    icp_max_correspondence_m: float = 0.008
-    icp_max_iterations: int = 30
+class IcpCriteria:
+    """The articulated ICP (pose and opening together): correspondences, weights, stopping."""
+
+    max_correspondence_m: float = 0.008
+    max_iterations: int = 30
     # ICP steps use at most this many observed points (evenly strided); quality uses all
-    icp_max_points: int = 2000
-    opening_damping: float = 1e-3
+    max_points: int = 2000
     # Huber scale of the ICP residuals: 0.5 mm halved the position error under depth noise
     # (flying pixels) and kept the opening's gripper-command agreement at 97.5 per cent
     huber_m: float = 0.0005
-    min_finger_points: int = 20
-    opening_truncation_m: float = 0.005
-    min_tool_points: int = 60
+    opening_damping: float = 1e-3  # an unseen finger keeps the opening
+    min_correspondences: int = 7  # the seven unknowns
+    # a step below all three ends the iterations
+    converged_rotation_rad: float = 1e-6
+    converged_translation_m: float = 1e-7
+    converged_opening_m: float = 1e-7
+
+    def __post_init__(self):
+        _require(self.max_correspondence_m > 0 and self.huber_m > 0, "icp.max_correspondence_m and .huber_m must be > 0")
+        _require(self.max_iterations >= 1, f"icp.max_iterations must be >= 1, got {self.max_iterations}")
+        _require(self.max_points >= self.min_correspondences >= 7,
+                 f"icp.max_points >= icp.min_correspondences >= 7 (the unknowns) does not hold: "
+                 f"{self.max_points}, {self.min_correspondences}")
+
+
+@dataclass
+class OpeningSearch:
+    """The 1-D search of the opening at a fixed pose, before the articulated ICP."""
+
+    start_m: float = 0.04  # the opening assumed before the first frame
+    # candidates: previous opening +- half_range on a grid, or the whole range after a loss
+    local_half_range_m: float = 0.016
+    grid_step_m: float = 0.002
+    refine_steps_m: tuple[float, ...] = (0.001, 0.0005, 0.00025)
+    tie_weight: float = 1e-3  # cost per metre away from the current opening: ties keep it
+    truncation_m: float = 0.005  # a point's distance counts at most this much
+    min_finger_points: int = 20  # fewer points below the hand: keep the opening
+
+    def __post_init__(self):
+        _require(self.grid_step_m > 0 and self.local_half_range_m >= 0,
+                 f"opening.grid_step_m must be > 0 and opening.local_half_range_m >= 0, got "
+                 f"{self.grid_step_m}, {self.local_half_range_m}")
+        _require(0 <= self.start_m <= MAX_OPENING_M, f"opening.start_m must be in [0, {MAX_OPENING_M}], got {self.start_m}")
+
+
+@dataclass
+class GlobalRegistration:
+    """FPFH + RANSAC (Open3D) when there is no usable previous pose, then a coarse ICP."""
+
+    voxel_m: float = 0.005
+    normal_radius_voxels: float = 2.0
+    normal_max_nn: int = 30
+    feature_radius_voxels: float = 5.0
+    feature_max_nn: int = 100
+    ransac_n: int = 3
+    max_correspondence_voxels: float = 1.5  # RANSAC inlier distance and distance checker
+    edge_length_similarity: float = 0.9
+    ransac_iterations: int = 100000
+    ransac_confidence: float = 0.999
+    openings_tried: int = 9  # model openings tried, evenly over the range, until a good fit
+    coarse_icp_correspondences_m: tuple[float, ...] = (0.03, 0.015)  # wide-basin rounds after RANSAC
+    seed: int = 0
+
+    def __post_init__(self):
+        _require(self.voxel_m > 0, f"global_registration.voxel_m must be > 0, got {self.voxel_m}")
+        _require(0 < self.ransac_confidence < 1, f"global_registration.ransac_confidence must be in (0, 1), "
+                 f"got {self.ransac_confidence}")
+        _require(self.openings_tried >= 1 and self.ransac_iterations >= 1 and self.ransac_n >= 3,
+                 "global_registration.openings_tried and .ransac_iterations must be >= 1, .ransac_n >= 3")
+
+
+@dataclass
+class TrackerConfig:
+    icp: IcpCriteria = field(default_factory=IcpCriteria)
+    opening: OpeningSearch = field(default_factory=OpeningSearch)
+    global_registration: GlobalRegistration = field(default_factory=GlobalRegistration)
+    min_tool_points: int = 60  # fewer segmented points: the frame is lost
     # A fit is good when this fraction of the observed points lies within the correspondence
     # distance of the model, with this RMS: loose enough for noisy depth with flying pixels
     # (0.97 / 2 mm flagged a third of the frames there), tight enough that no wrong pose of
     # the tests or benchmarks passes.
     fitness_min: float = 0.9
     rmse_max_m: float = 0.003
-    # nearest-sample look-up cells (see nearest_grid.py)
+    # nearest-sample look-up cells (see nearest_grid.py), reaching this far past the
+    # correspondence distance
     grid_cell_m: float = 0.001
-    global_voxel_m: float = 0.005
-    ransac_iterations: int = 100000
-    seed: int = 0
+    grid_margin_m: float = 0.002
+
+    def __post_init__(self):
+        _require(0 < self.fitness_min <= 1, f"fitness_min must be in (0, 1], got {self.fitness_min}")
+        _require(self.rmse_max_m > 0 and self.grid_cell_m > 0 and self.grid_margin_m >= 0,
+                 "rmse_max_m and grid_cell_m must be > 0 and grid_margin_m >= 0")
+
+    def to_record(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_record(cls, record: dict) -> "TrackerConfig":
+        """Inverse of :meth:`to_record`; also reads the flat records of datasets labelled before
+        the nested configs (same values, same labels)."""
+        d = dict(record)
+        if "icp" not in d:  # flat record: {icp_max_iterations, global_voxel_m, ...}
+            d = {"icp": {"max_correspondence_m": d.pop("icp_max_correspondence_m"),
+                         "max_iterations": d.pop("icp_max_iterations"), "max_points": d.pop("icp_max_points"),
+                         "huber_m": d.pop("huber_m"), "opening_damping": d.pop("opening_damping")},
+                 "opening": {"min_finger_points": d.pop("min_finger_points"),
+                             "truncation_m": d.pop("opening_truncation_m")},
+                 "global_registration": {"voxel_m": d.pop("global_voxel_m"),
+                                         "ransac_iterations": d.pop("ransac_iterations"), "seed": d.pop("seed")},
+                 **d}
+        opening = dict(d.pop("opening"))
+        opening["refine_steps_m"] = tuple(opening.get("refine_steps_m", OpeningSearch.refine_steps_m))
+        glob = dict(d.pop("global_registration"))
+        if "coarse_icp_correspondences_m" in glob:
+            glob["coarse_icp_correspondences_m"] = tuple(glob["coarse_icp_correspondences_m"])
+        return cls(icp=IcpCriteria(**d.pop("icp")), opening=OpeningSearch(**opening),
+                   global_registration=GlobalRegistration(**glob), **d)
+
+
+@dataclass
+class FitResult:
+    """One registration of the model to a frame's points (observed -> model)."""
+
+    tool_from_world: np.ndarray  # 4x4
+    opening_m: float
+    fitness: float  # share of the observed points within the correspondence distance
+    rmse_m: float  # RMS of those points' distances
+
+    def better_than(self, other: "FitResult | None") -> bool:
+        """More points explained, then the smaller RMS."""
+        return other is None or (self.fitness, -self.rmse_m) > (other.fitness, -other.rmse_m)
 
 
 @dataclass
@@ -88,7 +201,7 @@ def _open3d_single_thread():
         o3d.utility.set_max_threads(previous)
 
 
-def _small_motion(step: np.ndarray) -> np.ndarray:
+def small_motion(step: np.ndarray) -> np.ndarray:
     """4x4 rigid motion from a (rotation vector, translation) Gauss-Newton step."""
     w, t = step[:3], step[3:]
     angle = np.linalg.norm(w)
@@ -103,7 +216,8 @@ def _small_motion(step: np.ndarray) -> np.ndarray:
     return out
 
 
-def _invert(T: np.ndarray) -> np.ndarray:
+def invert(T: np.ndarray) -> np.ndarray:
+    """Inverse of a 4x4 rigid transform."""
     R, t = T[:3, :3], T[:3, 3]
     out = np.eye(4)
     out[:3, :3] = R.T
@@ -115,16 +229,17 @@ class GripperTracker:
     def __init__(self, model: GripperModel, config: TrackerConfig | None = None):
         self.model = model
         self.cfg = config or TrackerConfig()
-        self._grids = _part_grids(model, self.cfg.icp_max_correspondence_m + 0.002, self.cfg.grid_cell_m)
+        self._grids = _part_grids(model, self.cfg.icp.max_correspondence_m + self.cfg.grid_margin_m,
+                                  self.cfg.grid_cell_m)
         self.reset()
 
     def reset(self) -> None:
         self._prev: np.ndarray | None = None  # world_from_tool of the last good frame
-        self._opening = 0.04
+        self._opening = self.cfg.opening.start_m
 
     # -- pieces ----------------------------------------------------------------------------
     def _icp_open3d(self, points_world: np.ndarray, tool_from_world_init: np.ndarray, opening_m: float,
-                    max_correspondence_m: float):
+                    max_correspondence_m: float) -> np.ndarray:
         """Open3D point-to-plane ICP: the wide-basin rounds after a global registration."""
         import open3d as o3d
 
@@ -136,9 +251,9 @@ class GripperTracker:
         result = reg.registration_icp(
             source, target, max_correspondence_m, tool_from_world_init,
             reg.TransformationEstimationPointToPlane(),
-            reg.ICPConvergenceCriteria(max_iteration=self.cfg.icp_max_iterations),
+            reg.ICPConvergenceCriteria(max_iteration=self.cfg.icp.max_iterations),
         )
-        return np.asarray(result.transformation), float(result.fitness), float(result.inlier_rmse)
+        return np.asarray(result.transformation)
 
     def _nearest(self, points_tool: np.ndarray, opening_m: float):
         """Nearest model sample (point, normal, distance) over hand and both fingers at an opening."""
@@ -157,7 +272,7 @@ class GripperTracker:
         sign = np.choose(part, [0.0, 1.0, -1.0])
         return q, n, d, sign
 
-    def _icp(self, points_world: np.ndarray, tool_from_world_init: np.ndarray, opening_m: float):
+    def _icp(self, points_world: np.ndarray, tool_from_world_init: np.ndarray, opening_m: float) -> FitResult:
         """Articulated point-to-plane ICP (scene -> model): pose and opening, Gauss-Newton steps.
 
         Seven unknowns: a small rotation, a translation and the opening (the fingers slide by
@@ -167,16 +282,16 @@ class GripperTracker:
         looked up (nearest_grid.py). Quality measures are Open3D's: fitness = share of points
         with a model sample within the correspondence distance, RMSE of those distances.
         """
-        cfg = self.cfg
-        stride = max(1, int(np.ceil(len(points_world) / cfg.icp_max_points)))
+        cfg = self.cfg.icp
+        stride = max(1, int(np.ceil(len(points_world) / cfg.max_points)))
         pts = points_world[::stride]
         axis = self.model.finger1_axis
         T, opening = tool_from_world_init.copy(), float(opening_m)
-        for _ in range(cfg.icp_max_iterations):
+        for _ in range(cfg.max_iterations):
             x = pts @ T[:3, :3].T + T[:3, 3]
             q, n, d, sign = self._nearest(x, opening)
-            ok = d <= cfg.icp_max_correspondence_m
-            if ok.sum() < 7:
+            ok = d <= cfg.max_correspondence_m
+            if ok.sum() < cfg.min_correspondences:
                 break
             xo, no = x[ok], n[ok]
             r = np.einsum("ij,ij->i", xo - q[ok], no)
@@ -185,18 +300,19 @@ class GripperTracker:
             w = 1.0 / np.maximum(1.0, np.abs(r) / cfg.huber_m)
             Jw = J * w[:, None]
             A = Jw.T @ J
-            A[6, 6] += cfg.opening_damping  # an unseen finger keeps the opening
+            A[6, 6] += cfg.opening_damping
             step = np.linalg.solve(A, -Jw.T @ r)
-            T = _small_motion(step[:6]) @ T
+            T = small_motion(step[:6]) @ T
             opening = float(np.clip(opening + step[6], 0.0, MAX_OPENING_M))
-            if np.linalg.norm(step[:3]) < 1e-6 and np.linalg.norm(step[3:6]) < 1e-7 and abs(step[6]) < 1e-7:
+            if (np.linalg.norm(step[:3]) < cfg.converged_rotation_rad and np.linalg.norm(step[3:6]) < cfg.converged_translation_m
+                    and abs(step[6]) < cfg.converged_opening_m):
                 break
         x = points_world @ T[:3, :3].T + T[:3, 3]
         d = self._nearest(x, opening)[2]
-        ok = d <= cfg.icp_max_correspondence_m
+        ok = d <= cfg.max_correspondence_m
         fitness = float(ok.mean()) if len(d) else 0.0
         rmse = float(np.sqrt(np.mean(d[ok] ** 2))) if ok.any() else float("inf")
-        return T, opening, fitness, rmse
+        return FitResult(T, opening, fitness, rmse)
 
     def _opening_cost(self, finger_pts: np.ndarray, opening_m: float) -> float:
         """Mean truncated distance of finger-region points to the nearer finger at an opening."""
@@ -204,7 +320,7 @@ class GripperTracker:
         shift = 0.5 * opening_m * self.model.finger1_axis
         _, d1, _ = f1.query(finger_pts - shift)
         _, d2, _ = f2.query(finger_pts + shift)
-        return float(np.mean(np.minimum(np.minimum(d1, d2), self.cfg.opening_truncation_m)))
+        return float(np.mean(np.minimum(np.minimum(d1, d2), self.cfg.opening.truncation_m)))
 
     def _fit_opening(self, points_tool: np.ndarray, opening_m: float, full_range: bool = False) -> float:
         """The opening that best explains the points below the hand (a 1-D search, then refined).
@@ -213,49 +329,59 @@ class GripperTracker:
         match its outer face when the guess is 20 mm off), so candidates on a grid are scored
         first: around the previous opening, or over the whole range after a loss.
         """
+        search = self.cfg.opening
         finger_pts = points_tool[points_tool[:, 2] > self.model.finger_region_min_z]
-        if len(finger_pts) < self.cfg.min_finger_points:
+        if len(finger_pts) < search.min_finger_points:
             return opening_m  # too little of the fingers seen: keep the opening
+        step = search.grid_step_m
         if full_range:
-            grid = np.arange(0.0, MAX_OPENING_M + 1e-9, 0.002)
+            grid = np.arange(0.0, MAX_OPENING_M + 1e-9, step)
         else:
-            grid = np.clip(opening_m + np.arange(-0.016, 0.0161, 0.002), 0.0, MAX_OPENING_M)
+            half = search.local_half_range_m
+            grid = np.clip(opening_m + np.arange(-half, half + 1e-4, step), 0.0, MAX_OPENING_M)
         # ties (e.g. every candidate truncated) keep the opening closest to the current one
-        costs = np.array([self._opening_cost(finger_pts, w) for w in grid]) + 1e-3 * np.abs(grid - opening_m)
+        costs = np.array([self._opening_cost(finger_pts, w) for w in grid]) + search.tie_weight * np.abs(grid - opening_m)
         w = float(grid[int(np.argmin(costs))])
-        for step in (0.001, 0.0005, 0.00025):  # golden-free local refinement
-            candidates = np.clip([w - step, w, w + step], 0.0, MAX_OPENING_M)
+        for refine in search.refine_steps_m:  # local refinement around the best candidate
+            candidates = np.clip([w - refine, w, w + refine], 0.0, MAX_OPENING_M)
             w = float(candidates[int(np.argmin([self._opening_cost(finger_pts, c) for c in candidates]))])
         return w
 
-    def _global(self, points_world: np.ndarray, opening_m: float) -> np.ndarray:
-        """tool_from_world from FPFH + RANSAC (observed -> model)."""
+    def global_registration(self, points_world: np.ndarray, opening_m: float) -> np.ndarray:
+        """tool_from_world from FPFH + RANSAC (observed -> model) at one model opening."""
         import open3d as o3d
 
         reg = o3d.pipelines.registration
+        g = self.cfg.global_registration
         # RANSAC's "too few correspondences after mutual filter" warning goes to stdout, into
         # the JSON a command or benchmark prints; the fallback it announces is what we want
         o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
-        o3d.utility.random.seed(self.cfg.seed)
-        v = self.cfg.global_voxel_m
+        o3d.utility.random.seed(g.seed)
+        v = g.voxel_m
         model_pts, _ = self.model.points(opening_m)
 
         def prep(pts):
             pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts)).voxel_down_sample(v)
-            pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2 * v, max_nn=30))
-            feat = reg.compute_fpfh_feature(pcd, o3d.geometry.KDTreeSearchParamHybrid(radius=5 * v, max_nn=100))
+            pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=g.normal_radius_voxels * v,
+                                                                      max_nn=g.normal_max_nn))
+            feat = reg.compute_fpfh_feature(pcd, o3d.geometry.KDTreeSearchParamHybrid(
+                radius=g.feature_radius_voxels * v, max_nn=g.feature_max_nn))
             return pcd, feat
 
         src, src_f = prep(points_world)
         tgt, tgt_f = prep(model_pts)
+        max_corr = g.max_correspondence_voxels * v
         result = reg.registration_ransac_based_on_feature_matching(
-            src, tgt, src_f, tgt_f, True, 1.5 * v, reg.TransformationEstimationPointToPoint(False), 3,
-            [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9), reg.CorrespondenceCheckerBasedOnDistance(1.5 * v)],
-            reg.RANSACConvergenceCriteria(self.cfg.ransac_iterations, 0.999),
+            src, tgt, src_f, tgt_f, True, max_corr, reg.TransformationEstimationPointToPoint(False), g.ransac_n,
+            [reg.CorrespondenceCheckerBasedOnEdgeLength(g.edge_length_similarity),
+             reg.CorrespondenceCheckerBasedOnDistance(max_corr)],
+            reg.RANSACConvergenceCriteria(g.ransac_iterations, g.ransac_confidence),
         )
         return np.asarray(result.transformation)
 
-    def _resolve_symmetry(self, world_from_tool: np.ndarray) -> np.ndarray:
+    def resolve_symmetry(self, world_from_tool: np.ndarray) -> np.ndarray:
+        """The pose or its half turn about the approach axis: the one nearer the previous pose,
+        or on a first frame the one whose x axis points to world +y or sideways."""
         flipped = world_from_tool.copy()
         flipped[:3, :3] = world_from_tool[:3, :3] @ _HALF_TURN_Z
         if self._prev is not None:
@@ -265,8 +391,8 @@ class GripperTracker:
             return world_from_tool if angle(world_from_tool) <= angle(flipped) else flipped
         return world_from_tool if world_from_tool[1, 0] >= 0 else flipped
 
-    def _good(self, fitness: float, rmse: float) -> bool:
-        return fitness >= self.cfg.fitness_min and rmse <= self.cfg.rmse_max_m
+    def _good(self, fit: FitResult) -> bool:
+        return fit.fitness >= self.cfg.fitness_min and fit.rmse_m <= self.cfg.rmse_max_m
 
     def _reinitialise(self, points_world):
         """Global registration, then a coarse-to-fine ICP over a grid of openings.
@@ -277,20 +403,21 @@ class GripperTracker:
         with _open3d_single_thread():
             return self._reinitialise_search(points_world)
 
-    def _reinitialise_search(self, points_world):
+    def _reinitialise_search(self, points_world) -> FitResult:
+        g = self.cfg.global_registration
         best = None
-        for opening in np.linspace(0.0, MAX_OPENING_M, 9):
-            tool_from_world = self._global(points_world, opening)
-            for corr in (0.03, 0.015):
-                tool_from_world, _, _ = self._icp_open3d(points_world, tool_from_world, opening, corr)
+        for opening in np.linspace(0.0, MAX_OPENING_M, g.openings_tried):
+            tool_from_world = self.global_registration(points_world, opening)
+            for corr in g.coarse_icp_correspondences_m:
+                tool_from_world = self._icp_open3d(points_world, tool_from_world, opening, corr)
             candidate = self._refine(points_world, tool_from_world, opening)
-            if best is None or (candidate[2], -candidate[3]) > (best[2], -best[3]):
+            if candidate.better_than(best):
                 best = candidate
-            if self._good(best[2], best[3]):
+            if self._good(best):
                 break
         return best
 
-    def _refine(self, points_world, tool_from_world, opening):
+    def _refine(self, points_world, tool_from_world, opening) -> FitResult:
         """Opening searched at the current pose (wide basin), then pose and opening together."""
         pts_tool = points_world @ tool_from_world[:3, :3].T + tool_from_world[:3, 3]
         opening = self._fit_opening(pts_tool, opening)
@@ -305,16 +432,15 @@ class GripperTracker:
         reinit = force_reinit or self._prev is None
         result = None
         if not reinit:
-            result = self._refine(points_world, _invert(self._prev), self._opening)
-            if not self._good(result[2], result[3]):
+            result = self._refine(points_world, invert(self._prev), self._opening)
+            if not self._good(result):
                 reinit = True
         if reinit:
             candidate = self._reinitialise(points_world)
-            if result is None or candidate[2] > result[2]:
+            if result is None or candidate.fitness > result.fitness:
                 result = candidate
-        tool_from_world, opening, fitness, rmse = result
-        world_from_tool = self._resolve_symmetry(_invert(tool_from_world))
-        good = self._good(fitness, rmse)
+        world_from_tool = self.resolve_symmetry(invert(result.tool_from_world))
+        good = self._good(result)
         self._prev = world_from_tool if good else None
-        self._opening = opening
-        return FrameEstimate(world_from_tool, opening, fitness, rmse, n, reinit, not good)
+        self._opening = result.opening_m
+        return FrameEstimate(world_from_tool, result.opening_m, result.fitness, result.rmse_m, n, reinit, not good)

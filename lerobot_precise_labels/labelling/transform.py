@@ -338,6 +338,17 @@ def plan_labelling(cfg: LabelConfig) -> LabellingPlan:
     return plan
 
 
+def _flat_settings(record: dict, prefix: str = "") -> dict:
+    """{"tracker.icp.max_iterations": 30, ...}: nested settings as dotted flag names (JSON values)."""
+    flat = {}
+    for key, value in json.loads(json.dumps(record)).items():
+        if isinstance(value, dict):
+            flat.update(_flat_settings(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
 def _check_poses_from(cfg: LabelConfig, labeller: LabellerConfig, frames: list[int]) -> dict:
     """Refuse a ``--poses_from`` dataset that was not labelled from this input with these tracking
     settings; returns its ``labelling`` record."""
@@ -353,11 +364,15 @@ def _check_poses_from(cfg: LabelConfig, labeller: LabellerConfig, frames: list[i
     if Path(record.get("source_dataset", "")).resolve() != cfg.input_root.resolve():
         raise LabellingError(f"--poses_from={src} was labelled from {record.get('source_dataset')}, "
                              f"not from --input_root={cfg.input_root}")
-    theirs = {k: v for k, v in json.loads(json.dumps(record["labeller"])).items() if k not in SETTINGS_AFTER_TRACKING}
-    ours = {k: v for k, v in json.loads(json.dumps(labeller.to_record())).items() if k not in SETTINGS_AFTER_TRACKING}
+    # read back through the config, so a record of an older layout (e.g. the flat tracker settings)
+    # compares by value
+    stored = LabellerConfig.from_record(record["labeller"]).to_record()
+    theirs = _flat_settings({k: v for k, v in stored.items() if k not in SETTINGS_AFTER_TRACKING})
+    ours = _flat_settings({k: v for k, v in labeller.to_record().items() if k not in SETTINGS_AFTER_TRACKING})
     if differ := sorted(k for k in set(theirs) | set(ours) if theirs.get(k) != ours.get(k)):
-        raise LabellingError(f"--poses_from={src} was tracked with other labeller settings ({', '.join(differ)}: "
-                             f"{ {k: theirs.get(k) for k in differ} }); pass the same ones or label without --poses_from")
+        shown = ", ".join(f"--labeller.{k}={theirs.get(k)} (this run: {ours.get(k)})" for k in differ)
+        raise LabellingError(f"--poses_from={src} was tracked with other labeller settings: {shown}; "
+                             "pass the same ones or label without --poses_from")
     info = json.loads((src / "meta" / "info.json").read_text())
     if info.get("total_frames") != sum(frames) or info.get("total_episodes") != len(frames):
         raise LabellingError(f"--poses_from={src} has {info.get('total_episodes')} episodes / "
