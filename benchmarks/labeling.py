@@ -113,7 +113,7 @@ def main() -> None:
             for e, rows in sample:
                 frames_cal += [degraded[e][i] for i in rows] + [None]
             t0 = time.perf_counter()
-            result = self_calibrate(frames_cal, model, colour, tracker=cfg.tracker,
+            result = self_calibrate(frames_cal, model, colour, tracker=cfg.tracker, points=cfg.points,
                                     cfg=SelfCalibrationConfig(enabled=True))
             calib_s = time.perf_counter() - t0
             corrections = result.corrections
@@ -124,7 +124,7 @@ def main() -> None:
             est = []
             t0 = time.perf_counter()
             for v in views:
-                est.append(tracker.update(fuse_tool_points(v, colour, erode_px=cfg.erode_px)))
+                est.append(tracker.update(fuse_tool_points(v, colour, erode_px=cfg.erode_px, points=cfg.points)))
             seconds += time.perf_counter() - t0
             frames += len(views)
             flagged += sum(e.flagged for e in est)

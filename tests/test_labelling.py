@@ -281,6 +281,24 @@ def test_tracker_settings_are_nested_records_and_validated():
     assert a.better_than(b) and not b.better_than(a) and a.better_than(None)
 
 
+def test_tool_point_settings_are_labeller_fields():
+    """Depth range, workspace box and cluster are recorded labeller settings; a record from before
+    they were fields reads back to the values that were fixed then; nonsense is refused."""
+    from lerobot_precise_labels.labelling.observe import ToolPointsConfig
+
+    cfg = LabellerConfig(points=ToolPointsConfig(depth_max_m=1.5, workspace_min_m=[-0.5, -0.5, 0.75]))
+    record = json.loads(json.dumps(cfg.to_record()))
+    assert record["points"]["depth_max_m"] == 1.5 and record["points"]["workspace_min_m"] == [-0.5, -0.5, 0.75]
+    back = LabellerConfig.from_record(record)
+    assert back.points == cfg.points and back.points.workspace_min_m == (-0.5, -0.5, 0.75)
+    old = {k: v for k, v in json.loads(json.dumps(LabellerConfig().to_record())).items() if k != "points"}
+    assert LabellerConfig.from_record(old).points == ToolPointsConfig(depth_min_m=0.1, depth_max_m=2.99)
+    with pytest.raises(ValueError, match="depth_min_m < depth_max_m"):
+        ToolPointsConfig(depth_min_m=2.0, depth_max_m=1.0)
+    with pytest.raises(ValueError, match="workspace_min_m must be below workspace_max_m"):
+        ToolPointsConfig(workspace_min_m=(0, 0, 2.0))
+
+
 def test_next_pose_rule_uses_the_pose_k_frames_later():
     from lerobot_precise_labels.geometry import rot6d_from_matrix
     from lerobot_precise_labels.labelling.actions import NextPoseConfig

@@ -35,7 +35,7 @@ from lerobot_precise_labels.labelling.actions import (
     setpoints,
 )
 from lerobot_precise_labels.labelling.gripper_model import MAX_OPENING_M, panda_gripper_model
-from lerobot_precise_labels.labelling.observe import CameraFrame, fuse_tool_points
+from lerobot_precise_labels.labelling.observe import CameraFrame, ToolPointsConfig, fuse_tool_points
 from lerobot_precise_labels.labelling.rig_model import RigDegrader, RigModelConfig
 from lerobot_precise_labels.labelling.self_calibration import (
     CameraCorrection,
@@ -60,6 +60,8 @@ class LabellerConfig:
     min_saturation: float = 0.45
     min_value: float = 0.15
     erode_px: int = 0
+    # depth range, workspace box and cluster that turn coloured pixels into the tool's points
+    points: ToolPointsConfig = field(default_factory=ToolPointsConfig)
     model_spacing_m: float = 0.002
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     # off by default; on, clean simulated views are seen as a real rig would see them (sensor
@@ -102,6 +104,7 @@ class LabellerConfig:
         """Inverse of :meth:`to_record`."""
         d = dict(record)
         d["tracker"] = TrackerConfig.from_record(d["tracker"])
+        d["points"] = ToolPointsConfig(**d.get("points", {}))  # older records: the then fixed values
         d["self_calibration"] = SelfCalibrationConfig(**d.get("self_calibration", {}))
         d["rig"] = RigModelConfig(**d["rig"]) if "rig" in d else RigModelConfig()
         old = d.pop("depth_noise", None)  # datasets labelled before rig_model.py: the white model
@@ -170,7 +173,7 @@ def label_episode(frames: Iterable[list[CameraFrame]], config: LabellerConfig | 
     tracker = GripperTracker(panda_gripper_model(cfg.model_spacing_m), cfg.tracker)
     degrade = RigDegrader(cfg.rig, stream=episode_index)
     estimates = [tracker.update(fuse_tool_points(apply_corrections(degrade(views), corrections), colour,
-                                                 erode_px=cfg.erode_px)) for views in frames]
+                                                 erode_px=cfg.erode_px, points=cfg.points)) for views in frames]
     if not estimates:
         raise LabellingError(f"{episode_name}: no frames")
     good = np.array([not e.flagged for e in estimates])

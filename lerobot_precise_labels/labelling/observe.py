@@ -21,6 +21,39 @@ from lerobot_precise_labels.tool_colour import HsvColourRange
 
 
 @dataclass
+class ToolPointsConfig:
+    """Which back-projected tool-coloured pixels count as the tool (``--labeller.points.*``)."""
+
+    # valid depths: inside the converter's quantiser range (ConvertConfig.depth_min_m / depth_max_m,
+    # 0.1 / 3.0 m by default); a pixel quantised to the top of that range is "no return", so the
+    # upper bound sits just below it. A dataset converted with another range needs these moved too.
+    depth_min_m: float = 0.1
+    depth_max_m: float = 2.99
+    # world-frame box the tool can be in (table centre at the origin, table top at z = 0.8 m)
+    workspace_min_m: tuple[float, float, float] = (-0.8, -0.8, 0.7)
+    workspace_max_m: tuple[float, float, float] = (0.8, 0.8, 1.8)
+    # the largest DBSCAN cluster of a voxel-downsampled cloud anchors the tool ...
+    cluster_voxel_m: float = 0.004
+    cluster_eps_m: float = 0.01
+    cluster_min_points: int = 3
+    # ... and every point this close to its centre is kept (the gripper is ~0.2 m long)
+    tool_radius_m: float = 0.13
+
+    def __post_init__(self):
+        self.workspace_min_m, self.workspace_max_m = tuple(self.workspace_min_m), tuple(self.workspace_max_m)
+        if not 0 <= self.depth_min_m < self.depth_max_m:
+            raise ValueError(f"--labeller.points: need 0 <= depth_min_m < depth_max_m, got "
+                             f"{self.depth_min_m}, {self.depth_max_m}")
+        if len(self.workspace_min_m) != 3 or len(self.workspace_max_m) != 3 or not all(
+                lo < hi for lo, hi in zip(self.workspace_min_m, self.workspace_max_m)):
+            raise ValueError(f"--labeller.points: workspace_min_m must be below workspace_max_m on x, y and z, got "
+                             f"{self.workspace_min_m}, {self.workspace_max_m}")
+        if min(self.cluster_voxel_m, self.cluster_eps_m, self.tool_radius_m) <= 0 or self.cluster_min_points < 1:
+            raise ValueError("--labeller.points: cluster_voxel_m, cluster_eps_m and tool_radius_m must be > 0, "
+                             "cluster_min_points >= 1")
+
+
+@dataclass
 class CameraFrame:
     rgb: np.ndarray  # (H, W, 3) uint8
     depth_m: np.ndarray  # (H, W) float metres
@@ -52,27 +85,26 @@ def largest_cluster(points: np.ndarray, eps_m: float, min_points: int = 10) -> n
 
 
 def fuse_tool_points(frames: list[CameraFrame], colour: HsvColourRange, *, erode_px: int = 0,
-                     depth_range_m=(0.1, 2.99), workspace_min_m=(-0.8, -0.8, 0.7),
-                     workspace_max_m=(0.8, 0.8, 1.8), cluster_eps_m: float = 0.01,
-                     cluster_voxel_m: float = 0.004, tool_radius_m: float = 0.13) -> np.ndarray:
+                     points: ToolPointsConfig | None = None) -> np.ndarray:
     """World-frame tool points of one frame (all cameras).
 
-    The largest cluster anchors the tool; every point within ``tool_radius_m`` of its centre is
+    The largest cluster anchors the tool; every point within ``points.tool_radius_m`` of its centre is
     kept, not only the cluster itself: when the base of the fingers is hidden, the visible
     finger tips form clusters of their own, and dropping them would lose the opening. Specks
     of the tool's colour farther away are dropped.
     """
-    parts = [tool_points_from_camera(f, colour, erode_px, depth_range_m) for f in frames]
+    p = points or ToolPointsConfig()
+    parts = [tool_points_from_camera(f, colour, erode_px, (p.depth_min_m, p.depth_max_m)) for f in frames]
     pts = np.concatenate(parts) if parts else np.zeros((0, 3))
-    keep = np.all((pts >= workspace_min_m) & (pts <= workspace_max_m), axis=1)
+    keep = np.all((pts >= p.workspace_min_m) & (pts <= p.workspace_max_m), axis=1)
     pts = pts[keep]
     if len(pts) == 0:
         return pts
     import open3d as o3d
 
-    down = np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts)).voxel_down_sample(cluster_voxel_m).points)
-    anchor = largest_cluster(down, cluster_eps_m, min_points=3)
+    down = np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts)).voxel_down_sample(p.cluster_voxel_m).points)
+    anchor = largest_cluster(down, p.cluster_eps_m, min_points=p.cluster_min_points)
     if len(anchor) == 0:
         return pts[:0]
     centre = anchor.mean(axis=0)
-    return pts[np.linalg.norm(pts - centre, axis=1) <= tool_radius_m]
+    return pts[np.linalg.norm(pts - centre, axis=1) <= p.tool_radius_m]

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from lerobot_precise_labels.labelling.gripper_model import GripperModel
-from lerobot_precise_labels.labelling.observe import CameraFrame, fuse_tool_points, tool_points_from_camera
+from lerobot_precise_labels.labelling.observe import CameraFrame, ToolPointsConfig, fuse_tool_points, tool_points_from_camera
 from lerobot_precise_labels.labelling.tracker import GripperTracker, TrackerConfig, invert, small_motion
 
 
@@ -108,7 +108,7 @@ def _rigid_from_step(step: np.ndarray) -> np.ndarray:
 
 
 def self_calibrate(frames: list[list[CameraFrame]], model: GripperModel, colour, *, erode_px: int = 0,
-                   tracker: TrackerConfig | None = None,
+                   tracker: TrackerConfig | None = None, points: ToolPointsConfig | None = None,
                    cfg: SelfCalibrationConfig | None = None, show_progress: bool = False) -> SelfCalibrationResult:
     """Per-camera corrections from tracked frames (see the module docstring). ``frames`` should
     be runs of consecutive frames (the tracker follows the tool from frame to frame)."""
@@ -118,6 +118,7 @@ def self_calibrate(frames: list[list[CameraFrame]], model: GripperModel, colour,
     n_cam = len(frames[0])
     corr = [CameraCorrection() for _ in range(n_cam)]
     trk = GripperTracker(model, tracker or TrackerConfig())
+    pts_cfg = points or ToolPointsConfig()
     from tqdm import tqdm
 
     bar = tqdm(total=(cfg.iterations + 1) * sum(f is not None for f in frames), desc="self-calibration",
@@ -134,15 +135,15 @@ def self_calibrate(frames: list[list[CameraFrame]], model: GripperModel, colour,
                 continue
             bar.update()
             vc = apply_corrections(views, corr)
-            est = trk.update(fuse_tool_points(vc, colour, erode_px=erode_px))
+            est = trk.update(fuse_tool_points(vc, colour, erode_px=erode_px, points=pts_cfg))
             if est.flagged:
                 continue
             poses[k] = est.world_from_tool
             tool_from_world = invert(est.world_from_tool)
             centre = est.world_from_tool[:3, 3]
             for i, v in enumerate(vc):
-                p = tool_points_from_camera(v, colour, erode_px, (0.1, 2.99))
-                p = p[np.linalg.norm(p - centre, axis=1) < 0.13]
+                p = tool_points_from_camera(v, colour, erode_px, (pts_cfg.depth_min_m, pts_cfg.depth_max_m))
+                p = p[np.linalg.norm(p - centre, axis=1) < pts_cfg.tool_radius_m]
                 if len(p):
                     per_cam[i].append((p, tool_from_world, v.camera_to_world[:3, 3].copy(), est.opening_m))
         return per_cam, poses

@@ -417,7 +417,8 @@ def calibrate_from_tool(dataset, labeller: LabellerConfig, episode_frames: list[
                 bar.update()
             frames.append(None)  # a break between runs
     result = self_calibrate(frames, panda_gripper_model(labeller.model_spacing_m), labeller.colour_range(),
-                            erode_px=labeller.erode_px, tracker=labeller.tracker, cfg=labeller.self_calibration,
+                            erode_px=labeller.erode_px, tracker=labeller.tracker, points=labeller.points,
+                            cfg=labeller.self_calibration,
                             show_progress=show_progress)
     return result.to_record(stored, cams)
 
