@@ -16,7 +16,7 @@ ENV_PLUGIN := lerobot_precise_labels.envs
 DEBIAN_PACKAGES := libusb-1.0-0 libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1 \
 	libavcodec59 libavformat59 libavutil57 libswscale6 libswresample4 libavdevice59 libavfilter8
 
-.PHONY: setup system-deps venv quickstart quickstart-steps test benchmarks clean
+.PHONY: setup system-deps venv quickstart quickstart-steps test lint benchmarks clean
 
 setup: system-deps venv
 
@@ -78,7 +78,11 @@ quickstart-steps:
 	@echo "  uv run python benchmarks/policy_lowdim.py --task=lift   TD vs HD policies on the Panda (docs/actions.md)"
 
 test: setup
+	$(RUN) ruff check .
 	$(RUN) pytest -q
+
+lint: venv
+	$(RUN) ruff check .
 
 benchmarks: setup
 	$(RUN) python benchmarks/generate.py

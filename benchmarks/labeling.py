@@ -101,7 +101,7 @@ def main() -> None:
         raw_pos, raw_rot, raw_opn = [], [], []
         bad_unflagged, calib_s, moved = 0, 0.0, []
         degraded = []
-        for k, (_, views, truth, commanded) in enumerate(episodes):
+        for k, (_, views, _truth, _commanded) in enumerate(episodes):
             if rig is not None:  # a real rig's errors come with its frames: drawn outside the timed loop
                 degrade = RigDegrader(rig, stream=k)
                 views = [degrade(v) for v in views]
@@ -117,7 +117,7 @@ def main() -> None:
                                     cfg=SelfCalibrationConfig(enabled=True))
             calib_s = time.perf_counter() - t0
             corrections = result.corrections
-            moved = [c.moved(v.camera_to_world) for c, v in zip(corrections, degraded[0][0])]
+            moved = [c.moved(v.camera_to_world) for c, v in zip(corrections, degraded[0][0], strict=False)]
         for k, (_, _, truth, commanded) in enumerate(episodes):
             tracker = make_tracker()
             views = [apply_corrections(v, corrections) for v in degraded[k]]

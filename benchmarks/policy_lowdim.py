@@ -281,7 +281,7 @@ def main() -> None:
                 "update_s_per_step": parsed["update_s_per_step"], "data_s_per_step": parsed["data_s_per_step"]}
 
     with ThreadPoolExecutor(max_workers=a.parallel) as pool:
-        results = dict(zip(chosen, pool.map(arm, chosen)))
+        results = dict(zip(chosen, pool.map(arm, chosen), strict=False))
 
     def compare(x: str, y: str) -> dict | None:
         if x not in results or y not in results:

@@ -16,7 +16,7 @@ import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
 
-from lerobot_precise_labels.contract import ACCURACY_FILE, SIDECAR, read_sidecar
+from lerobot_precise_labels.contract import ACCURACY_FILE, read_sidecar
 
 
 class HubPushError(RuntimeError):

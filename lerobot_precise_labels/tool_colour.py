@@ -30,7 +30,7 @@ class HsvColourRange:
     min_value: float = 0.15
 
     @classmethod
-    def around_rgba(cls, rgba, **kwargs) -> "HsvColourRange":
+    def around_rgba(cls, rgba, **kwargs) -> HsvColourRange:
         h, _, _ = colorsys.rgb_to_hsv(*[float(c) for c in rgba[:3]])
         return cls(hue_centre_deg=h * 360.0, **kwargs)
 

@@ -319,7 +319,7 @@ class _Handler(BaseHTTPRequestHandler):
 
     def _serve(self):
         status, headers, body = self.hub.handle(self.command, urlsplit(self.path).path, self.headers, self._body())
-        if isinstance(body, (dict, list)):
+        if isinstance(body, dict | list):
             body, headers = json.dumps(body).encode(), {"Content-Type": "application/json", **headers}
         self.send_response(status)
         for k, v in headers.items():

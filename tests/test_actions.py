@@ -13,7 +13,11 @@ import numpy as np
 import pytest
 
 from lerobot_precise_labels.geometry import matrix_from_rot6d, rotation_angle_deg
-from lerobot_precise_labels.labelling.action_model import FitActionModelConfig, fit_action_model, read_td_episodes
+from lerobot_precise_labels.labelling.action_model import (
+    FitActionModelConfig,
+    fit_action_model,
+    read_td_episodes,
+)
 from lerobot_precise_labels.labelling.actions import (
     ActionRuleConfig,
     ControllerInverseConfig,

@@ -3,8 +3,8 @@ back-projects onto the gripper's mesh surface."""
 
 import numpy as np
 import pytest
-
 from conftest import ROBOTS, scene
+
 from lerobot_precise_labels.camera_geometry import backproject_depth, project_points
 from lerobot_precise_labels.sim.cameras import (
     render_geom_segmentation,

@@ -72,7 +72,7 @@ def test_every_command_reads_a_config_file(tmp_path):
             draccus.dump(default, f)
         loaded = draccus.parse(config_class=cls, config_path=path, args=[])
         assert loaded == default, name
-    label_cls = getattr(importlib.import_module(CONFIG_CLASSES["label"][0]), "LabelConfig")
+    label_cls = importlib.import_module(CONFIG_CLASSES["label"][0]).LabelConfig
     path = tmp_path / "label.yaml"
     path.write_text("workers: 3\nlabeller:\n  opening_smoothing_frames: 7\n  action:\n    type: next_pose\n    frames: 2\n")
     cfg = draccus.parse(config_class=label_cls, config_path=path, args=["--workers=4"])

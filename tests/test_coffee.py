@@ -4,8 +4,8 @@ table, or a pod in the holder with the lid open, is a failure."""
 
 import numpy as np
 import pytest
-
 from conftest import ROBOTS, scene
+
 from lerobot_precise_labels.sim.coffee_env import (
     D0_MACHINE_POS_M,
     D0_MACHINE_YAW_RAD,
@@ -20,8 +20,8 @@ from lerobot_precise_labels.sim.coffee_env import (
 from lerobot_precise_labels.sim.episode import run_attempt
 from lerobot_precise_labels.sim.factory import make_env
 from lerobot_precise_labels.sim.object_state import environment_state
-from lerobot_precise_labels.tool_colour import DEFAULT_TOOL_RGBA
 from lerobot_precise_labels.sim.tasks import get_task, task_for_source_env
+from lerobot_precise_labels.tool_colour import DEFAULT_TOOL_RGBA
 
 TASK = "coffee_d1"
 

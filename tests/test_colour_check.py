@@ -1,8 +1,8 @@
 """The tool colour must be unique in every scene; a clashing colour must be caught."""
 
 import pytest
-
 from conftest import ROBOTS, TASKS, scene
+
 from lerobot_precise_labels.sim.colour_check import ToolColourClash, check_tool_colour_unique, colour_report
 from lerobot_precise_labels.sim.factory import make_env
 from lerobot_precise_labels.tool_colour import HsvColourRange

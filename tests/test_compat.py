@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import inspect
 
-import numpy as np
 import pytest
 import torch
 
@@ -50,7 +49,7 @@ def test_column_query_returns_what_lerobot_returns(lift_td_hd, episodes):
     finally:
         fix.install()
     assert len(plain) == len(fast) > 0
-    for a, b in zip(plain, fast):
+    for a, b in zip(plain, fast, strict=False):
         assert a.keys() == b.keys()
         for k in a:
             if isinstance(a[k], torch.Tensor):
@@ -133,7 +132,8 @@ def test_lerobot_bars_quiet_hooks_the_names_lerobot_imported(monkeypatch):
     import lerobot
     import tqdm as tqdm_module
 
-    from lerobot_precise_labels.compat import VERBOSE_ENV, lerobot_bars_quiet as fix
+    from lerobot_precise_labels.compat import VERBOSE_ENV
+    from lerobot_precise_labels.compat import lerobot_bars_quiet as fix
 
     assert lerobot.__version__ in fix.CHECKED_LEROBOT_VERSIONS, (
         f"LeRobot {lerobot.__version__}: re-check compat/lerobot_bars_quiet.py and add the version")
@@ -159,7 +159,8 @@ def test_lerobot_bars_quiet_hooks_the_names_lerobot_imported(monkeypatch):
 def test_lerobot_bars_stay_under_verbose(monkeypatch):
     import datasets
 
-    from lerobot_precise_labels.compat import VERBOSE_ENV, lerobot_bars_quiet as fix
+    from lerobot_precise_labels.compat import VERBOSE_ENV
+    from lerobot_precise_labels.compat import lerobot_bars_quiet as fix
 
     fix.uninstall()
     monkeypatch.setenv(VERBOSE_ENV, "1")

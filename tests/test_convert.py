@@ -18,16 +18,17 @@ import time
 import h5py
 import numpy as np
 import pytest
+from _demo_files import shorten_demo_file  # noqa: E402  (tests/ helper)
 from lerobot.datasets.dataset_tools import merge_datasets
 from lerobot.datasets.depth_utils import dequantize_depth, quantize_depth
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from scipy.ndimage import binary_erosion
 
+from lerobot_precise_labels.camera_geometry import backproject_depth
 from lerobot_precise_labels.contract import SIDECAR, depth_key, read_calibration, rgb_key
 from lerobot_precise_labels.conversion.convert import ConvertConfig, convert
 from lerobot_precise_labels.conversion.sources import ConversionInputError
 from lerobot_precise_labels.geometry import rot6d_from_quat_xyzw, rot6d_from_rotvec
-from lerobot_precise_labels.camera_geometry import backproject_depth
 from lerobot_precise_labels.sim.cameras import (
     camera_to_world,
     intrinsic_matrix,
@@ -39,8 +40,6 @@ from lerobot_precise_labels.sim.factory import make_env_from_args
 from lerobot_precise_labels.sim.generate import GenerateConfig, generate
 from lerobot_precise_labels.sim.gripper_mesh import distance_to_gripper_surface_m
 from lerobot_precise_labels.sim.ground_truth import gripper_geom_ids
-
-from _demo_files import shorten_demo_file  # noqa: E402  (tests/ helper)
 
 SIZE_PX = 128
 FRAMES = 24

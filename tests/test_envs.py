@@ -3,14 +3,14 @@ absolute world-frame action means the same tool pose on either arm."""
 
 import numpy as np
 import pytest
+from conftest import ROBOTS, TASKS, scene
 from scipy.spatial.transform import Rotation
 
-from conftest import ROBOTS, TASKS, scene
 from lerobot_precise_labels.sim.demonstrators.base import top_down_rotation
 from lerobot_precise_labels.sim.factory import env_args, make_env_from_args
 from lerobot_precise_labels.sim.ground_truth import tool_state
-from lerobot_precise_labels.tool_colour import DEFAULT_TOOL_RGBA
 from lerobot_precise_labels.sim.tasks import available_tasks, get_task
+from lerobot_precise_labels.tool_colour import DEFAULT_TOOL_RGBA
 
 
 @pytest.mark.parametrize("task", TASKS)

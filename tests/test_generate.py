@@ -9,9 +9,9 @@ import h5py
 import numpy as np
 import pytest
 import robosuite
+from conftest import ROBOTS, TASKS
 
 import lerobot_precise_labels.sim  # noqa: F401 (registers the Precise* environments)
-from conftest import ROBOTS, TASKS
 from lerobot_precise_labels.io.robomimic_hdf5 import demo_names, partial_path
 from lerobot_precise_labels.sim.episode import run_attempt
 from lerobot_precise_labels.sim.factory import make_env
@@ -111,7 +111,7 @@ def test_resume_continues_without_losing_or_duplicating(tmp_path):
 
     a, b = _demo_arrays(straight), _demo_arrays(resumed)
     assert [d["attempt"] for d in a] == [d["attempt"] for d in b] == [0, 1, 2]
-    for da, db in zip(a, b):
+    for da, db in zip(a, b, strict=False):
         np.testing.assert_array_equal(da["states"], db["states"])
         np.testing.assert_array_equal(da["actions"], db["actions"])
 
@@ -131,7 +131,7 @@ def test_cli_generate_with_two_workers_matches_one(tmp_path, lift_file):
     assert proc.returncode == 0, proc.stderr[-2000:]
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     assert summary["episodes"] == 2 and summary["success_rate"] > 0
-    for da, db in zip(_demo_arrays(lift_file), _demo_arrays(out)):
+    for da, db in zip(_demo_arrays(lift_file), _demo_arrays(out), strict=False):
         np.testing.assert_array_equal(da["actions"], db["actions"])
 
 

@@ -109,7 +109,7 @@ def _audit(event: str, args: tuple) -> None:
     if _watch.is_set() and event in ("socket.getaddrinfo", "socket.connect"):
         host = args[0] if event == "socket.getaddrinfo" else args[1]
         host = host[0] if isinstance(host, tuple) else host
-        if isinstance(host, (str, bytes)) and (host.decode() if isinstance(host, bytes) else host) not in _LOOPBACK:
+        if isinstance(host, str | bytes) and (host.decode() if isinstance(host, bytes) else host) not in _LOOPBACK:
             _outbound.append((event, host))
 
 

@@ -12,6 +12,7 @@ import json
 import numpy as np
 import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
+from test_convert import _shorten
 
 from lerobot_precise_labels.conversion.convert import ConvertConfig, convert
 from lerobot_precise_labels.geometry import matrix_from_rot6d, rotation_angle_deg
@@ -24,7 +25,6 @@ from lerobot_precise_labels.labelling.episode import (
     label_episode,
 )
 from lerobot_precise_labels.sim.generate import GenerateConfig, generate
-from test_convert import _shorten
 
 FRAMES = 80
 
@@ -326,7 +326,11 @@ def test_self_calibration_removes_a_calibration_error(episode):
     from the tool's own frames moves every camera back, and the labels follow."""
     from lerobot_precise_labels.labelling.gripper_model import panda_gripper_model
     from lerobot_precise_labels.labelling.rig_model import CalibrationErrorConfig, RigDegrader, RigModelConfig
-    from lerobot_precise_labels.labelling.self_calibration import SelfCalibrationConfig, apply_corrections, self_calibrate
+    from lerobot_precise_labels.labelling.self_calibration import (
+        SelfCalibrationConfig,
+        apply_corrections,
+        self_calibrate,
+    )
 
     _, frames, truth, _ = episode
     rig = RigModelConfig(calibration_error=CalibrationErrorConfig(translation_m=0.0015, rotation_deg=0.15), seed=2)
@@ -353,7 +357,7 @@ def test_self_calibration_removes_a_calibration_error(episode):
     true_rel = _relative_poses([v.camera_to_world for v in frames[0]])
     stored_rel = _relative_poses([v.camera_to_world for v in degraded[0]])
     fixed_rel = _relative_poses([v.camera_to_world for v in apply_corrections(degraded[0], result.corrections)])
-    for t, s, f in zip(true_rel, stored_rel, fixed_rel):
+    for t, s, f in zip(true_rel, stored_rel, fixed_rel, strict=False):
         assert np.linalg.norm(f[:3, 3] - t[:3, 3]) < 0.5 * np.linalg.norm(s[:3, 3] - t[:3, 3])
         assert rotation_angle_deg(f[None, :3, :3], t[None, :3, :3])[0] < 0.5 * rotation_angle_deg(
             s[None, :3, :3], t[None, :3, :3])[0]

@@ -16,12 +16,12 @@ import tempfile
 from pathlib import Path
 
 import draccus
+import lerobot.policies  # noqa: F401  (registers the "diffusion" policy config, as lerobot-train does)
 import pytest
 import yaml
-
-import lerobot.policies  # noqa: F401  (registers the "diffusion" policy config, as lerobot-train does)
-import lerobot_precise_labels.envs  # noqa: F401  (registers env type robosuite_precise)
 from lerobot.configs.train import TrainPipelineConfig
+
+import lerobot_precise_labels.envs  # noqa: F401  (registers env type robosuite_precise)
 from lerobot_precise_labels.sim.tasks import get_task
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -42,7 +42,7 @@ def recorded(lift_td_hd, tmp_path_factory):
                                use_videos=True)
     for views in frames:
         frame = {"task": "lift", "observation.state": np.zeros(1, np.float32)}
-        for n, v in zip(names, views):
+        for n, v in zip(names, views, strict=False):
             frame[f"observation.images.{n}"] = distort_image(v.rgb, v.K, K1)
             frame[f"observation.images.{n}_depth"] = distort_image(v.depth_m.astype(np.float32), v.K, K1)[..., None]
         ds.add_frame(frame)
@@ -52,7 +52,7 @@ def recorded(lift_td_hd, tmp_path_factory):
     cal = d / "cal"
     cal.mkdir()
     spec = {}
-    for i, (n, v) in enumerate(zip(names, frames[0])):
+    for i, (n, v) in enumerate(zip(names, frames[0], strict=False)):
         if i == 0:  # ROS camera_info + a 4x4 extrinsic in a text file
             import yaml
 

@@ -82,7 +82,7 @@ def test_per_camera_scale_bias_and_calibration_error_are_fixed_per_camera():
     T[:3, 3] = [1.0, 0.0, 1.5]
     views = [_View(np.zeros((64, 64, 3), np.uint8), _plane(1.0, 64), K, T) for _ in range(3)]
     first, second = deg(views), deg(views)
-    for a, b, v in zip(first, second, views):
+    for a, b, _v in zip(first, second, views, strict=False):
         assert np.allclose(a.camera_to_world, b.camera_to_world) and np.allclose(a.K, b.K)  # fixed
         assert np.linalg.norm(a.camera_to_world[:3, 3] - T[:3, 3]) == pytest.approx(0.0015, rel=1e-9)
         dR = a.camera_to_world[:3, :3] @ T[:3, :3].T

@@ -244,7 +244,11 @@ class ScriptedLiftPolicy(torch.nn.Module):
 
 def test_lerobot_eval_rollout_reports_scripted_success():
     """LeRobot's own rollout loop (task calls, step limit, final_info success, frozen finished envs)."""
-    from lerobot.processor import PolicyProcessorPipeline, policy_action_to_transition, transition_to_policy_action
+    from lerobot.processor import (
+        PolicyProcessorPipeline,
+        policy_action_to_transition,
+        transition_to_policy_action,
+    )
     from lerobot.scripts.lerobot_eval import rollout
 
     cfg = RobosuitePreciseEnvConfig(task="lift", robot="panda", obs_type=LOW_DIM, episode_length=160)

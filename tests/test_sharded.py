@@ -20,11 +20,11 @@ import dill
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from _demo_files import shorten_demo_file  # noqa: E402  (tests/ helper)
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from _demo_files import shorten_demo_file  # noqa: E402  (tests/ helper)
-from lerobot_precise_labels.conversion import convert as convert_module
 from lerobot_precise_labels.contract import LABEL_SUMMARY, SIDECAR, depth_key, rgb_key
+from lerobot_precise_labels.conversion import convert as convert_module
 from lerobot_precise_labels.conversion.convert import ConversionPlan, ConvertConfig, convert
 from lerobot_precise_labels.labelling.transform import LabelConfig, label_dataset
 from lerobot_precise_labels.scale.config import ScaleConfig

@@ -4,12 +4,11 @@ on the table, or with its tip beside the ring, is a failure."""
 
 import numpy as np
 import pytest
-
 from conftest import ROBOTS, scene
+
 from lerobot_precise_labels.sim.episode import run_attempt
 from lerobot_precise_labels.sim.factory import make_env
 from lerobot_precise_labels.sim.object_state import environment_state
-from lerobot_precise_labels.tool_colour import DEFAULT_TOOL_RGBA
 from lerobot_precise_labels.sim.tasks import get_task, task_for_source_env
 from lerobot_precise_labels.sim.threading_env import (
     NEEDLE_TIP_END_X_M,
@@ -17,6 +16,7 @@ from lerobot_precise_labels.sim.threading_env import (
     NEEDLE_Y_RANGE_M,
     RING_INNER_RADIUS_M,
 )
+from lerobot_precise_labels.tool_colour import DEFAULT_TOOL_RGBA
 
 TASK = "threading_d0"
 

@@ -4,12 +4,11 @@ geometric: pieces on the table, piece 2 in the base, or piece 2 beside piece 1's
 
 import numpy as np
 import pytest
-
 from conftest import ROBOTS, scene
+
 from lerobot_precise_labels.sim.episode import run_attempt
 from lerobot_precise_labels.sim.factory import make_env
 from lerobot_precise_labels.sim.object_state import environment_state
-from lerobot_precise_labels.tool_colour import DEFAULT_TOOL_RGBA
 from lerobot_precise_labels.sim.tasks import get_task, task_for_source_env
 from lerobot_precise_labels.sim.three_piece_assembly_env import (
     PIECE1_PEG_LENGTH_M,
@@ -20,6 +19,7 @@ from lerobot_precise_labels.sim.three_piece_assembly_env import (
     PIECE2_Y_RANGE_M,
     PIECE_YAW_RANGE_RAD,
 )
+from lerobot_precise_labels.tool_colour import DEFAULT_TOOL_RGBA
 
 TASK = "three_piece_assembly_d0"
 

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_precise_labels.conversion.render_episode import EpisodeJob, close_scenes, convert_episode
 from lerobot_precise_labels.contract import ROLE_CODES, SIDECAR, calibration_entry
+from lerobot_precise_labels.conversion.render_episode import EpisodeJob, close_scenes, convert_episode
 from lerobot_precise_labels.conversion.schema import build_features
 from lerobot_precise_labels.conversion.sources import SourceFile, open_source
 from lerobot_precise_labels.scale.config import ScaleConfig, attempt_id

@@ -63,7 +63,7 @@ class SourceFile:
 
 def _robot_of(path: Path, env_kwargs: dict) -> str:
     robots = env_kwargs.get("robots", "Panda")
-    robot = robots[0] if isinstance(robots, (list, tuple)) else robots
+    robot = robots[0] if isinstance(robots, list | tuple) else robots
     for ours, robosuite_name in ROBOTS.items():
         if str(robot).lower() in (ours, robosuite_name.lower()):
             return ours

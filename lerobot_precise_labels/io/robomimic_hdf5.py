@@ -22,6 +22,7 @@ import os
 from pathlib import Path
 
 import h5py
+
 from lerobot_precise_labels.sim.episode import EpisodeRecord
 
 PROGRESS_ATTR = "precise_labels"

@@ -109,7 +109,7 @@ class ControllerInverseConfig(ActionRuleConfig):
             if value is not None and not value > 0:
                 raise ValueError(f"--labeller.action.{name} must be > 0, got {value}")
 
-    def resolved(self) -> "ControllerInverseConfig":
+    def resolved(self) -> ControllerInverseConfig:
         """A copy with the gains read from the robot's controller config where not given."""
         if None not in (self.kp, self.damping_ratio, self.control_freq_hz):
             return self
@@ -251,7 +251,7 @@ class WindowModel:
         return path
 
     @classmethod
-    def load(cls, path: Path) -> "WindowModel":
+    def load(cls, path: Path) -> WindowModel:
         path = Path(path)
         try:
             d = json.loads(path.read_text())

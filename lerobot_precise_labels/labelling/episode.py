@@ -100,7 +100,7 @@ class LabellerConfig:
         return record
 
     @classmethod
-    def from_record(cls, record: dict) -> "LabellerConfig":
+    def from_record(cls, record: dict) -> LabellerConfig:
         """Inverse of :meth:`to_record`."""
         d = dict(record)
         d["tracker"] = TrackerConfig.from_record(d["tracker"])

@@ -36,7 +36,6 @@ from lerobot_precise_labels.contract import (
 from lerobot_precise_labels.geometry import matrix_from_rot6d, rotation_angle_deg
 
 
-
 @dataclass
 class EvalLabelsConfig:
     root: Path = Path("data/lift_iiwa_labelled")
@@ -158,7 +157,7 @@ def plot_errors(series: dict, png: Path) -> Path:
     fig, axes = plt.subplots(len(curves), 1, figsize=(9, 2.3 * len(curves)), sharex=True)
     for ep in np.unique(series["episode"]):
         sel = series["episode"] == ep
-        for ax, (label, values) in zip(axes, curves.items()):
+        for ax, (label, values) in zip(axes, curves.items(), strict=False):
             ax.plot(series["frame"][sel], values[sel], lw=1, label=f"episode {ep}")
             ax.set_ylabel(label, fontsize=8)
     for ax in axes:
@@ -178,8 +177,8 @@ def plot_overlays(series: dict, png: Path, count: int = 4) -> Path:
     """The estimated gripper model (green) and the true one (red dots) over camera images."""
     from PIL import Image, ImageDraw
 
-    from lerobot_precise_labels.labelling.gripper_model import panda_gripper_model
     from lerobot_precise_labels.camera_geometry import project_points
+    from lerobot_precise_labels.labelling.gripper_model import panda_gripper_model
 
     dataset = series["dataset"]
     from lerobot_precise_labels.labelling.rig_calibration import dataset_cameras

@@ -45,7 +45,7 @@ class ToolPointsConfig:
             raise ValueError(f"--labeller.points: need 0 <= depth_min_m < depth_max_m, got "
                              f"{self.depth_min_m}, {self.depth_max_m}")
         if len(self.workspace_min_m) != 3 or len(self.workspace_max_m) != 3 or not all(
-                lo < hi for lo, hi in zip(self.workspace_min_m, self.workspace_max_m)):
+                lo < hi for lo, hi in zip(self.workspace_min_m, self.workspace_max_m, strict=False)):
             raise ValueError(f"--labeller.points: workspace_min_m must be below workspace_max_m on x, y and z, got "
                              f"{self.workspace_min_m}, {self.workspace_max_m}")
         if min(self.cluster_voxel_m, self.cluster_eps_m, self.tool_radius_m) <= 0 or self.cluster_min_points < 1:

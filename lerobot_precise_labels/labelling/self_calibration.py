@@ -25,7 +25,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from lerobot_precise_labels.labelling.gripper_model import GripperModel
-from lerobot_precise_labels.labelling.observe import CameraFrame, ToolPointsConfig, fuse_tool_points, tool_points_from_camera
+from lerobot_precise_labels.labelling.observe import (
+    CameraFrame,
+    ToolPointsConfig,
+    fuse_tool_points,
+    tool_points_from_camera,
+)
 from lerobot_precise_labels.labelling.tracker import GripperTracker, TrackerConfig, invert, small_motion
 
 
@@ -84,10 +89,10 @@ class SelfCalibrationResult:
     def to_record(self, stored_camera_to_world: list[np.ndarray], names: list[str] | None = None) -> dict:
         names = names or [f"camera_{i}" for i in range(len(self.corrections))]
         return {"frames_used": self.frames_used, "rounds": self.rounds,
-                "cameras": {n: c.to_record(T) for n, c, T in zip(names, self.corrections, stored_camera_to_world)}}
+                "cameras": {n: c.to_record(T) for n, c, T in zip(names, self.corrections, stored_camera_to_world, strict=False)}}
 
     @classmethod
-    def from_record(cls, record: dict) -> "SelfCalibrationResult":
+    def from_record(cls, record: dict) -> SelfCalibrationResult:
         cams = [CameraCorrection(np.asarray(c["world_correction"], dtype=np.float64), float(c["depth_factor"]),
                                  int(c["points_used"]), float(c["rms_before_mm"]), float(c["rms_after_mm"]))
                 for c in record["cameras"].values()]
@@ -100,7 +105,7 @@ def apply_corrections(views: list[CameraFrame], corrections: list[CameraCorrecti
     if len(corrections) != len(views):
         raise ValueError(f"self-calibration has {len(corrections)} cameras, the frame has {len(views)}")
     return [replace(v, depth_m=v.depth_m * np.float32(c.depth_factor),
-                    camera_to_world=c.world_correction @ v.camera_to_world) for v, c in zip(views, corrections)]
+                    camera_to_world=c.world_correction @ v.camera_to_world) for v, c in zip(views, corrections, strict=False)]
 
 
 def _rigid_from_step(step: np.ndarray) -> np.ndarray:
@@ -207,7 +212,7 @@ def _solve_camera(trk: GripperTracker, samples, cfg: SelfCalibrationConfig):
     def residuals(step):
         R = small_motion(step[:6])
         rows, res, weights = [], [], []
-        for (p, A, origin, opening), raw in zip(samples, pts):
+        for (_p, A, origin, opening), raw in zip(samples, pts, strict=False):
             # the candidate correction: scale along the rays, then the rigid motion
             y = origin + (raw - origin) * (1.0 + step[6])
             y = y @ R[:3, :3].T + R[:3, 3]

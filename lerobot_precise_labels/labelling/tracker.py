@@ -130,7 +130,7 @@ class TrackerConfig:
         return asdict(self)
 
     @classmethod
-    def from_record(cls, record: dict) -> "TrackerConfig":
+    def from_record(cls, record: dict) -> TrackerConfig:
         """Inverse of :meth:`to_record`; also reads the flat records of datasets labelled before
         the nested configs (same values, same labels)."""
         d = dict(record)
@@ -161,7 +161,7 @@ class FitResult:
     fitness: float  # share of the observed points within the correspondence distance
     rmse_m: float  # RMS of those points' distances
 
-    def better_than(self, other: "FitResult | None") -> bool:
+    def better_than(self, other: FitResult | None) -> bool:
         """More points explained, then the smaller RMS."""
         return other is None or (self.fitness, -self.rmse_m) > (other.fitness, -other.rmse_m)
 

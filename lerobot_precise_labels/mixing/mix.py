@@ -113,7 +113,7 @@ def _policy_keys(features: dict, images: bool = True) -> list[str]:
 def _check_compatible(parts: list[tuple[str, Path, object]], images: bool) -> None:
     (_, root0, ds0), rest = parts[0], parts[1:]
     keys0 = _policy_keys(ds0.meta.features, images)
-    for role, root, ds in rest:
+    for _role, root, ds in rest:
         if ds.meta.fps != ds0.meta.fps:
             raise MixError(f"{root}: fps {ds.meta.fps} differs from {root0}'s {ds0.meta.fps}")
         if ds.meta.robot_type != ds0.meta.robot_type:
@@ -154,7 +154,12 @@ def _drop_stale_episode_stats(dataset, removed: list[str]):
 
 
 def mix(cfg: MixConfig, show_progress: bool = True) -> dict:
-    from lerobot.datasets.dataset_tools import delete_episodes, merge_datasets, recompute_stats, remove_feature
+    from lerobot.datasets.dataset_tools import (
+        delete_episodes,
+        merge_datasets,
+        recompute_stats,
+        remove_feature,
+    )
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     out = cfg.output_root
@@ -178,7 +183,7 @@ def mix(cfg: MixConfig, show_progress: bool = True) -> dict:
     shutil.rmtree(partial, ignore_errors=True)
     partial.mkdir(parents=True)
     parts = []
-    for role, root, dataset, _, picked in sources:
+    for role, _root, dataset, _, picked in sources:
         drop = [k for k in dataset.meta.features if k not in _policy_keys(dataset.meta.features, cfg.images)
                 and k not in ("timestamp", "frame_index", "episode_index", "index", "task_index")]
         slim = remove_feature(dataset, drop, output_dir=partial / f"{role}_slim", repo_id=f"mix/{role}_slim")

@@ -13,19 +13,18 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 
 import numpy as np
-
 from robosuite.environments.manipulation.lift import Lift
 from robosuite.environments.manipulation.nut_assembly import NutAssemblySquare
 from robosuite.environments.manipulation.stack import Stack
 
 import lerobot_precise_labels.sim.robosuite_fixes  # noqa: F401  (must precede any rendering)
+from lerobot_precise_labels.sim.coffee_env import CoffeePodMachine, CoffeePodMachineD0
 from lerobot_precise_labels.sim.paint import paint_gripper_geoms
-from lerobot_precise_labels.tool_colour import DEFAULT_TOOL_RGBA
 from lerobot_precise_labels.sim.rig import RigConfig
 from lerobot_precise_labels.sim.start_pose import ToolPose, solve_arm_ik
-from lerobot_precise_labels.sim.coffee_env import CoffeePodMachine, CoffeePodMachineD0
-from lerobot_precise_labels.sim.three_piece_assembly_env import ThreePieceAssemblyBoxes
 from lerobot_precise_labels.sim.threading_env import ThreadingNeedleRing
+from lerobot_precise_labels.sim.three_piece_assembly_env import ThreePieceAssemblyBoxes
+from lerobot_precise_labels.tool_colour import DEFAULT_TOOL_RGBA
 
 
 class PreciseRigMixin:
@@ -57,7 +56,7 @@ class PreciseRigMixin:
         if self._start_qpos is None:  # solved once; a hard reset rebuilds the robot with its own home
             dof = [self.sim.model.get_joint_qvel_addr(j) for j in robot.robot_joints]
             qpos0 = np.array(self.sim.data.qpos)
-            for a, q in zip(robot._ref_joint_pos_indexes, robot.init_qpos):
+            for a, q in zip(robot._ref_joint_pos_indexes, robot.init_qpos, strict=False):
                 qpos0[a] = q
             self._start_qpos = solve_arm_ik(self.sim.model._model, qpos0, list(robot._ref_joint_pos_indexes), dof,
                                             robot.eef_site_id["right"], self.start_tool_pose)

@@ -21,10 +21,10 @@ from lerobot_precise_labels.io.robomimic_hdf5 import DemoFileWriter
 from lerobot_precise_labels.sim.episode import run_attempt
 from lerobot_precise_labels.sim.factory import env_args as make_env_args
 from lerobot_precise_labels.sim.factory import make_env_from_args, robosuite_robot_name
-from lerobot_precise_labels.tool_colour import DEFAULT_TOOL_RGBA
 from lerobot_precise_labels.sim.rig import RigConfig
 from lerobot_precise_labels.sim.start_pose import home_tool_pose
 from lerobot_precise_labels.sim.tasks import get_task
+from lerobot_precise_labels.tool_colour import DEFAULT_TOOL_RGBA
 
 
 @dataclass

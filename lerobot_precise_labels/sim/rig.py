@@ -88,7 +88,7 @@ class RigConfig:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict | None) -> "RigConfig":
+    def from_dict(cls, d: dict | None) -> RigConfig:
         if d is None:
             return cls()
         d = dict(d)

@@ -17,7 +17,6 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
-
 from scipy.spatial.transform import Rotation
 
 IK_POSITION_TOL_M = 1e-5
@@ -35,7 +34,7 @@ class ToolPose:
         return {"pos_m": [float(v) for v in self.pos_m], "quat_wxyz": [float(v) for v in self.quat_wxyz]}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "ToolPose":
+    def from_dict(cls, d: dict) -> ToolPose:
         pos, quat = d.get("pos_m"), d.get("quat_wxyz")
         if pos is None or quat is None or len(pos) != 3 or len(quat) != 4:
             raise ValueError(f"start_tool_pose needs pos_m (3 values) and quat_wxyz (4 values), got {d!r}")
@@ -99,7 +98,7 @@ def home_tool_pose(task: str, robot: str) -> ToolPose:
         r = env.robots[0]
         data = mujoco.MjData(env.sim.model._model)
         data.qpos[:] = env.sim.data.qpos
-        for a, q in zip(r._ref_joint_pos_indexes, r.init_qpos):
+        for a, q in zip(r._ref_joint_pos_indexes, r.init_qpos, strict=False):
             data.qpos[a] = q
         mujoco.mj_kinematics(env.sim.model._model, data)
         site = r.eef_site_id["right"]

@@ -84,7 +84,7 @@ class TableTaskEnv(ManipulationEnv):
             full_prefixes = self._get_arm_prefixes(self.robots[0])
             for obj in self.eef_relative_objects:
                 sensors += [self._get_obj_eef_sensor(full_pf, f"{obj}_pos", f"{arm_pf}gripper_to_{obj}_pos", modality)
-                            for arm_pf, full_pf in zip(arm_prefixes, full_prefixes)]
+                            for arm_pf, full_pf in zip(arm_prefixes, full_prefixes, strict=False)]
             for s in sensors:
                 observables[s.__name__] = Observable(name=s.__name__, sensor=s, sampling_rate=self.control_freq)
         return observables

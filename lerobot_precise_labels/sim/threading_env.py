@@ -11,7 +11,6 @@ Sizes MimicGen does not publish are chosen here and documented in docs/tasks.md.
 
 from __future__ import annotations
 
-
 import numpy as np
 from robosuite.models.objects import CompositeObject
 from robosuite.models.tasks import ManipulationTask

@@ -53,7 +53,7 @@ class DemoStyle:
     tremor_m: float  # std of the slowly varying hand tremor
 
     @classmethod
-    def sample(cls, rng: np.random.Generator) -> "DemoStyle":
+    def sample(cls, rng: np.random.Generator) -> DemoStyle:
         return cls(
             speed=float(rng.uniform(0.75, 1.35)),
             approach_height_m=float(rng.uniform(0.06, 0.12)),

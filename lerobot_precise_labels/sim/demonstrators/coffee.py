@@ -16,7 +16,6 @@ from lerobot_precise_labels.sim.coffee_env import (
     LID_OPEN_RAD,
     POD_HALF_HEIGHT_M,
 )
-from lerobot_precise_labels.sim.ground_truth import tool_state
 from lerobot_precise_labels.sim.demonstrators.base import (
     CONTROL_DT_S,
     GRIP_CLOSE,
@@ -26,6 +25,7 @@ from lerobot_precise_labels.sim.demonstrators.base import (
     top_down_rotation,
     yaw_of,
 )
+from lerobot_precise_labels.sim.ground_truth import tool_state
 
 OVER_LID_CLEARANCE_M = 0.04  # grip site this far above the open lid's top (fingertips reach 1.1 cm below it)
 RELEASE_GAP_M = 0.006  # pod bottom this far above the holder's rim when released

@@ -26,6 +26,7 @@ from lerobot_precise_labels.sim.three_piece_assembly_env import (
     PIECE2_PEG_LENGTH_M,
 )
 
+
 def _rot_z(angle_rad: float) -> np.ndarray:
     c, s = np.cos(angle_rad), np.sin(angle_rad)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
