@@ -6,7 +6,11 @@ import numpy as np
 import pytest
 from conftest import ROBOTS, scene
 
-from lerobot_precise_labels.sim.coffee_env import (
+from lerobot_precise_labels.sim.episode import run_attempt
+from lerobot_precise_labels.sim.factory import make_env
+from lerobot_precise_labels.sim.object_state import environment_state
+from lerobot_precise_labels.sim.tasks import get_task, task_for_source_env
+from lerobot_precise_labels.sim.tasks.coffee import (
     D0_MACHINE_POS_M,
     D0_MACHINE_YAW_RAD,
     D1_MACHINE_X_RANGE_M,
@@ -17,10 +21,6 @@ from lerobot_precise_labels.sim.coffee_env import (
     POD_HALF_HEIGHT_M,
     free_joint,
 )
-from lerobot_precise_labels.sim.episode import run_attempt
-from lerobot_precise_labels.sim.factory import make_env
-from lerobot_precise_labels.sim.object_state import environment_state
-from lerobot_precise_labels.sim.tasks import get_task, task_for_source_env
 from lerobot_precise_labels.tool_colour import DEFAULT_TOOL_RGBA
 
 TASK = "coffee_d1"

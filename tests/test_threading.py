@@ -10,7 +10,7 @@ from lerobot_precise_labels.sim.episode import run_attempt
 from lerobot_precise_labels.sim.factory import make_env
 from lerobot_precise_labels.sim.object_state import environment_state
 from lerobot_precise_labels.sim.tasks import get_task, task_for_source_env
-from lerobot_precise_labels.sim.threading_env import (
+from lerobot_precise_labels.sim.tasks.threading_d0 import (
     NEEDLE_TIP_END_X_M,
     NEEDLE_X_RANGE_M,
     NEEDLE_Y_RANGE_M,

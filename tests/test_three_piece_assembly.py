@@ -10,7 +10,7 @@ from lerobot_precise_labels.sim.episode import run_attempt
 from lerobot_precise_labels.sim.factory import make_env
 from lerobot_precise_labels.sim.object_state import environment_state
 from lerobot_precise_labels.sim.tasks import get_task, task_for_source_env
-from lerobot_precise_labels.sim.three_piece_assembly_env import (
+from lerobot_precise_labels.sim.tasks.three_piece_assembly_d0 import (
     PIECE1_PEG_LENGTH_M,
     PIECE1_X_RANGE_M,
     PIECE1_Y_RANGE_M,

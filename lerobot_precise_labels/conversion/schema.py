@@ -23,7 +23,7 @@ from lerobot_precise_labels.contract import (
 )
 from lerobot_precise_labels.geometry import rot6d_from_matrix, rot6d_from_rotvec
 from lerobot_precise_labels.sim.ground_truth import ToolState
-from lerobot_precise_labels.sim.object_state import OBJECT_BODIES, environment_state_names
+from lerobot_precise_labels.sim.object_state import environment_state_names, has_environment_state
 from lerobot_precise_labels.sim.rig import RigConfig
 
 
@@ -57,7 +57,7 @@ def build_features(rig: RigConfig, calibration: dict[str, dict], task_id: str | 
                                     "info": {"is_depth_map": True, "calibration": calibration[cam]}}
     features[STATE_KEY] = {"dtype": "float32", "shape": (STATE_DIM,), "names": STATE_NAMES}
     features[ACTION_KEY] = {"dtype": "float32", "shape": (ACTION_DIM,), "names": ACTION_NAMES}
-    if task_id in OBJECT_BODIES:
+    if has_environment_state(task_id):
         names = environment_state_names(task_id)
         features[ENVIRONMENT_STATE_KEY] = {"dtype": "float32", "shape": (len(names),), "names": names}
     features[AUDIT_TRUE_STATE] = {"dtype": "float32", "shape": (STATE_DIM,), "names": STATE_NAMES}

@@ -12,7 +12,7 @@ robosuite_quiet.install()  # before robosuite's first import: its optional-packa
 
 from robosuite.utils.log_utils import ROBOSUITE_DEFAULT_LOGGER  # noqa: E402
 
-import lerobot_precise_labels.sim.envs  # noqa: E402,F401
+import lerobot_precise_labels.sim.tasks  # noqa: E402,F401  (defines and so registers the Precise* envs)
 
 # robosuite logs every controller-config load at INFO; keep our progress bars readable.
 ROBOSUITE_DEFAULT_LOGGER.setLevel(logging.WARNING)

@@ -18,6 +18,7 @@ from scipy.ndimage import binary_dilation
 
 from lerobot_precise_labels.sim.cameras import render_geom_segmentation, render_rgb
 from lerobot_precise_labels.sim.ground_truth import gripper_geom_ids
+from lerobot_precise_labels.sim.tasks import available_tasks
 from lerobot_precise_labels.tool_colour import HsvColourRange
 
 
@@ -25,8 +26,7 @@ from lerobot_precise_labels.tool_colour import HsvColourRange
 class ColourCheckConfig:
     """`lerobot-precise-labels check-colour`: is the tool colour unique in these scenes?"""
 
-    tasks: list[str] = field(default_factory=lambda: ["lift", "stack", "square", "threading_d0", "coffee_d1",
-                                                          "three_piece_assembly_d0"])
+    tasks: list[str] = field(default_factory=lambda: available_tasks())  # every registered task
     robots: list[str] = field(default_factory=lambda: ["iiwa", "panda"])
     tool_rgba: list[float] = field(default_factory=lambda: [1.0, 0.0, 1.0, 1.0])
     hue_tolerance_deg: float = 20.0

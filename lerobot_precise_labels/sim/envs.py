@@ -1,8 +1,8 @@
-"""robosuite 1.5 environments with the painted gripper and the calibrated camera rig.
+"""The painted gripper and the calibrated camera rig, added to any robosuite 1.5 manipulation env.
 
-Each supported task gets a subclass of its robosuite environment (``PreciseLift``,
-``PreciseStack``, ``PreciseNutAssemblySquare``, ...). robosuite's ``EnvMeta`` registers every
-subclass by class name, so once :mod:`lerobot_precise_labels` is imported,
+Each task module (:mod:`lerobot_precise_labels.sim.tasks`) subclasses its robosuite environment
+with :class:`PreciseRigMixin` (``PreciseLift``, ``PreciseStack``, ...). robosuite's ``EnvMeta``
+registers every subclass by class name, so once :mod:`lerobot_precise_labels.sim` is imported,
 ``robosuite.make(env_name, **env_kwargs)`` with the ``env_args`` stored in our HDF5 files
 rebuilds the same scene: task, robot, painted gripper and every camera. That is the
 robomimic contract, which lets robomimic's own tools read our files.
@@ -13,17 +13,11 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 
 import numpy as np
-from robosuite.environments.manipulation.lift import Lift
-from robosuite.environments.manipulation.nut_assembly import NutAssemblySquare
-from robosuite.environments.manipulation.stack import Stack
 
 import lerobot_precise_labels.sim.robosuite_fixes  # noqa: F401  (must precede any rendering)
-from lerobot_precise_labels.sim.coffee_env import CoffeePodMachine, CoffeePodMachineD0
 from lerobot_precise_labels.sim.paint import paint_gripper_geoms
 from lerobot_precise_labels.sim.rig import RigConfig
 from lerobot_precise_labels.sim.start_pose import ToolPose, solve_arm_ik
-from lerobot_precise_labels.sim.threading_env import ThreadingNeedleRing
-from lerobot_precise_labels.sim.three_piece_assembly_env import ThreePieceAssemblyBoxes
 from lerobot_precise_labels.tool_colour import DEFAULT_TOOL_RGBA
 
 
@@ -102,31 +96,3 @@ class PreciseRigMixin:
                     fovy=f"{cam.fovy_deg:g}",
                 )
             )
-
-
-class PreciseLift(PreciseRigMixin, Lift):
-    """robosuite Lift with the painted gripper and the rig."""
-
-
-class PreciseStack(PreciseRigMixin, Stack):
-    """robosuite Stack (= MimicGen Stack D0 reset ranges) with the painted gripper and the rig."""
-
-
-class PreciseNutAssemblySquare(PreciseRigMixin, NutAssemblySquare):
-    """robosuite NutAssemblySquare (= MimicGen Square D0) with the painted gripper and the rig."""
-
-
-class PreciseThreading(PreciseRigMixin, ThreadingNeedleRing):
-    """Our Threading (MimicGen Threading D0 reset ranges) with the painted gripper and the rig."""
-
-
-class PreciseThreePieceAssembly(PreciseRigMixin, ThreePieceAssemblyBoxes):
-    """Our Three Piece Assembly (MimicGen ThreePieceAssembly D0 behaviour) with the painted gripper and the rig."""
-
-
-class PreciseCoffee(PreciseRigMixin, CoffeePodMachine):
-    """Our Coffee (MimicGen Coffee D1 reset ranges) with the painted gripper and the rig."""
-
-
-class PreciseCoffeeD0(PreciseRigMixin, CoffeePodMachineD0):
-    """Our Coffee (MimicGen Coffee D0 reset ranges) with the painted gripper and the rig."""

@@ -14,7 +14,6 @@ import numpy as np
 import robosuite
 from robosuite.controllers import load_composite_controller_config
 
-import lerobot_precise_labels.sim.envs  # noqa: F401  (registers the Precise* env classes)
 from lerobot_precise_labels.sim.rig import RigConfig
 from lerobot_precise_labels.sim.tasks import get_task
 from lerobot_precise_labels.tool_colour import DEFAULT_TOOL_RGBA

@@ -12,24 +12,25 @@ from __future__ import annotations
 
 import numpy as np
 
-# moving objects per task (robosuite body names); fixed fixtures (pegs, stands) are left out
-OBJECT_BODIES: dict[str, tuple[str, ...]] = {
-    "lift": ("cube_main",),
-    "stack": ("cubeA_main", "cubeB_main"),
-    "square": ("SquareNut_main",),
-    "threading_d0": ("needle_root",),
-    # the machine moves between episodes (D1) and the lid's pose carries its hinge angle
-    "coffee_d1": ("pod_main", "coffee_machine_main", "coffee_machine_lid"),
-    "coffee_d0": ("pod_main", "coffee_machine_main", "coffee_machine_lid"),
-    "three_piece_assembly_d0": ("piece1_root", "piece2_root"),
-}
-
 
 def object_bodies(task_id: str) -> tuple[str, ...]:
-    if task_id not in OBJECT_BODIES:
-        raise KeyError(f"task {task_id!r} has no object list for observation.environment_state; "
-                       f"known: {', '.join(OBJECT_BODIES)}")
-    return OBJECT_BODIES[task_id]
+    """The task's moving object bodies (its :class:`~lerobot_precise_labels.sim.tasks.TaskSpec`);
+    fixed fixtures (pegs, stands) are left out."""
+    from lerobot_precise_labels.sim.tasks import get_task
+
+    bodies = get_task(task_id).object_bodies
+    if not bodies:
+        raise KeyError(f"task {task_id!r} declares no object bodies for observation.environment_state")
+    return bodies
+
+
+def has_environment_state(task_id: str | None) -> bool:
+    from lerobot_precise_labels.sim.tasks import get_task
+
+    try:
+        return task_id is not None and bool(get_task(task_id).object_bodies)
+    except KeyError:
+        return False
 
 
 def environment_state_names(task_id: str) -> list[str]:

@@ -1,17 +1,32 @@
-"""Square (NutAssemblySquare / Square D0): grasp the square nut by its handle and drop it
+"""Square (MimicGen Square D0 = robosuite NutAssemblySquare): the square nut onto the square peg.
+
+Scene: robosuite ``NutAssemblySquare`` with the painted gripper and the rig
+(``PreciseNutAssemblySquare``).
+
+Demonstrator: Square (NutAssemblySquare / Square D0): grasp the square nut by its handle and drop it
 over the square peg.
 
 The nut's hole is square, so the nut only needs to be aligned with the peg modulo 90 deg; the
 demonstrator turns it to the nearest such yaw while carrying it.
 """
 
+from __future__ import annotations
+
 import numpy as np
+from robosuite.environments.manipulation.nut_assembly import NutAssemblySquare
 
 from lerobot_precise_labels.sim.demonstrators.base import (
     GRIP_OPEN,
     WaypointDemonstrator,
     yaw_of,
 )
+from lerobot_precise_labels.sim.envs import PreciseRigMixin
+from lerobot_precise_labels.sim.tasks.registry import TaskSpec, register_task
+
+
+class PreciseNutAssemblySquare(PreciseRigMixin, NutAssemblySquare):
+    """robosuite NutAssemblySquare (= MimicGen Square D0) with the painted gripper and the rig."""
+
 
 # The handle spans 0.029..0.079 m along the nut's local x and the ring's outer edge is at
 # 0.044 m; grasping at 0.062 m keeps the fingers clear of the ring (at the handle centre,
@@ -79,3 +94,18 @@ class SquareDemonstrator(WaypointDemonstrator):
         yield from self.set_gripper(GRIP_OPEN, 0.4)
         yield from self.move_to(self._cmd_pos + np.array([0.0, 0.0, 0.1]), duration_s=0.8)
         yield from self.hold(0.3)
+
+
+SPEC = register_task(
+    TaskSpec(
+        task_id="square",
+        env_name="PreciseNutAssemblySquare",
+        instruction="Pick up the square nut and place it onto the square peg.",
+        horizon_steps=500,
+        demonstrator=SquareDemonstrator,
+        # fixed fixtures (the pegs) are left out of observation.environment_state
+        object_bodies=("SquareNut_main",),
+        aliases=("square_d0",),
+        source_env_names=("NutAssemblySquare", "Square_D0", "PreciseNutAssemblySquare"),
+    )
+)

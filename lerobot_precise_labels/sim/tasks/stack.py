@@ -1,8 +1,22 @@
-"""Stack: pick the red cube (cubeA) and put it on the green cube (cubeB), then let go."""
+"""Stack (MimicGen Stack D0): pick the red cube (cubeA) and put it on the green cube (cubeB).
+
+Scene: robosuite ``Stack`` (its reset ranges are MimicGen's D0) with the painted gripper and the
+rig (``PreciseStack``). Demonstrator: grasp cubeA from above, place it on cubeB, let go.
+"""
+
+from __future__ import annotations
 
 import numpy as np
+from robosuite.environments.manipulation.stack import Stack
 
 from lerobot_precise_labels.sim.demonstrators.base import GRIP_OPEN, WaypointDemonstrator
+from lerobot_precise_labels.sim.envs import PreciseRigMixin
+from lerobot_precise_labels.sim.tasks.registry import TaskSpec, register_task
+
+
+class PreciseStack(PreciseRigMixin, Stack):
+    """robosuite Stack (= MimicGen Stack D0 reset ranges) with the painted gripper and the rig."""
+
 
 CUBE_A_HALF_M = 0.02
 CUBE_B_HALF_M = 0.025
@@ -25,3 +39,17 @@ class StackDemonstrator(WaypointDemonstrator):
         yield from self.set_gripper(GRIP_OPEN, float(self.rng.uniform(0.4, 0.6)))
         yield from self.move_to(self._cmd_pos + np.array([0.0, 0.0, 0.08]), duration_s=0.8)
         yield from self.hold(0.3)
+
+
+SPEC = register_task(
+    TaskSpec(
+        task_id="stack",
+        env_name="PreciseStack",
+        instruction="Pick up the red cube and stack it on the green cube.",
+        horizon_steps=400,
+        demonstrator=StackDemonstrator,
+        object_bodies=("cubeA_main", "cubeB_main"),
+        aliases=("stack_d0",),
+        source_env_names=("Stack", "Stack_D0", "PreciseStack"),
+    )
+)

@@ -1,0 +1,39 @@
+"""Lift: the painted gripper lifts a cube off the table (robosuite's Lift).
+
+Scene: robosuite ``Lift`` with the painted gripper and the rig (``PreciseLift``).
+Demonstrator: grasp the cube from above and raise it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from robosuite.environments.manipulation.lift import Lift
+
+from lerobot_precise_labels.sim.demonstrators.base import WaypointDemonstrator
+from lerobot_precise_labels.sim.envs import PreciseRigMixin
+from lerobot_precise_labels.sim.tasks.registry import TaskSpec, register_task
+
+
+class PreciseLift(PreciseRigMixin, Lift):
+    """robosuite Lift with the painted gripper and the rig."""
+
+
+class LiftDemonstrator(WaypointDemonstrator):
+    def plan(self):
+        yield from self.grasp_box_from_above("cube_main", grasp_height_m=0.0, symmetry_rad=np.pi / 2)
+        lift_to = self._cmd_pos + np.array([0.0, 0.0, self.rng.uniform(0.12, 0.2)])
+        yield from self.move_to(lift_to, duration_s=1.4)
+        yield from self.hold(0.4)
+
+
+SPEC = register_task(
+    TaskSpec(
+        task_id="lift",
+        env_name="PreciseLift",
+        instruction="Lift the red cube off the table.",
+        horizon_steps=300,
+        demonstrator=LiftDemonstrator,
+        object_bodies=("cube_main",),
+        source_env_names=("Lift", "PreciseLift"),
+    )
+)
