@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import shutil
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -21,7 +20,8 @@ from lerobot_precise_labels.contract import ROLE_CODES, SIDECAR, calibration_ent
 from lerobot_precise_labels.conversion.render_episode import EpisodeJob, close_scenes, convert_episode
 from lerobot_precise_labels.conversion.schema import build_features
 from lerobot_precise_labels.conversion.sources import SourceFile, open_source
-from lerobot_precise_labels.scale.config import ScaleConfig, attempt_id
+from lerobot_precise_labels.scale.config import ScaleConfig
+from lerobot_precise_labels.scale.staging import open_stage, publish, refuse_existing
 from lerobot_precise_labels.sim.cameras import camera_to_world, intrinsic_matrix
 from lerobot_precise_labels.sim.factory import CONTROL_FREQ_HZ, make_env_from_args
 from lerobot_precise_labels.sim.ground_truth import tool_state
@@ -179,8 +179,7 @@ class ConversionPlan:
 
         if missing := self.missing():
             raise RuntimeError(f"cannot aggregate {self.partial}: episodes {missing} have no finished shard")
-        if self.out.exists():
-            raise FileExistsError(f"{self.out} exists; choose another --output_root or remove it")
+        refuse_existing(self.out)
         dataset_dir = self.partial / "dataset"
         shutil.rmtree(dataset_dir, ignore_errors=True)  # an unfinished aggregate
         aggregate_datasets(
@@ -189,17 +188,14 @@ class ConversionPlan:
         )
         (dataset_dir / SIDECAR).write_text(json.dumps(self.sidecar, indent=1))
         sizes = _stream_sizes(dataset_dir, self.summary["frames"])
-        os.replace(dataset_dir, self.out)
-        shutil.rmtree(self.partial)
+        publish(dataset_dir, self.out, self.partial)
         return {**self.summary, "bytes_per_frame": sizes}
 
 
 def plan_conversion(cfg: ConvertConfig) -> ConversionPlan:
     """Validate the whole input, prepare ``<output_root>.partial/`` and list the episode jobs."""
     out = Path(cfg.output_root)
-    partial = out.with_name(out.name + ".partial")
-    if out.exists():
-        raise FileExistsError(f"{out} exists; choose another --output_root or remove it")
+    refuse_existing(out)
     # Validate the whole input before anything is written; the scene is built once, to learn
     # its state width and to calibrate its cameras.
     calibration: dict = {}
@@ -222,17 +218,8 @@ def plan_conversion(cfg: ConvertConfig) -> ConversionPlan:
     for how_not_what in ("resume", "workers", "scale"):  # may differ between an interrupted run and its resume
         job_record["config"].pop(how_not_what)
 
-    if partial.exists() and not cfg.resume:
-        raise FileExistsError(f"{partial} holds an interrupted conversion; pass --resume=true or delete it")
+    partial, run_id = open_stage(out, job_record, cfg.resume, what="conversion", subdirs=("episodes",))
     shards = partial / "episodes"
-    if partial.exists():
-        previous = json.loads((partial / "job.json").read_text()) if (partial / "job.json").exists() else None
-        if previous != job_record:
-            raise ValueError(f"cannot resume {partial}: it was started with a different input or configuration")
-    else:
-        shards.mkdir(parents=True)
-        (partial / "job.json").write_text(json.dumps(job_record, indent=1))
-    run_id = attempt_id(partial)
 
     # one process per task encodes its videos in threads; several processes on one machine do not
     parallel_encoding = cfg.workers == 1 or cfg.scale.executor == "slurm"

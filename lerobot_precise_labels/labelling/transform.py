@@ -47,7 +47,8 @@ from lerobot_precise_labels.labelling.gripper_model import panda_gripper_model
 from lerobot_precise_labels.labelling.rig_model import RigDegrader
 from lerobot_precise_labels.labelling.self_calibration import SelfCalibrationResult, self_calibrate
 from lerobot_precise_labels.labelling.tracker import FrameEstimate
-from lerobot_precise_labels.scale.config import ScaleConfig, attempt_id
+from lerobot_precise_labels.scale.config import ScaleConfig
+from lerobot_precise_labels.scale.staging import open_stage, publish, refuse_existing
 
 QUALITY_FEATURES = {
     "label.fitness": ("float32", "fraction of the tool's points explained by the fitted model"),
@@ -218,8 +219,7 @@ class LabellingPlan:
         cfg, partial, repo_id = self.cfg, self.partial, self.repo_id
         if missing := self.missing():
             raise RuntimeError(f"cannot write {self.out}: episodes {missing} have no labels")
-        if self.out.exists():
-            raise FileExistsError(f"{self.out} exists; choose another --output_root or remove it")
+        refuse_existing(self.out)
         for stale in ("stage", "dataset"):
             shutil.rmtree(partial / stale, ignore_errors=True)
         dataset, _ = _open(cfg.input_root)
@@ -254,8 +254,7 @@ class LabellingPlan:
         summary = episode_summary(per_episode)
         (partial / "dataset" / LABEL_SUMMARY).write_text(json.dumps(summary, indent=1))
         (partial / "dataset" / SIDECAR).write_text(json.dumps(self.sidecar, indent=1, default=str))
-        os.replace(partial / "dataset", self.out)
-        shutil.rmtree(partial)
+        publish(partial / "dataset", self.out, partial)
         result = {"output_root": str(self.out), "repo_id": repo_id, "episodes": self.num_episodes, "frames": n,
                   "flagged_frames": int(cat["flagged"].sum()), "reinitialised_frames": int(cat["reinitialised"].sum())}
         if cfg.push_to_hub:
@@ -268,9 +267,7 @@ class LabellingPlan:
 def plan_labelling(cfg: LabelConfig) -> LabellingPlan:
     """Check the input and the Hub access, prepare ``<output_root>.partial/``, list the episodes."""
     out = cfg.output_root
-    partial = out.with_name(out.name + ".partial")
-    if out.exists():
-        raise FileExistsError(f"{out} exists; choose another --output_root or remove it")
+    refuse_existing(out)
     if cfg.push_to_hub:
         from lerobot_precise_labels.hub import PushConfig, check_hub_access
 
@@ -299,14 +296,8 @@ def plan_labelling(cfg: LabelConfig) -> LabellingPlan:
     job_record = {"input_root": str(cfg.input_root.resolve()), "labeller": labeller.to_record(), "oracle": cfg.oracle}
     if cfg.poses_from is not None:
         job_record["poses_from"] = str(cfg.poses_from.resolve())
-    if partial.exists() and not cfg.resume:
-        raise FileExistsError(f"{partial} holds an interrupted labelling run; pass --resume=true or delete it")
-    if partial.exists():
-        if json.loads((partial / "job.json").read_text()) != json.loads(json.dumps(job_record)):
-            raise ValueError(f"cannot resume {partial}: it was started with another input or labeller configuration")
-    else:
-        (partial / "labels").mkdir(parents=True)
-        (partial / "job.json").write_text(json.dumps(job_record, indent=1))
+    partial, run_id = open_stage(out, job_record, cfg.resume, what="labelling run", subdirs=("labels",),
+                                 mismatch="another input or labeller configuration")
     repo_id = cfg.repo_id or f"{dataset.repo_id}_labelled"
     calibration = None
     if reused is not None:  # the poses were tracked with that run's calibration
@@ -330,7 +321,7 @@ def plan_labelling(cfg: LabelConfig) -> LabellingPlan:
     if reused is not None:
         new_sidecar["labelling"]["method"] = reused.get("method", new_sidecar["labelling"]["method"])
         new_sidecar["labelling"]["poses_from"] = str(cfg.poses_from.resolve())
-    plan = LabellingPlan(cfg, out, partial, attempt_id(partial), labeller, frames, repo_id, new_sidecar, calibration)
+    plan = LabellingPlan(cfg, out, partial, run_id, labeller, frames, repo_id, new_sidecar, calibration)
     if reused is not None:
         theirs = LabellerConfig.from_record(reused["labeller"])
         plan.same_smoothing = bool(reused.get("has_raw_state")) and all(

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,6 +29,7 @@ from lerobot_precise_labels.contract import (
     read_sidecar,
     rgb_key,
 )
+from lerobot_precise_labels.scale.staging import fresh_stage, publish, refuse_existing
 
 PROVENANCE_KEYS = ("audit.embodiment", "audit.role", "audit.state_source", "audit.source_episode")
 # sidecar entries of a source that its mix keeps (under mix.sources.<role>)
@@ -163,8 +163,7 @@ def mix(cfg: MixConfig, show_progress: bool = True) -> dict:
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     out = cfg.output_root
-    if out.exists():
-        raise FileExistsError(f"{out} exists; choose another --output_root or remove it")
+    refuse_existing(out)
     repo_id = cfg.repo_id or f"local/{out.name}"
     sources = []  # (role, root, dataset, sidecar, picked episodes)
     for stream, (role, root, count) in enumerate((("td", cfg.td_root, cfg.td_episodes),
@@ -179,9 +178,7 @@ def mix(cfg: MixConfig, show_progress: bool = True) -> dict:
         sources.append((role, root, dataset, sidecar, picked))
     _check_compatible([(r, root, ds) for r, root, ds, _, _ in sources], cfg.images)
 
-    partial = out.with_name(out.name + ".partial")
-    shutil.rmtree(partial, ignore_errors=True)
-    partial.mkdir(parents=True)
+    partial = fresh_stage(out)
     parts = []
     for role, _root, dataset, _, picked in sources:
         drop = [k for k in dataset.meta.features if k not in _policy_keys(dataset.meta.features, cfg.images)
@@ -216,7 +213,6 @@ def mix(cfg: MixConfig, show_progress: bool = True) -> dict:
                                    for role, root, _, src, picked in sources},
                        "episodes": episodes}}
     (partial / "dataset" / SIDECAR).write_text(json.dumps(sidecar, indent=1))
-    os.replace(partial / "dataset", out)
-    shutil.rmtree(partial)
+    publish(partial / "dataset", out, partial)
     return {"output_root": str(out), "repo_id": repo_id, "episodes": len(episodes),
             "frames": int(merged.meta.total_frames), "td_episodes": cfg.td_episodes, "hd_episodes": cfg.hd_episodes}
