@@ -30,6 +30,12 @@ def top_down_rotation(yaw_rad: float) -> np.ndarray:
     return np.stack([x, y, z], axis=1)
 
 
+def rot_z(angle_rad: float) -> np.ndarray:
+    """Rotation about world z."""
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
 def yaw_of(rot: np.ndarray) -> float:
     """Yaw (about world z) of a rotation's x axis."""
     return float(np.arctan2(rot[1, 0], rot[0, 0]))

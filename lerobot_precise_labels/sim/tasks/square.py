@@ -18,6 +18,7 @@ from robosuite.environments.manipulation.nut_assembly import NutAssemblySquare
 from lerobot_precise_labels.sim.demonstrators.base import (
     GRIP_OPEN,
     WaypointDemonstrator,
+    rot_z,
     yaw_of,
 )
 from lerobot_precise_labels.sim.envs import PreciseRigMixin
@@ -32,11 +33,6 @@ class PreciseNutAssemblySquare(PreciseRigMixin, NutAssemblySquare):
 # 0.044 m; grasping at 0.062 m keeps the fingers clear of the ring (at the handle centre,
 # 0.054 m, a finger can land on the ring bar and the grasp slips).
 HANDLE_GRASP_OFFSET_M = 0.062
-
-
-def _rot_z(angle_rad: float) -> np.ndarray:
-    c, s = np.cos(angle_rad), np.sin(angle_rad)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 class SquareDemonstrator(WaypointDemonstrator):
@@ -74,8 +70,8 @@ class SquareDemonstrator(WaypointDemonstrator):
         nut_yaw = yaw_of(nut_rot)
         turn = self._carry_turn(nut_yaw)
         tool_from_nut = self._cmd_pos - nut_pos
-        carry_rot = _rot_z(turn) @ self._cmd_rot
-        offset = _rot_z(turn) @ tool_from_nut
+        carry_rot = rot_z(turn) @ self._cmd_rot
+        offset = rot_z(turn) @ tool_from_nut
         above_z = peg_top_z + 0.04 + (self._cmd_pos[2] - nut_pos[2])
         above = np.array([peg_pos[0] + offset[0], peg_pos[1] + offset[1], above_z])
         yield from self.move_to(above, carry_rot, duration_s=2.0)

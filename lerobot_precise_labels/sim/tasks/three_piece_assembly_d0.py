@@ -35,6 +35,7 @@ from lerobot_precise_labels.sim.demonstrators.base import (
     GRIP_OPEN,
     WaypointDemonstrator,
     nearest_equivalent_yaw,
+    rot_z,
     top_down_rotation,
     yaw_of,
 )
@@ -249,11 +250,6 @@ class PreciseThreePieceAssembly(PreciseRigMixin, ThreePieceAssemblyBoxes):
 
 
 # --- demonstrator ----------------------------------------------------------------------------------
-def _rot_z(angle_rad: float) -> np.ndarray:
-    c, s = np.cos(angle_rad), np.sin(angle_rad)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 class ThreePieceAssemblyDemonstrator(WaypointDemonstrator):
     piece1_body = "piece1_root"
     piece2_body = "piece2_root"
@@ -272,7 +268,7 @@ class ThreePieceAssemblyDemonstrator(WaypointDemonstrator):
         rel_rot = b_rot.T @ self._cmd_rot
         best, best_d = socket_rot, np.inf
         for k in range(4):
-            rot = socket_rot @ _rot_z(k * np.pi / 2)
+            rot = socket_rot @ rot_z(k * np.pi / 2)
             d = abs((yaw_of(rot @ rel_rot) - self._home_yaw + np.pi) % (2 * np.pi) - np.pi)
             if d < best_d:
                 best, best_d = rot, d
