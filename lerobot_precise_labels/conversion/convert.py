@@ -45,6 +45,8 @@ class ConvertConfig:
     depth_min_m: float = 0.1  # quantiser range: depths outside are clipped
     depth_max_m: float = 3.0
     reconstruction_size_px: int | None = None  # rig size for files without our rig (default 256)
+    # a JSON / YAML camera rig (sim/rig.py: RigConfig's fields) for files without our rig
+    rig: Path | None = None
     # RGB video: H.264 with full-resolution chroma. LeRobot's default (AV1, yuv420p) halves the
     # chroma resolution, which washes the tool's colour out of the few-pixel-wide fingers.
     rgb_codec: str = "h264"
@@ -206,7 +208,7 @@ def plan_conversion(cfg: ConvertConfig) -> ConversionPlan:
         return state_dim
 
     source: SourceFile = open_source(cfg.input, scene_state_dim=calibrate,
-                                     reconstruction_size_px=cfg.reconstruction_size_px)
+                                     reconstruction_size_px=cfg.reconstruction_size_px, rig_file=cfg.rig)
     demos = source.demos[: cfg.max_episodes] if cfg.max_episodes else source.demos
     features = build_features(source.rig, calibration, task_id=source.task.task_id,
                               reconstruction=cfg.reconstruction_views, policy=cfg.policy_views)

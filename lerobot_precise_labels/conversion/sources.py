@@ -29,7 +29,7 @@ import numpy as np
 
 from lerobot_precise_labels.sim.factory import ROBOTS
 from lerobot_precise_labels.sim.factory import env_args as our_env_args
-from lerobot_precise_labels.sim.rig import RigConfig
+from lerobot_precise_labels.sim.rig import RigConfig, load_rig_file, rig_with_size
 from lerobot_precise_labels.sim.tasks import TaskSpec, available_tasks, get_task, task_for_source_env
 
 OUR_ENV_PREFIX = "Precise"
@@ -85,11 +85,14 @@ def demo_order(data: h5py.Group) -> list[str]:
 
 
 def open_source(path: Path, scene_state_dim: Callable[[dict], int] | None = None,
-                reconstruction_size_px: int | None = None) -> SourceFile:
+                reconstruction_size_px: int | None = None, rig_file: Path | None = None) -> SourceFile:
     """Open and validate a file in one pass.
 
     ``scene_state_dim(scene_args)`` returns 1 + nq + nv of the scene the demos will be replayed
-    in; when given, every demo's state width is checked against it.
+    in; when given, every demo's state width is checked against it. Files without our rig are
+    replayed with ``rig_file``'s rig (default: the built-in one), at ``reconstruction_size_px``
+    if given; a file that carries its own rig keeps it, and a ``rig_file`` that differs from it
+    is refused.
     """
     path = Path(path)
     if not path.is_file():
@@ -117,12 +120,22 @@ def open_source(path: Path, scene_state_dim: Callable[[dict], int] | None = None
                 + ", ".join(sorted(n for t in available_tasks() for n in get_task(t).source_env_names))
             )
         robot = _robot_of(path, env_kwargs)
+        try:
+            wanted = load_rig_file(rig_file) if rig_file is not None else None
+        except ValueError as e:
+            raise ConversionInputError(str(e)) from e
         if env_name.startswith(OUR_ENV_PREFIX) and "rig" in env_kwargs:
+            own = RigConfig.from_dict(env_kwargs["rig"])
+            if wanted is not None and own.to_dict() != wanted.to_dict():
+                raise ConversionInputError(
+                    f"{path} was recorded with its own camera rig, which differs from --rig={rig_file}: its depth "
+                    "views exist only for the rig it was rendered with; leave --rig out for this file")
             scene_args = json.loads(json.dumps(env_args))
         else:
-            rig = RigConfig()
-            if reconstruction_size_px:
-                rig.reconstruction_height_px = rig.reconstruction_width_px = reconstruction_size_px
+            try:
+                rig = rig_with_size(wanted or RigConfig(), reconstruction_size_px, rig_file)
+            except ValueError as e:
+                raise ConversionInputError(f"{path}: {e}") from e
             scene_args = our_env_args(task.task_id, robot, rig=rig)
         state_dim = scene_state_dim(scene_args) if scene_state_dim is not None else None
         absolute = _is_absolute_controller(env_kwargs)

@@ -21,7 +21,7 @@ from lerobot_precise_labels.io.robomimic_hdf5 import DemoFileWriter
 from lerobot_precise_labels.sim.episode import run_attempt
 from lerobot_precise_labels.sim.factory import env_args as make_env_args
 from lerobot_precise_labels.sim.factory import make_env_from_args, robosuite_robot_name
-from lerobot_precise_labels.sim.rig import RigConfig
+from lerobot_precise_labels.sim.rig import RigConfig, load_rig_file, rig_with_size
 from lerobot_precise_labels.sim.start_pose import home_tool_pose
 from lerobot_precise_labels.sim.tasks import get_task
 from lerobot_precise_labels.tool_colour import DEFAULT_TOOL_RGBA
@@ -41,7 +41,10 @@ class GenerateConfig:
     workers: int = 1  # simulator processes
     max_attempts: int | None = None  # default: 2 * episodes + 20
     tool_rgba: list[float] = field(default_factory=lambda: list(DEFAULT_TOOL_RGBA))
-    reconstruction_size_px: int = 256  # height = width of the reconstruction cameras
+    # height = width of the reconstruction cameras (default 256, or the --rig file's sizes)
+    reconstruction_size_px: int | None = None
+    # a JSON / YAML file of the camera rig (sim/rig.py: RigConfig's fields); default: the built-in rig
+    rig: Path | None = None
     # start every episode with the tool at this arm's home tool pose (e.g. "panda": the robot the
     # policy will run on), as a human demonstrator starts at the robot's home; None: the arm's own
     start_at_home_of: str | None = None
@@ -58,12 +61,15 @@ class GenerateConfig:
             robosuite_robot_name(self.start_at_home_of)  # KeyError naming the choices
         if self.output.suffix not in (".hdf5", ".h5"):
             raise ValueError(f"--output must end in .hdf5 or .h5, got {self.output}")
+        self.rig_config()  # a bad rig file or a size that contradicts it fails before any work
+
+    def rig_config(self) -> RigConfig:
+        """The rig: the --rig file's (or the built-in one), at --reconstruction_size_px if given."""
+        return rig_with_size(load_rig_file(self.rig) if self.rig is not None else RigConfig(),
+                             self.reconstruction_size_px, self.rig)
 
     def scene_args(self) -> dict:
-        rig = RigConfig(
-            reconstruction_height_px=self.reconstruction_size_px,
-            reconstruction_width_px=self.reconstruction_size_px,
-        )
+        rig = self.rig_config()
         start = None
         if self.start_at_home_of is not None and self.start_at_home_of.lower() != self.robot.lower():
             start = home_tool_pose(self.task, self.start_at_home_of).to_dict()

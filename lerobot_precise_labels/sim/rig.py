@@ -93,9 +93,8 @@ class RigConfig:
             return cls()
         d = dict(d)
         d["reconstruction_cameras"] = [
-            FixedCameraSpec(
-                name=c["name"], pos_m=tuple(c["pos_m"]), lookat_m=tuple(c["lookat_m"]), fovy_deg=c["fovy_deg"]
-            )
+            FixedCameraSpec(name=c["name"], pos_m=tuple(c["pos_m"]), lookat_m=tuple(c["lookat_m"]),
+                            fovy_deg=c.get("fovy_deg", FixedCameraSpec.fovy_deg))
             for c in d.get("reconstruction_cameras", [dataclasses.asdict(c) for c in default_reconstruction_cameras()])
         ]
         if "wrist_camera" in d:
@@ -106,3 +105,81 @@ class RigConfig:
         if "policy_cameras" in d:
             d["policy_cameras"] = tuple(d["policy_cameras"])
         return cls(**d)
+
+
+RIG_FILE_SUFFIXES = (".json", ".yaml", ".yml")
+
+
+def load_rig_file(path) -> RigConfig:
+    """A :class:`RigConfig` from a JSON or YAML file (``--rig=...`` of generate and convert).
+
+    The file holds :class:`RigConfig`'s fields; any it leaves out keep their defaults, e.g.::
+
+        reconstruction_height_px: 320
+        reconstruction_width_px: 320
+        reconstruction_cameras:
+          - {name: cam_left, pos_m: [0.7, 0.5, 1.4], lookat_m: [0.0, 0.0, 0.95], fovy_deg: 50}
+
+    The policy views are part of the dataset contract (``contract.POLICY_CAMERAS``), so a file
+    that names others is refused, as is an unknown field, naming the file.
+    """
+    import json
+    from pathlib import Path
+
+    from lerobot_precise_labels.contract import POLICY_CAMERAS
+
+    path = Path(path)
+    if path.suffix.lower() not in RIG_FILE_SUFFIXES:
+        raise ValueError(f"--rig={path}: expected a {' / '.join(RIG_FILE_SUFFIXES)} file")
+    if not path.is_file():
+        raise ValueError(f"--rig={path}: no such file")
+    text = path.read_text()
+    try:
+        if path.suffix.lower() == ".json":
+            data = json.loads(text)
+        else:
+            import yaml
+
+            data = yaml.safe_load(text)
+    except Exception as e:  # noqa: BLE001  (json and yaml raise different errors)
+        raise ValueError(f"--rig={path}: not valid {path.suffix[1:].upper()}: {e}") from e
+    if not isinstance(data, dict):
+        raise ValueError(f"--rig={path}: expected a mapping of RigConfig fields, got {type(data).__name__}")
+    known = {f.name for f in dataclasses.fields(RigConfig)}
+    if unknown := sorted(set(data) - known):
+        raise ValueError(f"--rig={path}: unknown field(s) {unknown}; RigConfig has {sorted(known)}")
+    try:
+        rig = RigConfig.from_dict(data)
+        for cam in rig.reconstruction_cameras:
+            if len(cam.pos_m) != 3 or len(cam.lookat_m) != 3:
+                raise ValueError(f"camera {cam.name!r}: pos_m and lookat_m need 3 values")
+    except KeyError as e:
+        raise ValueError(f"--rig={path}: a camera lacks its {e} field") from e
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"--rig={path}: {e}") from e
+    if tuple(rig.policy_cameras) != tuple(POLICY_CAMERAS):
+        raise ValueError(f"--rig={path}: policy_cameras {list(rig.policy_cameras)} differ from the dataset "
+                         f"contract's {list(POLICY_CAMERAS)}; policies and the rollout env read those")
+    if not rig.reconstruction_cameras:
+        raise ValueError(f"--rig={path}: no reconstruction_cameras")
+    names = [c.name for c in rig.reconstruction_cameras]
+    if len(set(names)) != len(names):
+        raise ValueError(f"--rig={path}: camera names repeat: {names}")
+    return rig
+
+
+def rig_with_size(rig: RigConfig, size_px: int | None, rig_file=None) -> RigConfig:
+    """``rig`` with square reconstruction views of ``size_px`` (None: as it is). A size that
+    contradicts a rig file's own is refused: the explicit values disagree."""
+    if size_px is None:
+        return rig
+    if size_px < 16:
+        raise ValueError(f"--reconstruction_size_px must be >= 16, got {size_px}")
+    own = (rig.reconstruction_height_px, rig.reconstruction_width_px)
+    if rig_file is not None and own != (size_px, size_px):
+        raise ValueError(f"--reconstruction_size_px={size_px} contradicts --rig={rig_file} "
+                         f"({own[0]} x {own[1]} px); set the size in one of them")
+    rig = dataclasses.replace(rig)
+    rig.reconstruction_height_px = rig.reconstruction_width_px = size_px
+    return rig
+
