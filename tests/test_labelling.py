@@ -252,7 +252,7 @@ def test_label_command_writes_a_labelled_dataset_and_resumes(episode, tmp_path):
     np.testing.assert_allclose(raw_state, np.asarray(a["label.raw_state"]), atol=1e-6)
     smoothing_mm = np.linalg.norm(raw_state[:, :3] - state[:, :3], axis=1) * 1000
     assert 0 < np.median(smoothing_mm) < 0.2, np.median(smoothing_mm)  # clean depth: the smoother barely moves it
-    with pytest.raises(LabellingError, match=r"--labeller\.rig\.sensor=None \(this run: stereo\)"):
+    with pytest.raises(LabellingError, match=r"--labeller\.rig\.sensor=none \(this run: stereo\)"):
         label_dataset(LabelConfig(input_root=ds.root, output_root=tmp_path / "x", poses_from=out,
                                   labeller=LabellerConfig(rig=RigModelConfig(sensor="stereo"))), show_progress=False)
     assert not (tmp_path / "x").exists() and not (tmp_path / "x.partial").exists()
