@@ -44,15 +44,12 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 ENV_PLUGIN = "lerobot_precise_labels.envs"
-# Per task: TD (and HD) demonstrations, training steps, U-Net widths; sized so that the TD policy
-# clears 80% and one task's whole run fits the 150 minutes on 2 cores (docs/actions.md).
-# lift: 50 demos x ~120 frames, 4,000 steps of 64 (~42 epochs) with widths 64/128/256: TD 86%.
-# square: 100 demos x ~330 frames at 8,000 steps (~15 epochs) reached 0 / 0 / 8 / 18% at 2k-8k:
-# under-trained, and ~45 epochs of that network (24,000 steps, 0.3 s per step on one core) alone
-# take 2 h. A step is compute-bound (the 4.3 M-parameter U-Net's forward + backward; the data
-# query is fixed in compat/), so square gets the 1.2 M-parameter 32/64/128 U-Net (3.1x faster a
-# step here) and 50 demos at ~45 epochs, the HD conversion of 100 iiwa episodes alone being
-# ~80 min on both cores.
+# Per task: TD (and HD) demonstrations, training steps, U-Net widths. The aim is a TD policy that
+# clears 80% (docs/actions.md). lift: 50 demos x ~120 frames, 4,000 steps of 64 (~42 epochs) with
+# widths 64/128/256: TD 86%. square is NOT sized yet: 100 demos / 64-128-256 reached 0 / 0 / 8 /
+# 18% at 2k-8k steps, and the current 50 demos / 32-64-128 (3.1x faster a step; a step is
+# compute-bound, the data query is fixed in compat/) 0 / 0% at 3k / 6k steps; its 12,000-step end
+# was not reached on this machine. stack: a guess, not run.
 TASK_DEFAULTS = {
     "lift": {"demos": 50, "steps": 4000, "down_dims": (64, 128, 256)},
     "stack": {"demos": 50, "steps": 8000, "down_dims": (32, 64, 128)},
