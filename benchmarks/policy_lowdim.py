@@ -48,7 +48,7 @@ ENV_PLUGIN = "lerobot_precise_labels.envs"
 # clears 80% (docs/actions.md). lift: 50 demos x ~120 frames, 4,000 steps of 64 (~42 epochs) with
 # widths 64/128/256: TD 86%. square is NOT sized yet: 100 demos / 64-128-256 reached 0 / 0 / 8 /
 # 18% at 2k-8k steps, and the current 50 demos / 32-64-128 (3.1x faster a step; a step is
-# compute-bound, the data query is fixed in compat/) 0 / 0% at 3k / 6k steps; its 12,000-step end
+# compute-bound, the data query is fixed in compat/) 0 / 0 / 8% at 3k / 6k / 9k steps; its 12,000-step end
 # was not reached on this machine. stack: a guess, not run.
 TASK_DEFAULTS = {
     "lift": {"demos": 50, "steps": 4000, "down_dims": (64, 128, 256)},
