@@ -269,14 +269,61 @@ def dataset_camera_frames(dataset, episode_index: int, frame_indices: Iterable[i
         raise LabellingError("open the dataset with depth_output_unit='m' (millimetre read-back is rounded)")
     ep = dataset.meta.episodes[episode_index]
     start, stop = int(ep["dataset_from_index"]), int(ep["dataset_to_index"])
-    for i in (range(stop - start) if frame_indices is None else frame_indices):
-        item = dataset[start + i]
+    rows = list(range(stop - start) if frame_indices is None else frame_indices)
+    keys = [k for pair in pairs.values() for k in pair]
+    if all(k in dataset.meta.video_keys for k in keys) and all(b >= a for a, b in zip(rows, rows[1:], strict=False)):
+        streams = _episode_video_streams(dataset, episode_index, keys, rows)
+        items = ({k: next(streams[k]) for k in keys} for _ in rows)
+    else:  # frames stored as images, or an unordered request: LeRobot's item read
+        depth_keys = {d for _, d in pairs.values()}
+        items = (_item_views(dataset[start + i], keys, depth_keys) for i in rows)
+    for item in items:
         views = []
         for c, (rgb_k, depth_k) in pairs.items():
             K, T, dist = calibration[c]
-            rgb = (item[rgb_k].permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8)
-            depth = item[depth_k].numpy()[0]
+            rgb, depth = item[rgb_k], item[depth_k]
             if dist is not None and np.any(dist):
                 rgb, depth = undistort_views(rgb, depth, K, dist)
             views.append(CameraFrame(rgb=rgb, depth_m=depth, K=K, camera_to_world=T))
         yield views
+
+
+def _item_views(item: dict, keys: list[str], depth_keys: set[str]) -> dict[str, np.ndarray]:
+    """A LeRobot item's RGB (float CHW in [0, 1]) and depth (1HW, m) as uint8 HWC / float32 HW."""
+    return {k: item[k].numpy()[0] if k in depth_keys else
+            (item[k].permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8) for k in keys}
+
+
+def _episode_video_streams(dataset, episode_index: int, keys: list[str], rows: list[int]) -> dict:
+    """Per video key, an iterator over the wanted frames, decoded once per episode
+    (labelling/video_frames.py says why not the item read). Depth is dequantised as LeRobot's
+    reader does it (its torch path, so the metres are bit-identical)."""
+    import torch
+    from lerobot.configs import DepthEncoderConfig
+    from lerobot.datasets.depth_utils import dequantize_depth
+
+    from lerobot_precise_labels.labelling.video_frames import (
+        EpisodeFrameError,
+        decode_episode_frames,
+        episode_video,
+    )
+
+    def stream(key: str):
+        video = episode_video(dataset, episode_index, key)
+        frames = decode_episode_frames(video, rows, dataset.tolerance_s)
+        if not video.is_depth:
+            yield from frames
+            return
+        enc = DepthEncoderConfig.from_video_info(dataset.meta.features[key].get("info"))
+        for codes in frames:
+            yield dequantize_depth(torch.from_numpy(codes), depth_min=enc.depth_min, depth_max=enc.depth_max,
+                                   shift=enc.shift, use_log=enc.use_log,
+                                   output_unit=dataset.depth_output_unit).numpy()[0]
+
+    def checked(key: str):
+        try:
+            yield from stream(key)
+        except EpisodeFrameError as e:
+            raise LabellingError(f"{dataset.root}: {key}: {e}") from e
+
+    return {k: checked(k) for k in keys}
