@@ -20,7 +20,8 @@ from different scene seeds; evaluation scenes are a third set), ``convert``, ``l
 ``mix --images=false``, ``lerobot-train`` with evaluation every ``--eval_every`` steps (the
 curve; the last evaluation is the row's result), all logged to ``<workdir>/train/<run>.log``
 so ``lerobot-precise-labels report`` reads them too. Two trainings run at a time, each on one
-torch thread. Every stage is skipped when its output exists, so an interrupted run resumes.
+torch thread. Every stage is skipped when its output exists, so an interrupted run resumes; an
+interrupted training resumes from its last checkpoint (one per evaluation).
 
 Output: JSON with success rates and Wilson 95% intervals per set, HD/TD ratios, whether each
 comparison the issue asks about is separated by the intervals, success against training step,
@@ -44,16 +45,17 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 ENV_PLUGIN = "lerobot_precise_labels.envs"
-# Per task: TD (and HD) demonstrations, training steps, U-Net widths. The aim is a TD policy that
-# clears 80% (docs/actions.md). lift: 50 demos x ~120 frames, 4,000 steps of 64 (~42 epochs) with
-# widths 64/128/256: TD 86%. square is NOT sized yet: 100 demos / 64-128-256 reached 0 / 0 / 8 /
-# 18% at 2k-8k steps, and the current 50 demos / 32-64-128 (3.1x faster a step; a step is
-# compute-bound, the data query is fixed in compat/) 0 / 0 / 8% at 3k / 6k / 9k steps; its 12,000-step end
-# was not reached on this machine. stack: a guess, not run.
+# Per task: TD (and HD) demonstrations, training steps, U-Net widths, evaluation interval. The aim
+# is a TD policy that clears 80% (docs/actions.md). lift: 50 demos x ~120 frames, 4,000 steps of 64
+# (~42 epochs) with widths 64/128/256: TD 86%. square is NOT sized yet: 100 demos / 64-128-256
+# reached 0 / 0 / 8 / 18% at 2k-8k steps, and 50 demos / 32-64-128 (3.1x faster a step; a step is
+# compute-bound, the data query is fixed in compat/) 0 / 0 / 8% at 3k / 6k / 9k steps (~36
+# epochs, loss still falling), so it now trains 20,000 steps (~80 epochs) and evaluates twice (an
+# evaluation of 50 rollouts at horizon 500 took 636-977 s). stack: a guess, not run.
 TASK_DEFAULTS = {
-    "lift": {"demos": 50, "steps": 4000, "down_dims": (64, 128, 256)},
-    "stack": {"demos": 50, "steps": 8000, "down_dims": (32, 64, 128)},
-    "square": {"demos": 50, "steps": 12000, "down_dims": (32, 64, 128)},
+    "lift": {"demos": 50, "steps": 4000, "down_dims": (64, 128, 256), "eval_every": 1000},
+    "stack": {"demos": 50, "steps": 8000, "down_dims": (32, 64, 128), "eval_every": 2000},
+    "square": {"demos": 50, "steps": 20000, "down_dims": (32, 64, 128), "eval_every": 10000},
 }
 
 
@@ -108,7 +110,7 @@ def train_config(task: str, horizon_steps: int, env_dim: int, dataset_root: Path
         },
         "output_dir": str(output_dir), "job_name": output_dir.name, "seed": a.seed + 1000,
         "batch_size": 64, "num_workers": 0, "steps": a.steps, "env_eval_freq": a.eval_every,
-        "save_freq": a.steps, "log_freq": 100, "save_checkpoint": True, "wandb": {"enable": False},
+        "save_freq": a.eval_every, "log_freq": 100, "save_checkpoint": True, "wandb": {"enable": False},
     }
 
 
@@ -135,6 +137,12 @@ def parse_log(log: Path) -> dict:
     return {"curve": curve, "update_s_per_step": updt, "data_s_per_step": data}
 
 
+def trained_steps(output_dir: Path) -> int:
+    """Steps of a LeRobot training run's last checkpoint (0: none yet)."""
+    f = output_dir / "checkpoints" / "last" / "training_state" / "training_step.json"
+    return int(json.loads(f.read_text())["step"]) if f.exists() else 0
+
+
 def _check_hd_start(path: Path, expected: str) -> None:
     """Refuse to resume a workdir whose HD file was generated with another start pose."""
     import h5py
@@ -154,7 +162,7 @@ def main() -> None:
     p.add_argument("--small_td_episodes", type=int, default=10)
     p.add_argument("--steps", type=int, default=None, help="training steps per policy")
     p.add_argument("--down_dims", default=None, help="U-Net widths, e.g. 64,128,256 (default: the task's)")
-    p.add_argument("--eval_every", type=int, default=None, help="evaluate every this many steps (default steps/4)")
+    p.add_argument("--eval_every", type=int, default=None, help="evaluate (and checkpoint) every this many steps (default: the task's, or steps/4)")
     p.add_argument("--rollouts", type=int, default=50, help="seeded Panda rollouts per evaluation")
     p.add_argument("--eval_batch", type=int, default=10, help="rollouts simulated together (sync vector env)")
     p.add_argument("--best_rule", default=None, help="action rule of the hd_best rows (default: the labeller's)")
@@ -174,7 +182,7 @@ def main() -> None:
     n = a.td_episodes or sizing["demos"]
     a.steps = a.steps or sizing["steps"]
     a.down_dims = tuple(int(w) for w in a.down_dims.split(",")) if a.down_dims else sizing["down_dims"]
-    a.eval_every = a.eval_every or max(1, a.steps // 4)
+    a.eval_every = a.eval_every or (sizing["eval_every"] if a.steps == sizing["steps"] else max(1, a.steps // 4))
     best = a.best_rule or DEFAULT_RULE
     spec = get_task(a.task)
     env_dim = 7 * len(object_bodies(spec.task_id))
@@ -254,18 +262,24 @@ def main() -> None:
         out = work / "train" / run
         cfg_file = work / "train" / f"{run}.json"
         config = json.loads(json.dumps(train_config(t, spec.horizon_steps, env_dim, root, f"local/{run}", out, a)))
-        trained = (out / "checkpoints" / "last").exists()
-        if trained and cfg_file.exists() and json.loads(cfg_file.read_text()) != config:
-            # a finished run of other settings (e.g. --steps) must not be reported as this one
+        done_steps = trained_steps(out)
+        trained = done_steps >= a.steps
+        if done_steps and cfg_file.exists() and json.loads(cfg_file.read_text()) != config:
+            # a run of other settings (e.g. --steps) must not be reported or resumed as this one
             raise SystemExit(f"{out} was trained with another configuration than {cfg_file} would now hold "
                              f"(steps, evaluation or data); delete {out} to retrain it, or pass the flags it used")
         cfg_file.write_text(json.dumps(config, indent=1))
         train_log = work / "train" / f"{run}.log"
         if not trained:
-            shutil.rmtree(out, ignore_errors=True)
-            train_log.unlink(missing_ok=True)
-        once(f"train_{name}", out, [_bin("lerobot-train"), f"--config_path={cfg_file}",
-                                    f"--env.discover_packages_path={ENV_PLUGIN}"], threads=1, stage_log=train_log)
+            if done_steps:  # an interrupted training goes on from its last checkpoint (saved at every evaluation)
+                cmd = [_bin("lerobot-train"), f"--config_path={out / 'checkpoints' / 'last' / 'pretrained_model' / 'train_config.json'}",
+                       "--resume=true"]
+            else:
+                shutil.rmtree(out, ignore_errors=True)
+                train_log.unlink(missing_ok=True)
+                cmd = [_bin("lerobot-train"), f"--config_path={cfg_file}"]
+            seconds[f"train_{name}"] = round(_run([*cmd, f"--env.discover_packages_path={ENV_PLUGIN}"], train_log,
+                                                  threads=1), 1)
         parsed = parse_log(train_log)
         if not parsed["curve"]:
             raise SystemExit(f"{train_log}: no evaluation found")
