@@ -21,6 +21,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from lerobot_precise_labels.labelling import icp_kernels
 from lerobot_precise_labels.labelling.gripper_model import MAX_OPENING_M, GripperModel
 from lerobot_precise_labels.labelling.nearest_grid import NearestSampleGrid
 
@@ -231,6 +232,10 @@ class GripperTracker:
         self.cfg = config or TrackerConfig()
         self._grids = _part_grids(model, self.cfg.icp.max_correspondence_m + self.cfg.grid_margin_m,
                                   self.cfg.grid_cell_m)
+        self._kernel_grids = tuple(icp_kernels.grid_arrays(g, n) for g, n in
+                                   zip(self._grids, (model.hand_normals, model.finger1_normals, model.finger2_normals),
+                                       strict=True))
+        self._axis = np.ascontiguousarray(model.finger1_axis, dtype=np.float64)
         self.reset()
 
     def reset(self) -> None:
@@ -256,21 +261,10 @@ class GripperTracker:
         return np.asarray(result.transformation)
 
     def _nearest(self, points_tool: np.ndarray, opening_m: float):
-        """Nearest model sample (point, normal, distance) over hand and both fingers at an opening."""
-        hand, f1, f2 = self._grids
-        shift = 0.5 * opening_m * self.model.finger1_axis
-        ih, dh, _ = hand.query(points_tool)
-        i1, d1, _ = f1.query(points_tool - shift)
-        i2, d2, _ = f2.query(points_tool + shift)
-        part = np.argmin(np.stack([dh, d1, d2]), axis=0)
-        q = np.where((part == 0)[:, None], hand.samples[ih],
-                     np.where((part == 1)[:, None], f1.samples[i1] + shift, f2.samples[i2] - shift))
-        m = self.model
-        n = np.where((part == 0)[:, None], m.hand_normals[ih],
-                     np.where((part == 1)[:, None], m.finger1_normals[i1], m.finger2_normals[i2]))
-        d = np.choose(part, [dh, d1, d2])
-        sign = np.choose(part, [0.0, 1.0, -1.0])
-        return q, n, d, sign
+        """Nearest model sample (point, normal, distance, opening sign) over hand and both fingers
+        at an opening (icp_kernels.py)."""
+        return icp_kernels.nearest_parts(np.ascontiguousarray(points_tool, dtype=np.float64),
+                                         0.5 * opening_m * self._axis, *self._kernel_grids)
 
     def _icp(self, points_world: np.ndarray, tool_from_world_init: np.ndarray, opening_m: float) -> FitResult:
         """Articulated point-to-plane ICP (scene -> model): pose and opening, Gauss-Newton steps.
@@ -285,23 +279,17 @@ class GripperTracker:
         cfg = self.cfg.icp
         stride = max(1, int(np.ceil(len(points_world) / cfg.max_points)))
         pts = points_world[::stride]
-        axis = self.model.finger1_axis
         T, opening = tool_from_world_init.copy(), float(opening_m)
         for _ in range(cfg.max_iterations):
             x = pts @ T[:3, :3].T + T[:3, 3]
             q, n, d, sign = self._nearest(x, opening)
-            ok = d <= cfg.max_correspondence_m
-            if ok.sum() < cfg.min_correspondences:
-                break
-            xo, no = x[ok], n[ok]
-            r = np.einsum("ij,ij->i", xo - q[ok], no)
-            J = np.concatenate([np.cross(xo, no), no, (-0.5 * sign[ok] * (no @ axis))[:, None]], axis=1)
             # Huber weights: flying pixels at the fingers' edges pull less than surface points
-            w = 1.0 / np.maximum(1.0, np.abs(r) / cfg.huber_m)
-            Jw = J * w[:, None]
-            A = Jw.T @ J
+            A, g, count = icp_kernels.normal_equations(x, q, n, d, sign, self._axis, cfg.max_correspondence_m,
+                                                       cfg.huber_m)
+            if count < cfg.min_correspondences:
+                break
             A[6, 6] += cfg.opening_damping
-            step = np.linalg.solve(A, -Jw.T @ r)
+            step = np.linalg.solve(A, -g)
             T = small_motion(step[:6]) @ T
             opening = float(np.clip(opening + step[6], 0.0, MAX_OPENING_M))
             if (np.linalg.norm(step[:3]) < cfg.converged_rotation_rad and np.linalg.norm(step[3:6]) < cfg.converged_translation_m
@@ -316,11 +304,8 @@ class GripperTracker:
 
     def _opening_cost(self, finger_pts: np.ndarray, opening_m: float) -> float:
         """Mean truncated distance of finger-region points to the nearer finger at an opening."""
-        _, f1, f2 = self._grids
-        shift = 0.5 * opening_m * self.model.finger1_axis
-        _, d1, _ = f1.query(finger_pts - shift)
-        _, d2, _ = f2.query(finger_pts + shift)
-        return float(np.mean(np.minimum(np.minimum(d1, d2), self.cfg.opening.truncation_m)))
+        _, f1, f2 = self._kernel_grids
+        return icp_kernels.opening_cost(finger_pts, 0.5 * opening_m * self._axis, f1, f2, self.cfg.opening.truncation_m)
 
     def _fit_opening(self, points_tool: np.ndarray, opening_m: float, full_range: bool = False) -> float:
         """The opening that best explains the points below the hand (a 1-D search, then refined).
@@ -330,7 +315,7 @@ class GripperTracker:
         first: around the previous opening, or over the whole range after a loss.
         """
         search = self.cfg.opening
-        finger_pts = points_tool[points_tool[:, 2] > self.model.finger_region_min_z]
+        finger_pts = np.ascontiguousarray(points_tool[points_tool[:, 2] > self.model.finger_region_min_z])
         if len(finger_pts) < search.min_finger_points:
             return opening_m  # too little of the fingers seen: keep the opening
         step = search.grid_step_m

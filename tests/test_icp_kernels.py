@@ -1,0 +1,84 @@
+"""The compiled tracker loops (labelling/icp_kernels.py) against the numpy formulation they
+replace, on the real gripper model: same nearest samples, same normal equations, same cost."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lerobot_precise_labels.labelling import icp_kernels
+from lerobot_precise_labels.labelling.gripper_model import panda_gripper_model
+from lerobot_precise_labels.labelling.tracker import GripperTracker
+
+
+@pytest.fixture(scope="module")
+def tracker():
+    return GripperTracker(panda_gripper_model(0.002))
+
+
+def _points(tracker, opening_m, n=3000, seed=0):
+    """Model points at an opening, jittered by up to 5 mm, plus some far outside every grid."""
+    rng = np.random.default_rng(seed)
+    pts, _ = tracker.model.points(opening_m)
+    pts = pts[rng.choice(len(pts), n)] + rng.normal(0, 0.002, (n, 3))
+    pts[: n // 20] += 0.5  # outside
+    return np.ascontiguousarray(pts)
+
+
+def _numpy_nearest(tracker, points, opening_m):
+    hand, f1, f2 = tracker._grids
+    m = tracker.model
+    shift = 0.5 * opening_m * m.finger1_axis
+    ih, dh, _ = hand.query(points)
+    i1, d1, _ = f1.query(points - shift)
+    i2, d2, _ = f2.query(points + shift)
+    part = np.argmin(np.stack([dh, d1, d2]), axis=0)
+    q = np.where((part == 0)[:, None], hand.samples[ih],
+                 np.where((part == 1)[:, None], f1.samples[i1] + shift, f2.samples[i2] - shift))
+    n = np.where((part == 0)[:, None], m.hand_normals[ih],
+                 np.where((part == 1)[:, None], m.finger1_normals[i1], m.finger2_normals[i2]))
+    return q, n, np.choose(part, [dh, d1, d2]), np.choose(part, [0.0, 1.0, -1.0])
+
+
+@pytest.mark.parametrize("opening_m", [0.0, 0.031, 0.08])
+def test_nearest_parts_equals_the_grid_lookup(tracker, opening_m):
+    pts = _points(tracker, opening_m)
+    q, n, d, sign = tracker._nearest(pts, opening_m)
+    rq, rn, rd, rsign = _numpy_nearest(tracker, pts, opening_m)
+    inside = np.isfinite(rd)
+    assert 0.8 < inside.mean() < 1.0  # both kinds of points are exercised
+    np.testing.assert_array_equal(sign, rsign)
+    np.testing.assert_array_equal(d, rd)
+    np.testing.assert_array_equal(q, rq)
+    np.testing.assert_array_equal(n, rn)
+    assert set(np.unique(sign)) == {0.0, 1.0, -1.0}
+
+
+def test_normal_equations_equal_the_numpy_construction(tracker):
+    opening = 0.03
+    pts = _points(tracker, opening, seed=1)
+    q, n, d, sign = tracker._nearest(pts, opening)
+    max_corr, huber = 0.008, 0.0005
+    A, g, count = icp_kernels.normal_equations(pts, q, n, d, sign, tracker._axis, max_corr, huber)
+    ok = d <= max_corr
+    xo, no = pts[ok], n[ok]
+    r = np.einsum("ij,ij->i", xo - q[ok], no)
+    J = np.concatenate([np.cross(xo, no), no, (-0.5 * sign[ok] * (no @ tracker._axis))[:, None]], axis=1)
+    w = 1.0 / np.maximum(1.0, np.abs(r) / huber)
+    assert count == ok.sum() > 1000
+    np.testing.assert_allclose(A, (J * w[:, None]).T @ J, rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(g, (J * w[:, None]).T @ r, rtol=1e-10, atol=1e-14)
+
+
+def test_opening_cost_is_lowest_at_the_true_opening(tracker):
+    truth = 0.05
+    _, f1, f2 = tracker._kernel_grids
+    pts, _ = tracker.model.points(truth)
+    fingers = np.ascontiguousarray(pts[pts[:, 2] > tracker.model.finger_region_min_z])
+    costs = {w: icp_kernels.opening_cost(fingers, 0.5 * w * tracker._axis, f1, f2, 0.005)
+             for w in (0.03, 0.045, truth, 0.055, 0.07)}
+    # at the truth what is left is the look-up's cell-centre approximation (nearest_grid.py):
+    # measured 1.5 mm mean with 2 mm samples and 1 mm cells; 20 mm off, 3.7 mm
+    assert min(costs, key=costs.get) == truth and costs[truth] < 0.002
+    assert costs[0.03] > 2 * costs[truth]
+    assert np.isnan(icp_kernels.opening_cost(np.zeros((0, 3)), np.zeros(3), f1, f2, 0.005))
