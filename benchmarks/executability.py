@@ -69,8 +69,8 @@ def read_demos(path: Path) -> list[dict]:
     """Per demo: scene seed, true state (T, 10) and commanded action (T, 10) from a generated file."""
     import h5py
 
-    from lerobot_precise_labels.conversion.sources import demo_order
     from lerobot_precise_labels.geometry import rot6d_from_quat_xyzw, rot6d_from_rotvec
+    from lerobot_precise_labels.io.robomimic_hdf5 import demo_order
 
     demos = []
     with h5py.File(path, "r") as f:

@@ -11,7 +11,9 @@ import pytest
 LEAF_PACKAGES = ["lerobot_precise_labels", "lerobot_precise_labels.contract", "lerobot_precise_labels.cli",
                  "lerobot_precise_labels.labelling", "lerobot_precise_labels.labelling.transform",
                  "lerobot_precise_labels.labelling.evaluate", "lerobot_precise_labels.labelling.rig_calibration",
-                 "lerobot_precise_labels.mixing", "lerobot_precise_labels.mixing.mix", "lerobot_precise_labels.hub"]
+                 "lerobot_precise_labels.labelling.tracker", "lerobot_precise_labels.labelling.video_frames",
+                 "lerobot_precise_labels.mixing", "lerobot_precise_labels.mixing.mix", "lerobot_precise_labels.hub",
+                 "lerobot_precise_labels.io.robomimic_hdf5"]
 
 
 @pytest.mark.parametrize("module", LEAF_PACKAGES)

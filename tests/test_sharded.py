@@ -27,7 +27,7 @@ from lerobot_precise_labels.contract import LABEL_SUMMARY, SIDECAR, depth_key, r
 from lerobot_precise_labels.conversion import convert as convert_module
 from lerobot_precise_labels.conversion.convert import ConversionPlan, ConvertConfig, convert
 from lerobot_precise_labels.labelling.transform import LabelConfig, label_dataset
-from lerobot_precise_labels.scale.config import ScaleConfig
+from lerobot_precise_labels.scale.config import LocalScale, SlurmScale
 from lerobot_precise_labels.scale.executors import ShardsFailed
 from lerobot_precise_labels.scale.steps import shard_episodes
 from lerobot_precise_labels.sim.generate import GenerateConfig, generate
@@ -51,8 +51,8 @@ def converted(source, tmp_path_factory):
     """The same input converted by one task in one process, and by 3 tasks on 2 worker processes."""
     d = tmp_path_factory.mktemp("sharded_convert")
     common = dict(input=source, repo_id="local/lift_hd", role="hd")
-    single = convert(ConvertConfig(**common, output_root=d / "single", scale=ScaleConfig(tasks=1)), show_progress=False)
-    sharded = convert(ConvertConfig(**common, output_root=d / "sharded", workers=2, scale=ScaleConfig(tasks=3)),
+    single = convert(ConvertConfig(**common, output_root=d / "single", scale=LocalScale(tasks=1)), show_progress=False)
+    sharded = convert(ConvertConfig(**common, output_root=d / "sharded", workers=2, scale=LocalScale(tasks=3)),
                       show_progress=False)
     return {"single": (d / "single", single), "sharded": (d / "sharded", sharded)}
 
@@ -61,10 +61,10 @@ def converted(source, tmp_path_factory):
 def labelled(converted, tmp_path_factory):
     d = tmp_path_factory.mktemp("sharded_label")
     src = converted["single"][0]
-    single = label_dataset(LabelConfig(input_root=src, output_root=d / "single", scale=ScaleConfig(tasks=1)),
+    single = label_dataset(LabelConfig(input_root=src, output_root=d / "single", scale=LocalScale(tasks=1)),
                            show_progress=False)
     sharded = label_dataset(LabelConfig(input_root=src, output_root=d / "sharded", workers=2,
-                                        scale=ScaleConfig(tasks=2)), show_progress=False)
+                                        scale=LocalScale(tasks=2)), show_progress=False)
     return {"single": (d / "single", single), "sharded": (d / "sharded", sharded), "input": src, "dir": d}
 
 
@@ -99,15 +99,27 @@ def test_shard_ranges_cover_every_episode_once():
             assert all(len(r) >= 1 for r in ranges)
 
 
-def test_scale_config_is_validated():
+def test_scale_config_is_a_validated_choice():
+    import draccus
+
+    from lerobot_precise_labels.labelling.transform import LabelConfig
+
+    def parse(*flags):
+        return draccus.parse(LabelConfig, args=["--input_root=a", "--output_root=b", *flags]).scale
+
+    assert isinstance(parse(), LocalScale) and parse("--scale.tasks=3").tasks == 3
+    slurm = parse("--scale.type=slurm", "--scale.partition=cpu", "--scale.dry_run=true")
+    assert isinstance(slurm, SlurmScale) and slurm.type == "slurm" and slurm.dry_run
     with pytest.raises(ValueError, match="partition"):
-        ScaleConfig(executor="slurm")
-    with pytest.raises(ValueError, match="executor"):
-        ScaleConfig(executor="ray")
-    with pytest.raises(ValueError, match="dry_run"):
-        ScaleConfig(dry_run=True)
+        SlurmScale()
+    with pytest.raises(SystemExit):  # argparse: invalid choice 'ray'
+        parse("--scale.type=ray")
+    with pytest.raises(draccus.utils.ParsingError, match="dry_run"):  # a Slurm-only flag on the local executor
+        parse("--scale.dry_run=true")
     with pytest.raises(ValueError, match="time"):
-        ScaleConfig(executor="slurm", partition="cpu", time="two hours")
+        SlurmScale(partition="cpu", time="two hours")
+    with pytest.raises(ValueError, match="retries"):
+        LocalScale(retries=-1)
 
 
 def test_sharded_conversion_equals_single_process(converted):
@@ -159,7 +171,7 @@ def _fast(source, out, **kw):  # policy views only: the shard logic is the same,
 
 def test_failed_shard_is_retried_alone(source, tmp_path, monkeypatch):
     spy = _Spy(monkeypatch, fail_episode=1, fail_times=1)
-    summary = convert(_fast(source, tmp_path / "out", scale=ScaleConfig(tasks=3, retries=1)), show_progress=False)
+    summary = convert(_fast(source, tmp_path / "out", scale=LocalScale(tasks=3, retries=1)), show_progress=False)
     assert spy.tasks == [[0], [1], [2], [1]]  # the second attempt runs only the failed task
     assert spy.converted == [0, 1, 2, 1]
     assert summary["episodes"] == EPISODES and LeRobotDataset("local/fast", root=tmp_path / "out").num_episodes == 3
@@ -170,7 +182,7 @@ def test_rerun_skips_finished_shards(source, tmp_path, monkeypatch):
     partial = tmp_path / "out.partial"
     spy = _Spy(monkeypatch, fail_episode=1, fail_times=99)
     with pytest.raises(ShardsFailed, match=r"task 1: episodes \[1\]: injected failure in episode 1 \(log "):
-        convert(_fast(source, out, scale=ScaleConfig(tasks=3, retries=0)), show_progress=False)
+        convert(_fast(source, out, scale=LocalScale(tasks=3, retries=0)), show_progress=False)
     assert spy.tasks == [[0], [1], [2]]
     shards = partial / "episodes"
     assert sorted(p.name for p in shards.iterdir()) == ["episode_000000", "episode_000002"]
@@ -178,7 +190,7 @@ def test_rerun_skips_finished_shards(source, tmp_path, monkeypatch):
     assert sorted(p.name for p in completions.iterdir()) == ["00000", "00002"]
     before = {p: p.stat().st_mtime_ns for p in (shards / "episode_000000").rglob("*")}
     with pytest.raises(FileExistsError, match="--resume"):
-        convert(_fast(source, out, scale=ScaleConfig(tasks=3)), show_progress=False)
+        convert(_fast(source, out, scale=LocalScale(tasks=3)), show_progress=False)
 
     # episode 2's shard is lost (its task's completion marker is stale): it is redone too
     shutil.rmtree(shards / "episode_000002")
@@ -192,7 +204,7 @@ def test_rerun_skips_finished_shards(source, tmp_path, monkeypatch):
         return real_finish(plan)
 
     monkeypatch.setattr(ConversionPlan, "finish", finish)
-    summary = convert(_fast(source, out, resume=True, scale=ScaleConfig(tasks=3)), show_progress=False)
+    summary = convert(_fast(source, out, resume=True, scale=LocalScale(tasks=3)), show_progress=False)
     assert sorted(spy.converted) == [1, 2]  # task 0 was skipped by its completion marker
     assert [0] not in spy.tasks
     assert seen == before  # the finished shard was not rewritten
@@ -222,9 +234,9 @@ def _sbatch_directives(script: str) -> dict:
 def test_slurm_conversion_scripts(source, tmp_path, monkeypatch):
     """What a Slurm conversion would submit: dry run first, then through a fake sbatch."""
     out, logs = tmp_path / "out", tmp_path / "slurm_logs"
-    scale = dict(executor="slurm", partition="cpu", account="proj", tasks=2, cpus_per_task=8, mem_per_cpu_gb=3,
+    scale = dict(partition="cpu", account="proj", tasks=2, cpus_per_task=8, mem_per_cpu_gb=3,
                  time="01:30:00", max_concurrent=2, logging_dir=logs, env_command="source /opt/env/bin/activate")
-    res = convert(_fast(source, out, scale=ScaleConfig(**scale, dry_run=True)), show_progress=False)
+    res = convert(_fast(source, out, scale=SlurmScale(**scale, dry_run=True)), show_progress=False)
     assert res["submitted"] is False and res["tasks"] == 2 and res["episodes"] == EPISODES
     assert [s["job_id"] for s in res["sbatch"]] == ["@JOB1@", "@JOB2@", "@JOB3@", "@JOB4@"]
     shards, shard_stats, finish, finish_stats = res["sbatch"]
@@ -269,7 +281,7 @@ print(1000 + n if "--parsable" in args else f"Submitted batch job {{1000 + n}}")
 """)
     (bin_dir / "sbatch").chmod(0o755)
     monkeypatch.setenv("PATH", f"{bin_dir}{os.pathsep}{os.environ['PATH']}")
-    real = convert(_fast(source, out, resume=True, scale=ScaleConfig(**scale)), show_progress=False)
+    real = convert(_fast(source, out, resume=True, scale=SlurmScale(**scale)), show_progress=False)
     assert real["submitted"] is True and real["shards_job_id"] == "1001" and real["finish_job_id"] == "1003"
     submitted = [json.loads(line) for line in calls.read_text().splitlines()]
     assert [c["args"] for c in submitted] == [["--export=ALL,RUN_OFFSET=0"], [],
@@ -293,8 +305,8 @@ def test_slurm_labelling_tasks_run_as_slurm_would(labelled, monkeypatch):
 
     d = labelled["dir"]
     out = d / "slurm"
-    res = label_dataset(LabelConfig(input_root=labelled["input"], output_root=out, scale=ScaleConfig(
-        executor="slurm", partition="cpu", tasks=3, dry_run=True)), show_progress=False)
+    res = label_dataset(LabelConfig(input_root=labelled["input"], output_root=out, scale=SlurmScale(
+        partition="cpu", tasks=3, dry_run=True)), show_progress=False)
     root = Path(res["logging_dir"])
     assert root.parent == d / "slurm.slurm"  # default: beside the output, kept after the run
     assert _sbatch_directives(Path(res["sbatch"][0]["path"]).read_text())["array"] == "0-2"

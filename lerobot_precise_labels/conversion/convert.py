@@ -20,7 +20,7 @@ from lerobot_precise_labels.contract import ROLE_CODES, SIDECAR, calibration_ent
 from lerobot_precise_labels.conversion.render_episode import EpisodeJob, close_scenes, convert_episode
 from lerobot_precise_labels.conversion.schema import build_features
 from lerobot_precise_labels.conversion.sources import SourceFile, open_source
-from lerobot_precise_labels.scale.config import ScaleConfig
+from lerobot_precise_labels.scale.config import LocalScale, ScaleConfig
 from lerobot_precise_labels.scale.staging import open_stage, publish, refuse_existing
 from lerobot_precise_labels.sim.cameras import camera_to_world, intrinsic_matrix
 from lerobot_precise_labels.sim.factory import CONTROL_FREQ_HZ, make_env_from_args
@@ -60,7 +60,7 @@ class ConvertConfig:
     policy_views: bool = True
     # where the episode shards run: datatrove's local executor with --workers processes
     # (default), or a Slurm job array (see docs/scale.md)
-    scale: ScaleConfig = field(default_factory=ScaleConfig)
+    scale: ScaleConfig = field(default_factory=LocalScale)
 
     def __post_init__(self):
         self.input, self.output_root = Path(self.input), Path(self.output_root)
@@ -224,7 +224,7 @@ def plan_conversion(cfg: ConvertConfig) -> ConversionPlan:
     shards = partial / "episodes"
 
     # one process per task encodes its videos in threads; several processes on one machine do not
-    parallel_encoding = cfg.workers == 1 or cfg.scale.executor == "slurm"
+    parallel_encoding = cfg.workers == 1 or cfg.scale.type == "slurm"
     jobs = [
         EpisodeJob(
             source_path=str(cfg.input), demo=demo, scene_args=source.scene_args, robot=source.robot, role=cfg.role,
@@ -253,7 +253,7 @@ def convert(cfg: ConvertConfig, show_progress: bool = True) -> dict:
     """Convert every demo (shards of episodes on the configured executor), then aggregate.
 
     With the local executor (default) this returns the finished dataset's summary; with
-    ``--scale.executor=slurm`` it returns what was submitted (or, with ``--scale.dry_run=true``,
+    ``--scale.type=slurm`` it returns what was submitted (or, with ``--scale.dry_run=true``,
     the scripts that would be), and the aggregation runs as the last Slurm job.
     """
     from lerobot_precise_labels.scale.executors import execute

@@ -27,6 +27,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from lerobot_precise_labels.io.robomimic_hdf5 import demo_order
 from lerobot_precise_labels.sim.factory import ROBOTS
 from lerobot_precise_labels.sim.factory import env_args as our_env_args
 from lerobot_precise_labels.sim.rig import RigConfig, load_rig_file, rig_with_size
@@ -74,14 +75,6 @@ def _is_absolute_controller(env_kwargs: dict) -> bool:
     cfg = env_kwargs.get("controller_configs") or {}
     arm = (cfg.get("body_parts") or {}).get("right", cfg)
     return arm.get("input_type") == "absolute" and arm.get("input_ref_frame", "base") == "world"
-
-
-def demo_order(data: h5py.Group) -> list[str]:
-    names = [k for k in data.keys() if k.startswith("demo_")]
-    try:
-        return sorted(names, key=lambda k: int(k.split("_", 1)[1]))
-    except ValueError:
-        return sorted(names)
 
 
 def open_source(path: Path, scene_state_dim: Callable[[dict], int] | None = None,

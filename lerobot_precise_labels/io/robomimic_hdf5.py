@@ -1,4 +1,5 @@
-"""Writing demonstrations in the robomimic / MimicGen HDF5 layout, resumably and atomically.
+"""Demonstrations in the robomimic / MimicGen HDF5 layout: the record of one episode, writing it
+resumably and atomically, and the demo order readers use (conversion/sources.py validates a file).
 
 Layout::
 
@@ -19,13 +20,33 @@ from __future__ import annotations
 
 import json
 import os
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import h5py
-
-from lerobot_precise_labels.sim.episode import EpisodeRecord
+import numpy as np
 
 PROGRESS_ATTR = "precise_labels"
+
+
+@dataclass
+class EpisodeRecord:
+    attempt_index: int
+    scene_seed: int
+    demo_seed: int
+    success: bool
+    states: np.ndarray  # (T, 1 + nq + nv)
+    actions: np.ndarray  # (T, 7) absolute world pose + gripper
+    rewards: np.ndarray  # (T,)
+    dones: np.ndarray  # (T,)
+    obs: dict[str, np.ndarray] = field(default_factory=dict)
+    # Compiled MJCF of this attempt's scene (hard resets re-sample object sizes, e.g. Lift's
+    # cube), recorded for successful attempts only.
+    model_xml: str = ""
+
+    @property
+    def num_samples(self) -> int:
+        return int(self.actions.shape[0])
 
 
 def partial_path(output: Path) -> Path:
@@ -125,6 +146,16 @@ class DemoFileWriter:
             self.f.close()
 
 
+def demo_order(data: h5py.Group) -> list[str]:
+    """The ``demo_*`` groups of a file's ``data`` group in numeric order (demo_2 before demo_10;
+    names that are not numbered sort as text)."""
+    names = [k for k in data.keys() if k.startswith("demo_")]
+    try:
+        return sorted(names, key=lambda k: int(k.split("_", 1)[1]))
+    except ValueError:
+        return sorted(names)
+
+
 def demo_names(f: h5py.File) -> list[str]:
-    """The file's demo groups in numeric order (demo_2 before demo_10)."""
-    return sorted((k for k in f["data"].keys() if k.startswith("demo_")), key=lambda k: int(k.split("_")[1]))
+    """The file's demo groups in numeric order (see :func:`demo_order`)."""
+    return demo_order(f["data"])

@@ -47,7 +47,7 @@ from lerobot_precise_labels.labelling.gripper_model import panda_gripper_model
 from lerobot_precise_labels.labelling.rig_model import RigDegrader
 from lerobot_precise_labels.labelling.self_calibration import SelfCalibrationResult, self_calibrate
 from lerobot_precise_labels.labelling.tracker import FrameEstimate
-from lerobot_precise_labels.scale.config import ScaleConfig
+from lerobot_precise_labels.scale.config import LocalScale, ScaleConfig
 from lerobot_precise_labels.scale.staging import open_stage, publish, refuse_existing
 
 QUALITY_FEATURES = {
@@ -83,7 +83,7 @@ class LabelConfig:
     labeller: LabellerConfig = field(default_factory=LabellerConfig)
     # where the episode shards run: datatrove's local executor with --workers processes
     # (default), or a Slurm job array (see docs/scale.md)
-    scale: ScaleConfig = field(default_factory=ScaleConfig)
+    scale: ScaleConfig = field(default_factory=LocalScale)
 
     def __post_init__(self):
         self.input_root, self.output_root = Path(self.input_root), Path(self.output_root)
@@ -417,7 +417,7 @@ def calibrate_from_tool(dataset, labeller: LabellerConfig, episode_frames: list[
 def label_dataset(cfg: LabelConfig, show_progress: bool = True) -> dict:
     """Label every episode (shards of episodes on the configured executor), then write the dataset.
 
-    Local executor (default): returns the labelled dataset's summary. ``--scale.executor=slurm``:
+    Local executor (default): returns the labelled dataset's summary. ``--scale.type=slurm``:
     returns what was submitted; the dataset is written by the last Slurm job.
     """
     from lerobot_precise_labels.scale.executors import execute

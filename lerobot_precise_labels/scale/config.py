@@ -1,4 +1,4 @@
-"""Where `convert` and `label` run their shards of episodes: ``--scale.*`` flags.
+"""Where `convert` and `label` run their shards of episodes: ``--scale.type=local|slurm`` and ``--scale.*``.
 
 Kept free of heavy imports (datatrove is imported only when a run starts), so that the
 subcommands' ``--help`` stays fast.
@@ -11,29 +11,61 @@ import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
-EXECUTORS = ("local", "slurm")
+import draccus
+
+_TIME = re.compile(r"(\d+-)?\d{1,3}:\d{2}(:\d{2})?|\d+")
 
 
 @dataclass
-class ScaleConfig:
-    """Shards of episodes on HF datatrove: the local executor (default) or a Slurm job array."""
+class ScaleConfig(draccus.ChoiceRegistry):
+    """Shards of episodes on HF datatrove, a draccus choice: ``--scale.type=local`` (default,
+    :class:`LocalScale`) or ``--scale.type=slurm`` (:class:`SlurmScale`)."""
 
-    # "local": datatrove's LocalPipelineExecutor, --workers processes on this machine;
-    # "slurm": datatrove's SlurmPipelineExecutor, one array task per shard, then one job that
-    # aggregates (convert) or writes the labelled dataset (label) once all shards succeeded
-    executor: str = "local"
     # number of shards (datatrove tasks); shard r takes a contiguous range of episodes.
     # Default: one shard per episode (a failure costs one episode; on Slurm each task pays
     # the start-up, a few seconds, so choose fewer for many short episodes)
     tasks: int | None = None
-    # local: shards that failed are run again (only they) this many times before giving up
-    retries: int = 1
     # datatrove's logs, per-task logs, stats and completion markers (what makes a re-run skip
     # finished shards). Default: inside <output_root>.partial/ (local; removed with it when the
     # dataset is complete) or <output_root>.slurm/ (Slurm; kept: it holds the scripts and logs)
     logging_dir: Path | None = None
-    # --- Slurm only ---
-    partition: str | None = None  # required for slurm
+
+    @classmethod
+    def default_choice_name(cls) -> str:
+        return "local"
+
+    @property
+    def type(self) -> str:
+        return self.get_choice_name(self.__class__)
+
+    def __post_init__(self):
+        if self.logging_dir is not None:
+            self.logging_dir = Path(self.logging_dir)
+        if self.tasks is not None and self.tasks < 1:
+            raise ValueError(f"--scale.tasks must be >= 1, got {self.tasks}")
+
+
+@ScaleConfig.register_subclass("local")
+@dataclass
+class LocalScale(ScaleConfig):
+    """datatrove's LocalPipelineExecutor: ``--workers`` processes on this machine."""
+
+    # shards that failed are run again (only they) this many times before giving up
+    retries: int = 1
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.retries < 0:
+            raise ValueError(f"--scale.retries must be >= 0, got {self.retries}")
+
+
+@ScaleConfig.register_subclass("slurm")
+@dataclass
+class SlurmScale(ScaleConfig):
+    """datatrove's SlurmPipelineExecutor: one array task per shard, then one job that
+    aggregates (convert) or writes the labelled dataset (label) once all shards succeeded."""
+
+    partition: str | None = None  # required
     account: str | None = None
     qos: str | None = None
     cpus_per_task: int = 4  # one process per task: rendering + threaded video encoding
@@ -49,25 +81,15 @@ class ScaleConfig:
     dry_run: bool = False
 
     def __post_init__(self):
-        if self.logging_dir is not None:
-            self.logging_dir = Path(self.logging_dir)
-        if self.executor not in EXECUTORS:
-            raise ValueError(f"--scale.executor must be one of {list(EXECUTORS)}, got {self.executor!r}")
-        if self.tasks is not None and self.tasks < 1:
-            raise ValueError(f"--scale.tasks must be >= 1, got {self.tasks}")
-        if self.retries < 0:
-            raise ValueError(f"--scale.retries must be >= 0, got {self.retries}")
-        if self.executor == "slurm":
-            if not self.partition:
-                raise ValueError("--scale.executor=slurm needs --scale.partition=NAME (sinfo lists them)")
-            if self.cpus_per_task < 1 or self.mem_per_cpu_gb < 1:
-                raise ValueError("--scale.cpus_per_task and --scale.mem_per_cpu_gb must be >= 1")
-            if not re.fullmatch(r"(\d+-)?\d{1,3}:\d{2}(:\d{2})?|\d+", self.time):
-                raise ValueError(f"--scale.time must be a Slurm time limit (HH:MM:SS, D-HH:MM:SS), got {self.time!r}")
-            if self.max_concurrent == 0 or self.max_concurrent < -1:
-                raise ValueError(f"--scale.max_concurrent must be -1 (no limit) or >= 1, got {self.max_concurrent}")
-        elif self.dry_run:
-            raise ValueError("--scale.dry_run=true only applies to --scale.executor=slurm")
+        super().__post_init__()
+        if not self.partition:
+            raise ValueError("--scale.type=slurm needs --scale.partition=NAME (sinfo lists them)")
+        if self.cpus_per_task < 1 or self.mem_per_cpu_gb < 1:
+            raise ValueError("--scale.cpus_per_task and --scale.mem_per_cpu_gb must be >= 1")
+        if not _TIME.fullmatch(self.time):
+            raise ValueError(f"--scale.time must be a Slurm time limit (HH:MM:SS, D-HH:MM:SS), got {self.time!r}")
+        if self.max_concurrent == 0 or self.max_concurrent < -1:
+            raise ValueError(f"--scale.max_concurrent must be -1 (no limit) or >= 1, got {self.max_concurrent}")
 
 
 def attempt_id(partial: Path) -> str:

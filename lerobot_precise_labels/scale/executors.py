@@ -48,7 +48,7 @@ def logging_root(plan, scale: ScaleConfig) -> Path:
     """datatrove's folder for this run: one per (stage, run id), so nothing stale is ever reused."""
     if scale.logging_dir is not None:
         root = scale.logging_dir
-    elif scale.executor == "local":
+    elif scale.type == "local":
         root = plan.partial / "datatrove"
     else:
         root = plan.out.with_name(plan.out.name + ".slurm")
@@ -76,7 +76,7 @@ def execute(plan, scale: ScaleConfig, workers: int = 1, show_progress: bool = Tr
     to the task logs (compat/datatrove_quiet.py).
     """
     root = logging_root(plan, scale)
-    if scale.executor == "local":
+    if scale.type == "local":
         run_local(plan, scale, workers, root, show_progress)
         return plan.finish()
     return submit_slurm(plan, scale, root)

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
+from lerobot_precise_labels.io.robomimic_hdf5 import EpisodeRecord
 from lerobot_precise_labels.sim.ground_truth import tool_state
 from lerobot_precise_labels.sim.tasks import get_task
 
@@ -48,26 +47,6 @@ def reset_to_scene_seed(env, scene_seed: int) -> dict:
         return env.reset()
     finally:
         env.hard_reset = soft
-
-
-@dataclass
-class EpisodeRecord:
-    attempt_index: int
-    scene_seed: int
-    demo_seed: int
-    success: bool
-    states: np.ndarray  # (T, 1 + nq + nv)
-    actions: np.ndarray  # (T, 7) absolute world pose + gripper
-    rewards: np.ndarray  # (T,)
-    dones: np.ndarray  # (T,)
-    obs: dict[str, np.ndarray] = field(default_factory=dict)
-    # Compiled MJCF of this attempt's scene (hard resets re-sample object sizes, e.g. Lift's
-    # cube), recorded for successful attempts only.
-    model_xml: str = ""
-
-    @property
-    def num_samples(self) -> int:
-        return int(self.actions.shape[0])
 
 
 def run_attempt(env, task: str, base_seed: int, attempt_index: int) -> EpisodeRecord:
