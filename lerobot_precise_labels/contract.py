@@ -26,6 +26,7 @@ its feature specs from it in :mod:`lerobot_precise_labels.conversion.schema`.
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -63,19 +64,74 @@ def depth_key(camera: str) -> str:
     return f"observation.depth.{camera}"
 
 
-def read_sidecar(root: Path | str) -> dict:
-    """The dataset's :data:`SIDECAR` record ({} for a dataset this package did not write)."""
+@dataclass
+class Sidecar:
+    """:data:`SIDECAR`, the provenance this package records beside LeRobot's meta: written by
+    ``convert`` (source, role, robot, scene, encoders), extended by ``label`` (``labelling``:
+    method, labeller and action-rule settings, self-calibration) and by ``mix`` (``mix``: seed,
+    counts, and each source's own record). Read with :func:`read_sidecar`, written with
+    :func:`write_sidecar`; keys of a newer version are kept in ``extra`` and written back."""
+
+    repo_id: str | None = None
+    role: str | None = None  # "td" | "hd" (a mix has none: its sources have)
+    robot: str | None = None  # the arm that demonstrated ("panda", "iiwa")
+    task: str | None = None
+    instruction: str | None = None
+    labelled: bool = False
+    converter_version: int | None = None
+    source_file: str | None = None
+    source_sha256: str | None = None
+    source_env_name: str | None = None
+    scene_env_args: dict | None = None  # robomimic env_args of the source scene (rig, tool colour)
+    action_kinds: list[str] | None = None
+    depth_encoder: dict | None = None
+    rgb_encoder: dict | None = None
+    episodes: int | None = None
+    frames: int | None = None
+    labelling: dict | None = None
+    mix: dict | None = None
+    extra: dict = field(default_factory=dict)
+
+    @classmethod
+    def from_dict(cls, record: dict) -> Sidecar:
+        known = {f.name for f in fields(cls)} - {"extra"}
+        return cls(**{k: v for k, v in record.items() if k in known},
+                   extra={k: v for k, v in record.items() if k not in known})
+
+    def to_dict(self) -> dict:
+        """The JSON record: fields that are set (``labelled`` always), then ``extra``."""
+        out = {f.name: getattr(self, f.name) for f in fields(self)
+               if f.name != "extra" and (getattr(self, f.name) is not None or f.name == "labelled")}
+        return {**out, **self.extra}
+
+    @property
+    def recorded_tool_rgba(self) -> tuple[float, ...] | None:
+        """The tool colour the source scene was painted with, if the scene records one."""
+        rgba = ((self.scene_env_args or {}).get("env_kwargs") or {}).get("tool_rgba")
+        return None if rgba is None else tuple(rgba)
+
+    @property
+    def rig(self) -> dict | None:
+        """The reconstruction rig the source scene was recorded with, if recorded."""
+        return self.extra.get("rig") or ((self.scene_env_args or {}).get("env_kwargs") or {}).get("rig")
+
+
+def read_sidecar(root: Path | str) -> Sidecar:
+    """The dataset's :data:`SIDECAR` (an empty record for a dataset this package did not write)."""
     path = Path(root) / SIDECAR
     if not path.exists():
-        return {}
+        return Sidecar()
     try:
-        return json.loads(path.read_text())
+        record = json.loads(path.read_text())
     except json.JSONDecodeError as e:
         raise ValueError(f"{path}: not valid JSON ({e})") from e
+    if not isinstance(record, dict):
+        raise ValueError(f"{path}: not a JSON object")
+    return Sidecar.from_dict(record)
 
 
-def write_sidecar(root: Path | str, record: dict) -> None:
-    (Path(root) / SIDECAR).write_text(json.dumps(record, indent=1, default=str))
+def write_sidecar(root: Path | str, sidecar: Sidecar) -> None:
+    (Path(root) / SIDECAR).write_text(json.dumps(sidecar.to_dict(), indent=1, default=str))
 
 
 def calibration_entry(K: np.ndarray, height_px: int, width_px: int, *, camera_to_world=None,

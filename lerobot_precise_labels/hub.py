@@ -86,8 +86,8 @@ def card_description(root: Path) -> str:
     sidecar = read_sidecar(root)
     lines = ["Made with lerobot-precise-labels (a LeRobot dataset plugin) from simulated demonstrations "
              "(robosuite/MuJoCo)."]
-    if sidecar.get("labelled"):
-        lab = sidecar.get("labelling", {})
+    if sidecar.labelled:
+        lab = sidecar.labelling or {}
         lines += ["", "## How the actions were labelled",
                   f"- Method: {lab.get('method', 'estimated gripper poses')}.",
                   "- `observation.state[t]` is the estimated tool pose (position, 6D rotation) and opening at t; "
@@ -95,7 +95,7 @@ def card_description(root: Path) -> str:
                   "off the estimated opening.",
                   f"- Action rule parameters: `{json.dumps(_rule_parameters(lab.get('action_rule') or {}))}`.",
                   f"- Source dataset: `{lab.get('source_dataset', '?')}`."]
-    rig = sidecar.get("rig") or (sidecar.get("scene_env_args") or {}).get("env_kwargs", {}).get("rig")
+    rig = sidecar.rig
     if rig:
         cams = rig.get("reconstruction_cameras", [])
         lines += [f"- Rig: {len(cams)} calibrated RGB-D cameras "
@@ -103,9 +103,9 @@ def card_description(root: Path) -> str:
                   f"{rig.get('reconstruction_height_px')} px; policy views {', '.join(rig.get('policy_cameras', []))} "
                   f"at {rig.get('policy_width_px')}x{rig.get('policy_height_px')} px. Intrinsics and extrinsics are "
                   "in each camera feature's `info.calibration`."]
-    if sidecar.get("task"):
-        arm = f"; demonstrating arm: {sidecar['robot']} with the painted Panda gripper" if sidecar.get("robot") else ""
-        lines += [f"- Task: `{sidecar['task']}` ({sidecar.get('instruction', '')}){arm}."]
+    if sidecar.task:
+        arm = f"; demonstrating arm: {sidecar.robot} with the painted Panda gripper" if sidecar.robot else ""
+        lines += [f"- Task: `{sidecar.task}` ({sidecar.instruction or ''}){arm}."]
     accuracy = root / ACCURACY_FILE
     if accuracy.exists():
         acc = json.loads(accuracy.read_text())
@@ -118,13 +118,13 @@ def card_description(root: Path) -> str:
         if "gripper_command_agreement" in acc:
             lines += ["", f"Gripper-command agreement: {acc['gripper_command_agreement']}; "
                           f"flagged frames: {acc.get('flagged_frames')}."]
-    if sidecar.get("source_file"):
+    if sidecar.source_file:
         lines += ["", "## Source runs",
-                  f"- `{Path(sidecar['source_file']).name}` (sha256 `{sidecar.get('source_sha256', '?')}`), "
-                  f"simulator env `{sidecar.get('source_env_name', '?')}`, {sidecar.get('episodes', '?')} episodes, "
-                  f"{sidecar.get('frames', '?')} frames, role {str(sidecar.get('role', '?')).upper()}."]
-    if sidecar.get("mix"):
-        m = sidecar["mix"]
+                  f"- `{Path(sidecar.source_file).name}` (sha256 `{sidecar.source_sha256 or '?'}`), "
+                  f"simulator env `{sidecar.source_env_name or '?'}`, {sidecar.episodes or '?'} episodes, "
+                  f"{sidecar.frames or '?'} frames, role {str(sidecar.role or '?').upper()}."]
+    if sidecar.mix:
+        m = sidecar.mix
         lines += ["", "## Mix", f"- {m.get('td_episodes')} TD + {m.get('hd_episodes')} HD episodes, seed {m.get('seed')}; "
                   "the source of every episode is listed in `meta/precise_labels.json`."]
     return "\n".join(lines)
@@ -164,9 +164,8 @@ def push_dataset(cfg: PushConfig) -> dict:
     if not (cfg.root / "meta" / "info.json").exists():
         raise FileNotFoundError(f"{cfg.root}: not a LeRobot dataset (no meta/info.json)")
     check_hub_access(cfg.timeout_s)
-    sidecar = read_sidecar(cfg.root)
     tags = ["lerobot-precise-labels", "robosuite", "simulation"]
-    if sidecar.get("labelled"):
+    if read_sidecar(cfg.root).labelled:
         tags.append("estimated-actions")
     dataset = LeRobotDataset(cfg.repo_id, root=cfg.root)
     try:

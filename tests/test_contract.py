@@ -38,12 +38,22 @@ def test_contract_keys_are_lerobots():
 
 
 def test_sidecar_reader(tmp_path):
-    from lerobot_precise_labels.contract import SIDECAR, read_sidecar, write_sidecar
+    from lerobot_precise_labels.contract import SIDECAR, Sidecar, read_sidecar, write_sidecar
 
-    assert read_sidecar(tmp_path) == {}
+    assert read_sidecar(tmp_path) == Sidecar() and not read_sidecar(tmp_path).labelled
     (tmp_path / "meta").mkdir()
-    write_sidecar(tmp_path, {"role": "hd", "robot": "iiwa"})
-    assert read_sidecar(tmp_path) == {"role": "hd", "robot": "iiwa"}
+    scene = {"env_kwargs": {"tool_rgba": [1, 0, 1, 1]}}
+    write_sidecar(tmp_path, Sidecar(role="hd", robot="iiwa", scene_env_args=scene))
+    assert json.loads((tmp_path / SIDECAR).read_text()) == {"role": "hd", "robot": "iiwa", "labelled": False,
+                                                            "scene_env_args": scene}
+    back = read_sidecar(tmp_path)
+    assert (back.role, back.robot, back.recorded_tool_rgba) == ("hd", "iiwa", (1, 0, 1, 1))
+    # keys a newer version wrote survive a read and a write
+    (tmp_path / SIDECAR).write_text(json.dumps({"role": "td", "future_key": {"a": 1}}))
+    back = read_sidecar(tmp_path)
+    assert back.role == "td" and back.extra == {"future_key": {"a": 1}}
+    write_sidecar(tmp_path, back)
+    assert json.loads((tmp_path / SIDECAR).read_text())["future_key"] == {"a": 1}
     (tmp_path / SIDECAR).write_text("{not json")
     with pytest.raises(ValueError, match="precise_labels.json"):
         read_sidecar(tmp_path)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_precise_labels.contract import ROLE_CODES, SIDECAR, calibration_entry
+from lerobot_precise_labels.contract import ROLE_CODES, Sidecar, calibration_entry, write_sidecar
 from lerobot_precise_labels.conversion.render_episode import EpisodeJob, close_scenes, convert_episode
 from lerobot_precise_labels.conversion.schema import build_features
 from lerobot_precise_labels.conversion.sources import SourceFile, open_source
@@ -145,7 +145,7 @@ class ConversionPlan:
     stage = "convert"
 
     def __init__(self, cfg: ConvertConfig, out: Path, partial: Path, run_id: str, jobs: list[EpisodeJob],
-                 sidecar: dict, summary: dict):
+                 sidecar: Sidecar, summary: dict):
         self.cfg, self.out, self.partial, self.run_id = cfg, out, partial, run_id
         self.jobs, self.sidecar, self.summary = jobs, sidecar, summary
 
@@ -188,7 +188,7 @@ class ConversionPlan:
             repo_ids=[f"shard/{Path(j.shard_dir).name}" for j in self.jobs], aggr_repo_id=self.cfg.repo_id,
             roots=[Path(j.shard_dir) for j in self.jobs], aggr_root=dataset_dir,
         )
-        (dataset_dir / SIDECAR).write_text(json.dumps(self.sidecar, indent=1))
+        write_sidecar(dataset_dir, self.sidecar)
         sizes = _stream_sizes(dataset_dir, self.summary["frames"])
         publish(dataset_dir, self.out, self.partial)
         return {**self.summary, "bytes_per_frame": sizes}
@@ -235,15 +235,14 @@ def plan_conversion(cfg: ConvertConfig) -> ConversionPlan:
         for i, demo in enumerate(demos)
     ]
     frames = int(sum(d.num_samples for d in demos))
-    sidecar = {
-        "converter_version": CONVERTER_VERSION, "repo_id": cfg.repo_id, "role": cfg.role, "labelled": False,
-        "task": source.task.task_id, "instruction": source.task.instruction, "robot": source.robot,
-        "source_file": str(Path(cfg.input).resolve()), "source_sha256": job_record["input_sha256"],
-        "source_env_name": source.source_env_name, "scene_env_args": source.scene_args,
-        "action_kinds": sorted({d.action_kind for d in demos}), "depth_encoder": cfg.depth_encoder(),
-        "rgb_encoder": cfg.rgb_encoder(),
-        "episodes": len(demos), "frames": frames,
-    }
+    sidecar = Sidecar(
+        converter_version=CONVERTER_VERSION, repo_id=cfg.repo_id, role=cfg.role, labelled=False,
+        task=source.task.task_id, instruction=source.task.instruction, robot=source.robot,
+        source_file=str(Path(cfg.input).resolve()), source_sha256=job_record["input_sha256"],
+        source_env_name=source.source_env_name, scene_env_args=source.scene_args,
+        action_kinds=sorted({d.action_kind for d in demos}), depth_encoder=cfg.depth_encoder(),
+        rgb_encoder=cfg.rgb_encoder(), episodes=len(demos), frames=frames,
+    )
     summary = {"output_root": str(out), "repo_id": cfg.repo_id, "episodes": len(demos), "frames": frames,
                "role": cfg.role, "task": source.task.task_id, "robot": source.robot}
     return ConversionPlan(cfg, out, partial, run_id, jobs, sidecar, summary)

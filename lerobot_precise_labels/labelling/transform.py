@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +32,9 @@ from lerobot_precise_labels.contract import (
     STATE_KEY,
     STATE_NAMES,
     STATE_SOURCE_CODES,
+    Sidecar,
     read_sidecar,
+    write_sidecar,
 )
 from lerobot_precise_labels.labelling.episode import (
     LabellerConfig,
@@ -103,7 +105,7 @@ def _open(root: Path):
     if info is None:
         raise LabellingError(f"{root}: not a LeRobot dataset (no meta/info.json)")
     sidecar = read_sidecar(root)
-    repo_id = sidecar.get("repo_id") or f"local/{root.name}"
+    repo_id = sidecar.repo_id or f"local/{root.name}"
     return LeRobotDataset(repo_id, root=root, depth_output_unit="m"), sidecar
 
 
@@ -177,7 +179,7 @@ class LabellingPlan:
     stage = "label"
 
     def __init__(self, cfg: LabelConfig, out: Path, partial: Path, run_id: str, labeller: LabellerConfig,
-                 episode_frames: list[int], repo_id: str, sidecar: dict, calibration: dict | None = None):
+                 episode_frames: list[int], repo_id: str, sidecar: Sidecar, calibration: dict | None = None):
         self.cfg, self.out, self.partial, self.run_id, self.labeller = cfg, out, partial, run_id, labeller
         self.calibration = calibration  # SelfCalibrationResult record, or None
         self.frames, self.repo_id, self.sidecar = episode_frames, repo_id, sidecar
@@ -253,7 +255,7 @@ class LabellingPlan:
 
         summary = episode_summary(per_episode)
         (partial / "dataset" / LABEL_SUMMARY).write_text(json.dumps(summary, indent=1))
-        (partial / "dataset" / SIDECAR).write_text(json.dumps(self.sidecar, indent=1, default=str))
+        write_sidecar(partial / "dataset", self.sidecar)
         publish(partial / "dataset", self.out, partial)
         result = {"output_root": str(self.out), "repo_id": repo_id, "episodes": self.num_episodes, "frames": n,
                   "flagged_frames": int(cat["flagged"].sum()), "reinitialised_frames": int(cat["reinitialised"].sum())}
@@ -275,7 +277,7 @@ def plan_labelling(cfg: LabelConfig) -> LabellingPlan:
         check_hub_access()
     dataset, sidecar = _open(cfg.input_root)
     labeller = cfg.labeller
-    recorded = (sidecar.get("scene_env_args") or {}).get("env_kwargs", {}).get("tool_rgba")
+    recorded = sidecar.recorded_tool_rgba
     if labeller.tool_rgba is None:  # the colour the demonstration was painted with is the default
         labeller.tool_rgba = tuple(recorded) if recorded is not None else labeller.resolved_tool_rgba
         source = "recorded with the dataset" if recorded is not None else "the default paint"
@@ -309,18 +311,18 @@ def plan_labelling(cfg: LabelConfig) -> LabellingPlan:
         else:
             calibration = calibrate_from_tool(dataset, labeller, frames)
             saved.write_text(json.dumps(calibration, indent=1))
-    new_sidecar = {**sidecar, "labelled": True, "repo_id": repo_id,
-                   "labelling": {"method": ("ground truth (oracle control: the simulator's tool states, same label "
+    labelling = {"method": ("ground truth (oracle control: the simulator's tool states, same label "
                                             "construction)") if cfg.oracle else
                                            ("colour segmentation, articulated scene->model point-to-plane ICP "
                                             "(pose + opening), FPFH+RANSAC re-initialisation"), "oracle": cfg.oracle,
                                  "labeller": labeller.to_record(),
-                                 "action_rule": labeller.action.to_record(), "source_dataset": str(cfg.input_root.resolve())}}
+                                 "action_rule": labeller.action.to_record(), "source_dataset": str(cfg.input_root.resolve())}
     if calibration is not None:
-        new_sidecar["labelling"]["self_calibration"] = calibration
+        labelling["self_calibration"] = calibration
     if reused is not None:
-        new_sidecar["labelling"]["method"] = reused.get("method", new_sidecar["labelling"]["method"])
-        new_sidecar["labelling"]["poses_from"] = str(cfg.poses_from.resolve())
+        labelling["method"] = reused.get("method", labelling["method"])
+        labelling["poses_from"] = str(cfg.poses_from.resolve())
+    new_sidecar = replace(sidecar, labelled=True, repo_id=repo_id, labelling=labelling)
     plan = LabellingPlan(cfg, out, partial, run_id, labeller, frames, repo_id, new_sidecar, calibration)
     if reused is not None:
         theirs = LabellerConfig.from_record(reused["labeller"])
@@ -347,8 +349,8 @@ def _check_poses_from(cfg: LabelConfig, labeller: LabellerConfig, frames: list[i
     if not (src / "meta" / "info.json").exists():
         raise LabellingError(f"--poses_from={src}: not a LeRobot dataset (no meta/info.json)")
     sidecar = read_sidecar(src)
-    record = sidecar.get("labelling")
-    if not sidecar.get("labelled") or not record:
+    record = sidecar.labelling
+    if not sidecar.labelled or not record:
         raise LabellingError(f"--poses_from={src}: not a dataset written by `label` (no labelling record in {SIDECAR})")
     if record.get("oracle"):
         raise LabellingError(f"--poses_from={src}: its poses are the oracle's ground truth, not estimates")

@@ -13,7 +13,6 @@ episode came from. The output appears at ``output_root`` only when complete.
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,10 +23,11 @@ from lerobot_precise_labels.contract import (
     ACTION_KEY,
     ENVIRONMENT_STATE_KEY,
     POLICY_CAMERAS,
-    SIDECAR,
     STATE_KEY,
+    Sidecar,
     read_sidecar,
     rgb_key,
+    write_sidecar,
 )
 from lerobot_precise_labels.scale.staging import fresh_stage, publish, refuse_existing
 
@@ -87,13 +87,13 @@ def _open_source(root: Path, role: str, require_labelled: bool, images: bool = T
     if not (root / "meta" / "info.json").exists():
         raise MixError(f"{role.upper()} source {root}: not a LeRobot dataset (no meta/info.json)")
     sidecar = read_sidecar(root)
-    if sidecar.get("role") not in (None, role):
-        raise MixError(f"{role.upper()} source {root} holds {sidecar['role'].upper()} episodes "
-                       f"(meta/precise_labels.json role={sidecar['role']!r})")
-    if role == "hd" and require_labelled and not sidecar.get("labelled"):
+    if sidecar.role not in (None, role):
+        raise MixError(f"{role.upper()} source {root} holds {sidecar.role.upper()} episodes "
+                       f"(meta/precise_labels.json role={sidecar.role!r})")
+    if role == "hd" and require_labelled and not sidecar.labelled:
         raise MixError(f"HD source {root} is not labelled: run `lerobot-precise-labels label --input_root={root} "
                        "...` first (or pass --require_labelled_hd=false to train on ground-truth labels)")
-    dataset = LeRobotDataset(sidecar.get("repo_id") or f"local/{root.name}", root=root)
+    dataset = LeRobotDataset(sidecar.repo_id or f"local/{root.name}", root=root)
     needed = [STATE_KEY, ACTION_KEY, *(rgb_key(c) for c in POLICY_CAMERAS if images)]
     if not images:
         needed.append(ENVIRONMENT_STATE_KEY)
@@ -128,8 +128,8 @@ def _check_compatible(parts: list[tuple[str, Path, object]], images: bool) -> No
                 raise MixError(f"{root}: feature {k!r} is {b['dtype']} {tuple(b['shape'])}, "
                                f"{root0} has {a['dtype']} {tuple(a['shape'])}")
         sidecars = [read_sidecar(r) for r in (root0, root)]
-        if sidecars[0].get("task") and sidecars[1].get("task") and sidecars[0]["task"] != sidecars[1]["task"]:
-            raise MixError(f"{root} holds task {sidecars[1]['task']!r}, {root0} holds {sidecars[0]['task']!r}")
+        if sidecars[0].task and sidecars[1].task and sidecars[0].task != sidecars[1].task:
+            raise MixError(f"{root} holds task {sidecars[1].task!r}, {root0} holds {sidecars[0].task!r}")
 
 
 def _drop_stale_episode_stats(dataset, removed: list[str]):
@@ -200,19 +200,19 @@ def mix(cfg: MixConfig, show_progress: bool = True) -> dict:
     for role, root, _, sidecar, picked in sources:
         for j, e in enumerate(picked):
             episodes.append({"mix_episode": offset + j, "role": role, "source_root": str(root.resolve()),
-                             "source_repo_id": sidecar.get("repo_id"), "source_episode": e,
-                             "labelled": bool(sidecar.get("labelled")), "robot": sidecar.get("robot")})
+                             "source_repo_id": sidecar.repo_id, "source_episode": e,
+                             "labelled": sidecar.labelled, "robot": sidecar.robot})
         offset += len(picked)
     first = sources[0][3]
-    sidecar = {"repo_id": repo_id, "task": first.get("task"), "instruction": first.get("instruction"),
-               "mix": {"seed": cfg.seed, "images": cfg.images, "td_episodes": cfg.td_episodes, "hd_episodes": cfg.hd_episodes,
+    sidecar = Sidecar(repo_id=repo_id, task=first.task, instruction=first.instruction,
+                      mix={"seed": cfg.seed, "images": cfg.images, "td_episodes": cfg.td_episodes, "hd_episodes": cfg.hd_episodes,
                        # each source's provenance as its own sidecar records it: a mix keeps which
                        # robot, rig and labelling (action rule, labeller, calibration) made its episodes
                        "sources": {role: {"root": str(root.resolve()), "episodes": picked,
-                                          **{k: src[k] for k in SOURCE_RECORD_KEYS if k in src}}
+                                          **{k: v for k, v in src.to_dict().items() if k in SOURCE_RECORD_KEYS}}
                                    for role, root, _, src, picked in sources},
-                       "episodes": episodes}}
-    (partial / "dataset" / SIDECAR).write_text(json.dumps(sidecar, indent=1))
+                       "episodes": episodes})
+    write_sidecar(partial / "dataset", sidecar)
     publish(partial / "dataset", out, partial)
     return {"output_root": str(out), "repo_id": repo_id, "episodes": len(episodes),
             "frames": int(merged.meta.total_frames), "td_episodes": cfg.td_episodes, "hd_episodes": cfg.hd_episodes}
