@@ -407,5 +407,4 @@ def test_explicit_tool_colour_is_never_replaced(lift_td_hd, tmp_path):
     explicit = plan_labelling(LabelConfig(input_root=lift_td_hd["hd"], output_root=tmp_path / "b",
                                           labeller=LabellerConfig(tool_rgba=(0.0, 0.0, 1.0, 1.0))))
     assert explicit.labeller.tool_rgba == (0.0, 0.0, 1.0, 1.0)
-    assert explicit.sidecar["labelling"]["labeller"]["tool_rgba"] == [0.0, 0.0, 1.0, 1.0] or \
-        tuple(explicit.sidecar["labelling"]["labeller"]["tool_rgba"]) == (0.0, 0.0, 1.0, 1.0)
+    assert tuple(explicit.sidecar.labelling["labeller"]["tool_rgba"]) == (0.0, 0.0, 1.0, 1.0)
