@@ -182,12 +182,16 @@ _GRIDS: dict = {}
 
 
 def _part_grids(model: GripperModel, margin_m: float, cell_m: float):
-    """Look-up grids of hand, finger 1 and finger 2 (closed), built once per model."""
+    """Look-up grids of hand, finger 1 and finger 2 (closed), and the same as the compiled
+    loops' tuples (icp_kernels.grid_arrays), built once per model."""
     key = (id(model), margin_m, cell_m)
     if key not in _GRIDS:
-        _GRIDS[key] = (model, tuple(NearestSampleGrid(p, margin_m, cell_m) for p in
-                                    (model.hand_points, model.finger1_points_closed, model.finger2_points_closed)))
-    return _GRIDS[key][1]
+        grids = tuple(NearestSampleGrid(p, margin_m, cell_m) for p in
+                      (model.hand_points, model.finger1_points_closed, model.finger2_points_closed))
+        normals = (model.hand_normals, model.finger1_normals, model.finger2_normals)
+        kernel = tuple(icp_kernels.grid_arrays(g, n) for g, n in zip(grids, normals, strict=True))
+        _GRIDS[key] = (model, grids, kernel)
+    return _GRIDS[key][1], _GRIDS[key][2]
 
 
 @contextmanager
@@ -230,11 +234,8 @@ class GripperTracker:
     def __init__(self, model: GripperModel, config: TrackerConfig | None = None):
         self.model = model
         self.cfg = config or TrackerConfig()
-        self._grids = _part_grids(model, self.cfg.icp.max_correspondence_m + self.cfg.grid_margin_m,
-                                  self.cfg.grid_cell_m)
-        self._kernel_grids = tuple(icp_kernels.grid_arrays(g, n) for g, n in
-                                   zip(self._grids, (model.hand_normals, model.finger1_normals, model.finger2_normals),
-                                       strict=True))
+        self._grids, self._kernel_grids = _part_grids(model, self.cfg.icp.max_correspondence_m + self.cfg.grid_margin_m,
+                                                      self.cfg.grid_cell_m)
         self._axis = np.ascontiguousarray(model.finger1_axis, dtype=np.float64)
         self.reset()
 
