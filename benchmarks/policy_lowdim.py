@@ -176,7 +176,7 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args()
     from lerobot_precise_labels.labelling.actions import DEFAULT_RULE
-    from lerobot_precise_labels.sim.object_state import object_bodies
+    from lerobot_precise_labels.sim.object_state import environment_state_dim
     from lerobot_precise_labels.sim.tasks import get_task
 
     sizing = TASK_DEFAULTS[a.task]
@@ -186,7 +186,7 @@ def main() -> None:
     a.eval_every = a.eval_every or (sizing["eval_every"] if a.steps == sizing["steps"] else max(1, a.steps // 4))
     best = a.best_rule or DEFAULT_RULE
     spec = get_task(a.task)
-    env_dim = 7 * len(object_bodies(spec.task_id))
+    env_dim = environment_state_dim(spec.task_id)
     work = a.workdir or Path("runs/policy_lowdim") / a.task
     work.mkdir(parents=True, exist_ok=True)
     log = work / "commands.log"

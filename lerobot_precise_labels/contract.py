@@ -7,6 +7,8 @@ Feature keys
   (``info.is_depth_map``), metres in; read back in the unit ``depth_output_unit`` (mm default).
 - ``observation.state`` float32[10]: tool position (m) + 6D rotation + finger opening (m).
 - ``action`` float32[10]: target position (m) + 6D rotation + gripper command (-1 open, +1 close).
+- ``observation.environment_state`` float32[9 * objects] (low-dim policies): per moving object,
+  world position (m) + 6D rotation (:data:`OBJECT_POSE_NAMES`).
 - ``audit.*``: ground truth and provenance, never read by a policy (no ``observation.`` /
   ``action`` prefix): ``audit.true_state`` [10], ``audit.commanded_action`` [10],
   ``audit.embodiment`` (0 panda, 1 iiwa), ``audit.role`` (0 td, 1 hd),
@@ -42,6 +44,12 @@ IMAGES_PREFIX = "observation.images"
 STATE_NAMES = ["x_m", "y_m", "z_m", "r6d_0", "r6d_1", "r6d_2", "r6d_3", "r6d_4", "r6d_5", "opening_m"]
 ACTION_NAMES = ["x_m", "y_m", "z_m", "r6d_0", "r6d_1", "r6d_2", "r6d_3", "r6d_4", "r6d_5", "gripper"]
 STATE_DIM, ACTION_DIM = len(STATE_NAMES), len(ACTION_NAMES)
+# One object's entries in observation.environment_state. 6D rotation, not a quaternion: the
+# quaternion of a yaw-only object, sign-fixed to w >= 0, flips qz from +1 to -1 across yaw
+# +-180 deg (7 of square's 50 TD scenes lie within 23 deg of it), and a grasp yaw is a function
+# of cos/sin of the yaw, which the 6D columns hold directly.
+OBJECT_POSE_NAMES = ("x_m", "y_m", "z_m", "r6d_0", "r6d_1", "r6d_2", "r6d_3", "r6d_4", "r6d_5")
+OBJECT_POSE_DIM = len(OBJECT_POSE_NAMES)
 POLICY_CAMERAS: tuple[str, ...] = ("agentview", "wrist")  # the views a policy sees, in TD and HD alike
 EMBODIMENT_CODES = {"panda": 0, "iiwa": 1}
 ROLE_CODES = {"td": 0, "hd": 1}
@@ -62,6 +70,11 @@ def rgb_key(camera: str) -> str:
 
 def depth_key(camera: str) -> str:
     return f"observation.depth.{camera}"
+
+
+def environment_state_names(bodies: tuple[str, ...]) -> list[str]:
+    """``observation.environment_state``'s names for these object bodies, in order."""
+    return [f"{body}.{c}" for body in bodies for c in OBJECT_POSE_NAMES]
 
 
 @dataclass

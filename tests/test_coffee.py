@@ -60,7 +60,7 @@ def test_scene_builds_on_both_arms(robot):
     assert D1_MACHINE_Y_RANGE_M[0] - 1e-3 <= machine[1] <= D1_MACHINE_Y_RANGE_M[1] + 1e-3
     assert D1_POD_X_RANGE_M[0] - 1e-3 <= pod[0] <= D1_POD_X_RANGE_M[1] + 1e-3
     assert D1_POD_Y_RANGE_M[0] - 1e-3 <= pod[1] <= D1_POD_Y_RANGE_M[1] + 1e-3
-    assert environment_state(env.sim, TASK).shape == (21,)
+    assert environment_state(env.sim, TASK).shape == (27,)
 
 
 def test_d0_machine_is_fixed():

@@ -109,7 +109,7 @@ def test_low_dim_mix_has_no_camera_streams(lift_td_hd, tmp_path):
     assert not ds.meta.video_keys and not ds.meta.image_keys
     assert "observation.environment_state" in ds.meta.features and len(ds) == 60
     item = ds[0]
-    assert item["observation.environment_state"].shape == (7,)  # Lift: the cube's position + quaternion
+    assert item["observation.environment_state"].shape == (9,)  # Lift: the cube's position + 6D rotation
 
 
 def test_oracle_labels_are_the_true_states_with_the_same_construction(lift_td_hd, tmp_path):

@@ -158,8 +158,29 @@ def test_observations_match_the_dataset_contract():
     low_obs, _ = low.reset(seed=5)
     assert set(low_obs) == {"environment_state", "agent_pos"}
     np.testing.assert_array_equal(low_obs["environment_state"], environment_state(low.robosuite_env.sim, "lift"))
-    assert low_obs["environment_state"].shape == (7,) and low_obs["environment_state"].dtype == np.float32
+    assert low_obs["environment_state"].shape == (9,) and low_obs["environment_state"].dtype == np.float32
     assert low.render().shape == (84, 84, 3)
+
+
+def test_environment_state_is_continuous_across_yaw_180():
+    """Two cube yaws 0.2 deg apart across +-180 deg give nearly the same observation (a
+    sign-fixed quaternion jumps by 2 there: qz +1 -> -1), and the 6D part is R's first two columns."""
+    env = make_scene("lift", "panda", render=False)
+    try:
+        env.reset()
+        sim = env.sim
+        adr = sim.model.jnt_qposadr[sim.model.joint_name2id(env.cube.joints[0])]
+        states = []
+        for yaw_deg in (179.9, -179.9):
+            x, y, z, w = Rotation.from_euler("z", yaw_deg, degrees=True).as_quat()
+            sim.data.qpos[adr + 3:adr + 7] = [w, x, y, z]
+            sim.forward()
+            states.append(environment_state(sim, "lift"))
+        assert np.abs(states[0] - states[1]).max() < 0.004
+        rot = Rotation.from_euler("z", 179.9, degrees=True).as_matrix()
+        np.testing.assert_allclose(states[0][3:], np.concatenate([rot[:, 0], rot[:, 1]]), atol=1e-6)
+    finally:
+        env.close()
 
 
 def test_same_seed_same_scene_and_the_generators_scene():
@@ -274,17 +295,17 @@ def test_config_variants_and_clear_errors():
     low = RobosuitePreciseEnvConfig(task="stack_d0", robot="iiwa", obs_type=LOW_DIM)
     assert low.episode_length == get_task("stack").horizon_steps
     assert {k: f.shape for k, f in env_to_policy_features(low).items()} == {
-        OBS_STATE: (10,), OBS_ENV_STATE: (14,), ACTION: (10,)}
+        OBS_STATE: (10,), OBS_ENV_STATE: (18,), ACTION: (10,)}
     assert RobosuitePreciseEnvConfig(episode_length=50).episode_length == 50
     threading = RobosuitePreciseEnvConfig(task="threading", robot="panda", obs_type=LOW_DIM)
     assert threading.episode_length == get_task("threading_d0").horizon_steps
-    assert env_to_policy_features(threading)[OBS_ENV_STATE].shape == (7,)  # the needle's pose
+    assert env_to_policy_features(threading)[OBS_ENV_STATE].shape == (9,)  # the needle's pose
     coffee = RobosuitePreciseEnvConfig(task="coffee_d1", robot="panda", obs_type=LOW_DIM)
     assert coffee.episode_length == get_task("coffee_d1").horizon_steps
-    assert env_to_policy_features(coffee)[OBS_ENV_STATE].shape == (21,)  # pod, machine, lid poses
+    assert env_to_policy_features(coffee)[OBS_ENV_STATE].shape == (27,)  # pod, machine, lid poses
     three = RobosuitePreciseEnvConfig(task="three_piece_assembly", robot="iiwa", obs_type=LOW_DIM)
     assert three.episode_length == get_task("three_piece_assembly_d0").horizon_steps
-    assert env_to_policy_features(three)[OBS_ENV_STATE].shape == (14,)  # the two pieces' poses
+    assert env_to_policy_features(three)[OBS_ENV_STATE].shape == (18,)  # the two pieces' poses
     for task in ("no_such_task",):
         with pytest.raises(KeyError, match=task):
             RobosuitePreciseEnvConfig(task=task)

@@ -54,7 +54,7 @@ def test_scene_builds_on_both_arms(robot):
     assert NEEDLE_X_RANGE_M[0] - 1e-6 <= pos[0] <= NEEDLE_X_RANGE_M[1] + 1e-6
     assert NEEDLE_Y_RANGE_M[0] - 1e-6 <= pos[1] <= NEEDLE_Y_RANGE_M[1] + 1e-6
     assert env.tripod.joints == []
-    assert environment_state(env.sim, TASK).shape == (7,)
+    assert environment_state(env.sim, TASK).shape == (9,)
 
 
 def test_reset_yaw_range_and_fixed_ring():

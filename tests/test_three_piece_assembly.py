@@ -65,7 +65,7 @@ def test_scene_builds_on_both_arms(robot):
     assert not env._check_success()
     assert env.base.joints == []  # the base is fixed
     np.testing.assert_allclose(env.sim.data.body_xpos[env.base_body_id][:2], env.table_offset[:2], atol=1e-9)
-    assert environment_state(env.sim, TASK).shape == (14,)
+    assert environment_state(env.sim, TASK).shape == (18,)
 
 
 def test_reset_ranges():

@@ -27,7 +27,7 @@ from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
 from lerobot_precise_labels.sim.factory import CONTROL_FREQ_HZ, robosuite_robot_name
-from lerobot_precise_labels.sim.object_state import object_bodies
+from lerobot_precise_labels.sim.object_state import environment_state_dim
 from lerobot_precise_labels.sim.rig import RigConfig
 from lerobot_precise_labels.sim.tasks import get_task
 
@@ -77,7 +77,7 @@ class RobosuitePreciseEnvConfig(EnvConfig):
             for cam in POLICY_CAMERAS:
                 features[f"pixels/{cam}"] = PolicyFeature(type=FeatureType.VISUAL, shape=hw3)
         elif self.obs_type == "environment_state_agent_pos":
-            n = 7 * len(object_bodies(spec.task_id))
+            n = environment_state_dim(spec.task_id)
             features["environment_state"] = PolicyFeature(type=FeatureType.ENV, shape=(n,))
         else:
             raise ValueError(

@@ -11,7 +11,7 @@ reset through the generator's seeded hard reset (``reset_to_scene_seed``).
 Observation (dict):
 - ``pixels``: {"agentview", "wrist"} -> (H, W, 3) uint8 (``obs_type="pixels_agent_pos"``);
 - ``agent_pos``: float32[10] = [x, y, z (m), 6D rotation, opening (m)] of the grip site;
-- ``environment_state``: float32[7 * objects] (``obs_type="environment_state_agent_pos"``).
+- ``environment_state``: float32[9 * objects] (position + 6D rotation each) (``obs_type="environment_state_agent_pos"``).
 
 Action: float32[10] = [x, y, z (m), 6D rotation, gripper (-1 open .. +1 close)], an absolute
 world-frame target for the grip site. The 6D part is orthonormalised (Gram-Schmidt) before it
@@ -35,7 +35,7 @@ from lerobot_precise_labels.sim.cameras import render_rgb
 from lerobot_precise_labels.sim.episode import reset_to_scene_seed
 from lerobot_precise_labels.sim.factory import CONTROL_FREQ_HZ, make_env, robosuite_robot_name
 from lerobot_precise_labels.sim.ground_truth import tool_state
-from lerobot_precise_labels.sim.object_state import environment_state, object_bodies
+from lerobot_precise_labels.sim.object_state import environment_state, environment_state_dim
 from lerobot_precise_labels.sim.rig import RigConfig
 from lerobot_precise_labels.sim.tasks import get_task
 
@@ -112,7 +112,7 @@ class RobosuitePreciseEnv(gym.Env):
                 {cam: spaces.Box(0, 255, hw, dtype=np.uint8) for cam in self.rig.policy_cameras}
             )
         else:
-            n = 7 * len(object_bodies(self.task))
+            n = environment_state_dim(self.task)
             obs["environment_state"] = spaces.Box(-np.inf, np.inf, (n,), dtype=np.float32)
         # 6D entries are columns of a rotation matrix, hence in [-1, 1]; pose and opening are not bounded.
         unit = np.ones(6, dtype=np.float32)

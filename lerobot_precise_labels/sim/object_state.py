@@ -2,7 +2,8 @@
 
 Image policies read the cameras; the low-dimensional variant (cheap enough to train on a CPU)
 reads the moving objects' world poses instead: for each object body, position (m) and
-orientation as a unit quaternion (w, x, y, z, sign fixed so w >= 0). The converter stores it
+orientation as 6D rotation (the layout is :data:`~lerobot_precise_labels.contract.OBJECT_POSE_NAMES`,
+which says why not a quaternion). The converter stores it
 from the replayed simulator state and the rollout env computes it the same way, so a policy
 trained on either embodiment sees the same numbers at test time. It describes the scene, not
 the arm, so it is identical for TD (Panda) and HD (iiwa) episodes of one scene.
@@ -11,6 +12,9 @@ the arm, so it is identical for TD (Panda) and HD (iiwa) episodes of one scene.
 from __future__ import annotations
 
 import numpy as np
+
+from lerobot_precise_labels import contract
+from lerobot_precise_labels.geometry import rot6d_from_matrix
 
 
 def object_bodies(task_id: str) -> tuple[str, ...]:
@@ -34,15 +38,19 @@ def has_environment_state(task_id: str | None) -> bool:
 
 
 def environment_state_names(task_id: str) -> list[str]:
-    return [f"{body}.{c}" for body in object_bodies(task_id) for c in ("x_m", "y_m", "z_m", "qw", "qx", "qy", "qz")]
+    return contract.environment_state_names(object_bodies(task_id))
+
+
+def environment_state_dim(task_id: str) -> int:
+    """Length of the task's ``observation.environment_state``."""
+    return contract.OBJECT_POSE_DIM * len(object_bodies(task_id))
 
 
 def environment_state(sim, task_id: str) -> np.ndarray:
-    """(7 * objects,) float32 from a robosuite ``MjSim`` after ``forward()``."""
+    """(:func:`environment_state_dim`,) float32 from a robosuite ``MjSim`` after ``forward()``."""
     parts = []
     for body in object_bodies(task_id):
         bid = sim.model.body_name2id(body)
-        quat = np.array(sim.data.xquat[bid], dtype=np.float64)
-        quat = quat if quat[0] >= 0 else -quat
-        parts.append(np.concatenate([sim.data.xpos[bid], quat]))
+        rot = np.asarray(sim.data.xmat[bid], dtype=np.float64).reshape(3, 3)
+        parts.append(np.concatenate([sim.data.xpos[bid], rot6d_from_matrix(rot)]))
     return np.concatenate(parts).astype(np.float32)
