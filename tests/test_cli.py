@@ -53,16 +53,12 @@ def test_commands_keep_the_console_quiet(lift_td_hd, tmp_path):
 def test_every_command_reads_a_config_file(tmp_path):
     """`--config_path=file.yaml` (draccus, as LeRobot's commands): a command's whole config from
     a file, flags overriding it."""
-    import importlib
     from dataclasses import fields
 
     import draccus
 
-    from lerobot_precise_labels.cli import CONFIG_CLASSES
-
-    assert set(CONFIG_CLASSES) == set(SUBCOMMANDS)
-    for name, (module, cls_name) in CONFIG_CLASSES.items():
-        cls = getattr(importlib.import_module(module), cls_name)
+    for name, command in SUBCOMMANDS.items():
+        cls = command.config_class()
         try:
             default = cls()
         except (ValueError, TypeError):  # a config whose defaults need a flag (e.g. a required path)
@@ -72,7 +68,7 @@ def test_every_command_reads_a_config_file(tmp_path):
             draccus.dump(default, f)
         loaded = draccus.parse(config_class=cls, config_path=path, args=[])
         assert loaded == default, name
-    label_cls = importlib.import_module(CONFIG_CLASSES["label"][0]).LabelConfig
+    label_cls = SUBCOMMANDS["label"].config_class()
     path = tmp_path / "label.yaml"
     path.write_text("workers: 3\nlabeller:\n  opening_smoothing_frames: 7\n  action:\n    type: next_pose\n    frames: 2\n")
     cfg = draccus.parse(config_class=label_cls, config_path=path, args=["--workers=4"])

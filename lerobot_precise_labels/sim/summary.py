@@ -49,6 +49,14 @@ def summarise_file(path: Path) -> dict:
     }
 
 
+def summarise(cfg: SummariseConfig) -> dict:
+    """``summarise``: :func:`summarise_file`, plus the snapshot's path when one is asked for."""
+    summary = summarise_file(cfg.input)
+    if cfg.snapshot is not None:
+        summary["snapshot"] = str(render_snapshot(cfg.input, cfg.snapshot, cfg.snapshot_frame))
+    return summary
+
+
 def render_snapshot(path: Path, png: Path, frame: int = -1) -> Path:
     from PIL import Image
 
