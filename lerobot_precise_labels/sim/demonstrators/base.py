@@ -70,6 +70,19 @@ class DemoStyle:
         )
 
 
+@dataclass(frozen=True)
+class GraspTiming:
+    """Durations of :meth:`WaypointDemonstrator.grasp_box_from_above` (before the style's speed)."""
+
+    approach_s: float = 1.6
+    descend_s: float = 0.9
+    descend_max_settle_steps: int = 25
+    close_s_range: tuple[float, float] = (0.45, 0.7)  # drawn per grasp
+
+
+DEFAULT_GRASP_TIMING = GraspTiming()
+
+
 class WaypointDemonstrator:
     """Base class: subclasses implement :meth:`plan` with ``yield from self.move_to(...)``."""
 
@@ -151,17 +164,19 @@ class WaypointDemonstrator:
             yield self._action(self._cmd_pos, self._cmd_rot)
 
     def grasp_box_from_above(self, body_name: str, grasp_height_m: float, symmetry_rad: float,
-                             yaw_offset_rad: float = 0.0, grasp_point=None) -> Iterator[np.ndarray]:
+                             yaw_offset_rad: float = 0.0, grasp_point=None,
+                             timing: GraspTiming = DEFAULT_GRASP_TIMING) -> Iterator[np.ndarray]:
         """Approach over an object, descend, close. Yaw follows the object's face (mod symmetry)."""
         obj_pos, obj_rot = self.body_pose(body_name)
         target = obj_pos if grasp_point is None else np.asarray(grasp_point, float)
         yaw = nearest_equivalent_yaw(yaw_of(obj_rot) + yaw_offset_rad, self.current_yaw(), symmetry_rad)
         yaw += self.style.grasp_yaw_offset_rad
         rot = top_down_rotation(yaw)
-        grasp = target + self.style.grasp_offset_m * np.array([1.0, 1.0, 0.5])
+        grasp = target + self.style.grasp_offset_m * np.array([1.0, 1.0, 0.0])
         grasp[2] = target[2] + grasp_height_m
         above = grasp + np.array([0.0, 0.0, self.style.approach_height_m])
         yield from self.set_gripper(GRIP_OPEN, 0.1)
-        yield from self.move_to(above, rot, duration_s=1.6)
-        yield from self.move_to(grasp, rot, duration_s=0.9, settle_tol_m=0.003)
-        yield from self.set_gripper(GRIP_CLOSE, float(self.rng.uniform(0.45, 0.7)))
+        yield from self.move_to(above, rot, duration_s=timing.approach_s)
+        yield from self.move_to(grasp, rot, duration_s=timing.descend_s, settle_tol_m=0.003,
+                                max_settle_steps=timing.descend_max_settle_steps)
+        yield from self.set_gripper(GRIP_CLOSE, float(self.rng.uniform(*timing.close_s_range)))

@@ -31,12 +31,10 @@ from robosuite.utils.mjcf_utils import add_to_dict
 from robosuite.utils.placement_samplers import UniformRandomSampler
 
 from lerobot_precise_labels.sim.demonstrators.base import (
-    GRIP_CLOSE,
     GRIP_OPEN,
+    GraspTiming,
     WaypointDemonstrator,
-    nearest_equivalent_yaw,
     rot_z,
-    top_down_rotation,
     yaw_of,
 )
 from lerobot_precise_labels.sim.envs import PreciseRigMixin
@@ -250,6 +248,10 @@ class PreciseThreePieceAssembly(PreciseRigMixin, ThreePieceAssemblyBoxes):
 
 
 # --- demonstrator ----------------------------------------------------------------------------------
+# the blocks are small and light: a shorter approach and descent than the default grasp
+PICK_TIMING = GraspTiming(approach_s=1.3, descend_s=0.7, descend_max_settle_steps=15, close_s_range=(0.4, 0.6))
+
+
 class ThreePieceAssemblyDemonstrator(WaypointDemonstrator):
     piece1_body = "piece1_root"
     piece2_body = "piece2_root"
@@ -282,17 +284,9 @@ class ThreePieceAssemblyDemonstrator(WaypointDemonstrator):
         self._home_yaw = self.current_yaw()
 
     def _pick(self, body, grasp_height_m, lift_m):
-        """Top-down grasp across the block (4 equivalent yaws: square block, half-turn gripper)."""
-        obj_pos, obj_rot = self.body_pose(body)
-        yaw = nearest_equivalent_yaw(yaw_of(obj_rot), self.current_yaw(), np.pi / 2) + self.style.grasp_yaw_offset_rad
-        rot = top_down_rotation(yaw)
-        grasp = obj_pos + self.style.grasp_offset_m * np.array([1.0, 1.0, 0.0])
-        grasp[2] = obj_pos[2] + grasp_height_m
-        above = grasp + np.array([0.0, 0.0, self.style.approach_height_m])
-        yield from self.set_gripper(GRIP_OPEN, 0.1)
-        yield from self.move_to(above, rot, duration_s=1.3)
-        yield from self.move_to(grasp, rot, duration_s=0.7, settle_tol_m=0.003, max_settle_steps=15)
-        yield from self.set_gripper(GRIP_CLOSE, float(self.rng.uniform(0.4, 0.6)))
+        """Top-down grasp across the block (4 equivalent yaws: square block, half-turn gripper), then lift."""
+        yield from self.grasp_box_from_above(body, grasp_height_m=grasp_height_m, symmetry_rad=np.pi / 2,
+                                             timing=PICK_TIMING)
         yield from self.move_to(self._cmd_pos + np.array([0.0, 0.0, lift_m]), duration_s=0.7, max_settle_steps=10)
 
     def _insert(self, body, peg_local, socket, seat_depth_m):
