@@ -46,10 +46,12 @@ class IcpCriteria:
     huber_m: float = 0.0005
     opening_damping: float = 1e-3  # an unseen finger keeps the opening
     min_correspondences: int = 7  # the seven unknowns
-    # a step below all three ends the iterations
-    converged_rotation_rad: float = 1e-6
-    converged_translation_m: float = 1e-7
-    converged_opening_m: float = 1e-7
+    # a step below all three ends the iterations: 1 um is 40x below the clean-depth median error
+    # (0.04 mm); on 150 square frames these (instead of 1e-7 m / 1e-6 rad) took 9.9 instead of
+    # 11.7 correspondence look-ups per frame and moved no pose by more than 3 um (same median, p95)
+    converged_rotation_rad: float = 1e-5
+    converged_translation_m: float = 1e-6
+    converged_opening_m: float = 1e-6
 
     def __post_init__(self):
         _require(self.max_correspondence_m > 0 and self.huber_m > 0, "icp.max_correspondence_m and .huber_m must be > 0")
