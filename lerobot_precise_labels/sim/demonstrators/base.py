@@ -180,3 +180,10 @@ class WaypointDemonstrator:
         yield from self.move_to(grasp, rot, duration_s=timing.descend_s, settle_tol_m=0.003,
                                 max_settle_steps=timing.descend_max_settle_steps)
         yield from self.set_gripper(GRIP_CLOSE, float(self.rng.uniform(*timing.close_s_range)))
+
+    def grasp_handle(self, body_name: str, handle_offset_m: float) -> Iterator[np.ndarray]:
+        """Grasp a handle that runs along the body's local x, ``handle_offset_m`` from its origin,
+        with the fingers closing across it (the body's local y; a half turn is the same grasp)."""
+        pos, rot = self.body_pose(body_name)
+        yield from self.grasp_box_from_above(body_name, grasp_height_m=0.0, symmetry_rad=np.pi,
+                                             yaw_offset_rad=np.pi / 2, grasp_point=pos + rot[:, 0] * handle_offset_m)

@@ -54,13 +54,7 @@ class SquareDemonstrator(WaypointDemonstrator):
         return float(best)
 
     def plan(self):
-        nut_pos, nut_rot = self.body_pose(self.nut_body)
-        handle = nut_pos + nut_rot[:, 0] * HANDLE_GRASP_OFFSET_M
-        # Fingers close across the handle: the tool's closing axis is the nut's local y.
-        yield from self.grasp_box_from_above(
-            self.nut_body, grasp_height_m=0.0, symmetry_rad=np.pi, yaw_offset_rad=np.pi / 2,
-            grasp_point=handle,
-        )
+        yield from self.grasp_handle(self.nut_body, HANDLE_GRASP_OFFSET_M)
         yield from self.move_to(self._cmd_pos + np.array([0.0, 0.0, 0.12]), duration_s=1.0)
 
         # Carry: rotate the held nut about the world z axis to the nearest peg-aligned yaw.

@@ -274,13 +274,7 @@ class ThreadingDemonstrator(WaypointDemonstrator):
         return needle_pos_des + needle_rot_des @ rel_pos, needle_rot_des @ rel_rot
 
     def plan(self):
-        n_pos, n_rot = self.body_pose(self.needle_body)
-        handle = n_pos + n_rot[:, 0] * HANDLE_GRASP_X_M
-        # Fingers close across the handle: the tool's closing axis is the needle's local y.
-        yield from self.grasp_box_from_above(
-            self.needle_body, grasp_height_m=0.0, symmetry_rad=np.pi, yaw_offset_rad=np.pi / 2,
-            grasp_point=handle,
-        )
+        yield from self.grasp_handle(self.needle_body, HANDLE_GRASP_X_M)
         yield from self.move_to(self._cmd_pos + np.array([0.0, 0.0, 0.10]), duration_s=1.0)
         yield from self.hold(0.2)
 
