@@ -44,6 +44,8 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from lerobot_precise_labels.training import NORMALIZATION_MAPPING
+
 ENV_PLUGIN = "lerobot_precise_labels.envs"
 # Per task: TD (and HD) demonstrations, training steps, U-Net widths, evaluation interval. The aim
 # is a TD policy that clears 80% (docs/actions.md). lift: 50 demos x ~120 frames, 4,000 steps of 64
@@ -108,6 +110,7 @@ def train_config(task: str, horizon_steps: int, env_dim: int, dataset_root: Path
             "down_dims": list(a.down_dims), "diffusion_step_embed_dim": 64,
             "noise_scheduler_type": "DDIM", "num_inference_steps": 10,
             "optimizer_lr": 3e-4, "scheduler_warmup_steps": 200,
+            "normalization_mapping": dict(NORMALIZATION_MAPPING),  # the objects' poses too (training/__init__.py)
         },
         "output_dir": str(output_dir), "job_name": output_dir.name, "seed": a.seed + 1000,
         "batch_size": 64, "num_workers": 0, "steps": a.steps, "env_eval_freq": a.eval_every,

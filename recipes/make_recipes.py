@@ -58,7 +58,9 @@ from pathlib import Path
 
 import yaml
 
+from lerobot_precise_labels.sim.object_state import environment_state_dim
 from lerobot_precise_labels.sim.tasks import get_task
+from lerobot_precise_labels.training import NORMALIZATION_MAPPING
 
 RECIPES_DIR = Path(__file__).resolve().parent
 
@@ -163,6 +165,7 @@ def reference_config(t: TaskRecipe, td: int, hd: int, frames: int) -> dict:
             "push_to_hub": False,
             "input_features": IMAGE_INPUTS,
             "output_features": ACTION_OUTPUT,
+            "normalization_mapping": dict(NORMALIZATION_MAPPING),
             # Diffusion Policy's robomimic settings: 2 observations, predict 16, execute 8
             "n_obs_steps": 2,
             "horizon": 16,
@@ -192,7 +195,7 @@ def reference_config(t: TaskRecipe, td: int, hd: int, frames: int) -> dict:
 
 
 def _smoke_config(lowdim: bool) -> dict:
-    inputs = ({"observation.environment_state": {"type": "ENV", "shape": [7]},
+    inputs = ({"observation.environment_state": {"type": "ENV", "shape": [environment_state_dim("lift")]},
                "observation.state": {"type": "STATE", "shape": [10]}} if lowdim else IMAGE_INPUTS)
     name = "lift_smoke_lowdim" if lowdim else "lift_smoke"
     return {
@@ -205,6 +208,7 @@ def _smoke_config(lowdim: bool) -> dict:
             "push_to_hub": False,
             "input_features": inputs,
             "output_features": ACTION_OUTPUT,
+            "normalization_mapping": dict(NORMALIZATION_MAPPING),
             "n_obs_steps": 2,
             "horizon": 8,  # a multiple of 2**len(down_dims) = 4
             "n_action_steps": 4,

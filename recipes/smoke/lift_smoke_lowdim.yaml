@@ -29,7 +29,7 @@ policy:
   input_features:
     observation.environment_state:
       type: ENV
-      shape: [7]
+      shape: [9]
     observation.state:
       type: STATE
       shape: [10]
@@ -37,6 +37,11 @@ policy:
     action:
       type: ACTION
       shape: [10]
+  normalization_mapping:
+    VISUAL: MEAN_STD
+    STATE: MIN_MAX
+    ENV: MIN_MAX
+    ACTION: MIN_MAX
   n_obs_steps: 2
   horizon: 8
   n_action_steps: 4

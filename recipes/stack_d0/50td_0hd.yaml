@@ -45,6 +45,11 @@ policy:
     action:
       type: ACTION
       shape: [10]
+  normalization_mapping:
+    VISUAL: MEAN_STD
+    STATE: MIN_MAX
+    ENV: MIN_MAX
+    ACTION: MIN_MAX
   n_obs_steps: 2
   horizon: 16
   n_action_steps: 8
