@@ -51,3 +51,33 @@ def test_smoke_recipe_trains_evaluates_and_checkpoints(lift_td_hd, tmp_path, rec
     info = json.loads((eval_dir / "eval_info.json").read_text())
     assert info["overall"]["n_episodes"] == 2
     assert 0.0 <= info["overall"]["pc_success"] <= 100.0
+
+
+def test_our_policy_configs_normalise_the_object_state():
+    """LeRobot's diffusion default leaves ENV features (observation.environment_state) raw; with
+    NORMALIZATION_MAPPING the policy's preprocessor min-max normalises them as it does the state.
+    If LeRobot starts normalising ENV by default, the first assertion says this workaround can go."""
+    import torch
+    from lerobot.configs.types import FeatureType, NormalizationMode, PolicyFeature
+    from lerobot.policies.diffusion.configuration_diffusion import DiffusionConfig
+    from lerobot.policies.factory import make_pre_post_processors
+    from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
+
+    from lerobot_precise_labels.training import NORMALIZATION_MAPPING
+
+    assert "ENV" not in DiffusionConfig().normalization_mapping
+    features = {OBS_ENV_STATE: PolicyFeature(FeatureType.ENV, (9,)), OBS_STATE: PolicyFeature(FeatureType.STATE, (10,))}
+    stats = {OBS_ENV_STATE: {"min": torch.full((9,), -0.2), "max": torch.full((9,), 0.2)},
+             OBS_STATE: {"min": torch.zeros(10), "max": torch.ones(10)},
+             ACTION: {"min": torch.zeros(10), "max": torch.ones(10)}}
+    batch = {OBS_ENV_STATE: torch.full((1, 9), 0.1), OBS_STATE: torch.full((1, 10), 0.5)}
+    out = {}
+    for name, mapping in (("default", None), ("ours", NORMALIZATION_MAPPING)):
+        kw = {} if mapping is None else {"normalization_mapping": {k: NormalizationMode(v) for k, v in mapping.items()}}
+        cfg = DiffusionConfig(input_features=features, output_features={ACTION: PolicyFeature(FeatureType.ACTION, (10,))},
+                              device="cpu", **kw)
+        pre, _ = make_pre_post_processors(cfg, dataset_stats=stats)
+        out[name] = pre(dict(batch))
+    torch.testing.assert_close(out["default"][OBS_ENV_STATE], batch[OBS_ENV_STATE])  # raw
+    torch.testing.assert_close(out["ours"][OBS_ENV_STATE], torch.full((1, 9), 0.5))  # 0.1 in [-0.2, 0.2] -> 0.5
+    torch.testing.assert_close(out["ours"][OBS_STATE], out["default"][OBS_STATE])  # the rest as LeRobot's
