@@ -160,7 +160,10 @@ def main() -> None:
         }
 
     os.sched_setaffinity(0, set(sorted(os.sched_getaffinity(0))[: a.cores]))
-    GripperTracker(model, cfg.tracker)  # look-up tables are built once per process, not per episode
+    # outside the timed loops: the look-up tables (built once per process) and the compiled kernels
+    # (numba compiles on a checkout's first call, seconds that would land in the first timed row)
+    GripperTracker(model, cfg.tracker).update(fuse_tool_points(episodes[0][1][0], colour, erode_px=cfg.erode_px,
+                                                               points=cfg.points))
     reference = run(lambda: ReferenceTracker(model), as_labels=False)
     ours = run(lambda: GripperTracker(model, cfg.tracker))
     calibration = CalibrationErrorConfig(translation_m=a.calibration_error_mm / 1000, rotation_deg=a.calibration_error_deg)
