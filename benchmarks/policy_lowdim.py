@@ -53,8 +53,10 @@ ENV_PLUGIN = "lerobot_precise_labels.envs"
 # reached 0 / 0 / 8 / 18% at 2k-8k steps, and 50 demos / 32-64-128 (3.1x faster a step; a step is
 # compute-bound, the data query is fixed in compat/) 0 / 0 / 8% at 3k / 6k / 9k steps (~36
 # epochs, loss still falling), and 20,000 steps (~80 epochs, evaluated twice: an evaluation of 50
-# rollouts at horizon 500 takes 641-1,064 s) 6 / 16% at 10k / 20k: still not sized; next to try
-# is 100-200 demos with 64/128/256 (docs/actions.md). stack: a guess, not run.
+# rollouts at horizon 500 takes 641-1,064 s) 6 / 16% at 10k / 20k. All of those saw the object
+# state un-normalised (LeRobot's default for ENV features); normalised (NORMALIZATION_MAPPING),
+# 50 demos / 32-64-128 reached 18% at 10k: still not sized; next, 20k, then 100-200 demos with
+# 64/128/256 (docs/actions.md). stack: a guess, not run.
 TASK_DEFAULTS = {
     "lift": {"demos": 50, "steps": 4000, "down_dims": (64, 128, 256), "eval_every": 1000},
     "stack": {"demos": 50, "steps": 8000, "down_dims": (32, 64, 128), "eval_every": 2000},
