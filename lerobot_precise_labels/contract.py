@@ -77,6 +77,41 @@ def environment_state_names(bodies: tuple[str, ...]) -> list[str]:
     return [f"{body}.{c}" for body in bodies for c in OBJECT_POSE_NAMES]
 
 
+# the layout written before the 6D object state (converter of 2026-12-15 and older): a quaternion
+_OLD_OBJECT_POSE_NAMES = ("x_m", "y_m", "z_m", "qw", "qx", "qy", "qz")
+
+
+class DatasetLayoutError(ValueError):
+    """A dataset whose feature layout this version cannot use (it says how to fix it)."""
+
+
+def check_environment_state(features: dict, where: Path | str) -> None:
+    """Refuse an ``observation.environment_state`` that is not :data:`OBJECT_POSE_NAMES` per object.
+
+    A dataset converted before the 6D object state stores 7 values per object (position +
+    quaternion); a policy trained on it would see a different input than the rollout env gives
+    (LeRobot only reports a shape mismatch, deep in training)."""
+    feature = features.get(ENVIRONMENT_STATE_KEY)
+    if feature is None:
+        return
+    names = feature.get("names")
+    names = list(names.get("axes", names)) if isinstance(names, dict) else list(names or [])
+    shape = tuple(feature.get("shape", ()))
+    suffixes = [n.rsplit(".", 1)[-1] for n in names]
+    if suffixes and len(suffixes) % len(_OLD_OBJECT_POSE_NAMES) == 0 and all(
+            s == _OLD_OBJECT_POSE_NAMES[i % len(_OLD_OBJECT_POSE_NAMES)] for i, s in enumerate(suffixes)):
+        raise DatasetLayoutError(
+            f"{where}: {ENVIRONMENT_STATE_KEY} stores {len(_OLD_OBJECT_POSE_NAMES)} values per object "
+            f"(position + quaternion, written by an older converter); this version stores "
+            f"{OBJECT_POSE_DIM} (position + 6D rotation): re-convert the source with "
+            f"`lerobot-precise-labels convert`")
+    if len(shape) != 1 or shape[0] % OBJECT_POSE_DIM or (names and len(names) != shape[0]) or (
+            suffixes and any(s != OBJECT_POSE_NAMES[i % OBJECT_POSE_DIM] for i, s in enumerate(suffixes))):
+        raise DatasetLayoutError(
+            f"{where}: {ENVIRONMENT_STATE_KEY} has shape {list(shape)} and names {names[:OBJECT_POSE_DIM]}..., "
+            f"expected {OBJECT_POSE_DIM} values per object named <body>.{'/'.join(OBJECT_POSE_NAMES)}")
+
+
 @dataclass
 class Sidecar:
     """:data:`SIDECAR`, the provenance this package records beside LeRobot's meta: written by

@@ -57,3 +57,21 @@ def test_sidecar_reader(tmp_path):
     (tmp_path / SIDECAR).write_text("{not json")
     with pytest.raises(ValueError, match="precise_labels.json"):
         read_sidecar(tmp_path)
+
+
+def test_an_old_quaternion_object_state_is_refused_with_the_fix():
+    from lerobot_precise_labels.contract import (
+        ENVIRONMENT_STATE_KEY,
+        DatasetLayoutError,
+        check_environment_state,
+        environment_state_names,
+    )
+
+    names = environment_state_names(("cubeA_main", "cubeB_main"))
+    check_environment_state({ENVIRONMENT_STATE_KEY: {"shape": [18], "names": names}}, "ok")  # today's layout
+    check_environment_state({}, "no object state")  # datasets for image policies carry none
+    old = [f"{b}.{c}" for b in ("cubeA_main", "cubeB_main") for c in ("x_m", "y_m", "z_m", "qw", "qx", "qy", "qz")]
+    with pytest.raises(DatasetLayoutError, match=r"data/stack_td: .*7 values per object.*re-convert"):
+        check_environment_state({ENVIRONMENT_STATE_KEY: {"shape": [14], "names": old}}, "data/stack_td")
+    with pytest.raises(DatasetLayoutError, match=r"weird: .*shape \[10\].*9 values per object"):
+        check_environment_state({ENVIRONMENT_STATE_KEY: {"shape": [10], "names": None}}, "weird")

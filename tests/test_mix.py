@@ -131,3 +131,20 @@ def test_oracle_labels_are_the_true_states_with_the_same_construction(lift_td_hd
         action = _episode_column(ds, "action", e)
         np.testing.assert_allclose(action, expected.action, atol=1e-6)
         assert np.abs(action[:-1, :3] - true[1:, :3]).max() > 1e-4  # not the paper's pose at t+1
+
+
+def test_a_source_with_the_old_object_state_layout_is_refused_naming_it(lift_td_hd, tmp_path):
+    import shutil
+
+    old = tmp_path / "td_old"
+    shutil.copytree(lift_td_hd["td"], old)
+    info_path = old / "meta" / "info.json"
+    info = json.loads(info_path.read_text())
+    info["features"]["observation.environment_state"].update(
+        shape=[7], names=[f"cube_main.{c}" for c in ("x_m", "y_m", "z_m", "qw", "qx", "qy", "qz")])
+    info_path.write_text(json.dumps(info))
+    out = tmp_path / "mix"
+    with pytest.raises(MixError, match=rf"TD source {old}: .*7 values per object.*re-convert"):
+        mix(MixConfig(td_root=old, td_episodes=1, hd_root=lift_td_hd["hd_labelled"], hd_episodes=1,
+                      output_root=out, images=False), show_progress=False)
+    assert not out.exists()

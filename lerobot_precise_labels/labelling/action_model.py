@@ -77,7 +77,13 @@ def read_td_episodes(root: Path, repo_id: str | None = None) -> list[TdEpisode]:
     not commands (HD, relabelled or estimated), naming the dataset and what is wrong."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from lerobot_precise_labels.contract import ACTION_KEY, ROLE_CODES, STATE_KEY, STATE_SOURCE_CODES
+    from lerobot_precise_labels.contract import (
+        ACTION_KEY,
+        ROLE_CODES,
+        STATE_KEY,
+        STATE_SOURCE_CODES,
+        check_environment_state,
+    )
 
     root = Path(root)
     if not (root / "meta" / "info.json").exists():
@@ -89,6 +95,7 @@ def read_td_episodes(root: Path, repo_id: str | None = None) -> list[TdEpisode]:
         if tuple(features[key]["shape"]) != (10,):
             raise ValueError(f"{root}: {key!r} has shape {features[key]['shape']}, expected (10,) "
                              "(position, 6D rotation, opening / gripper)")
+    check_environment_state(features, root)
     table = LeRobotDataset(repo_id or f"local/{root.name}", root=root).hf_dataset.with_format("numpy")
     columns = set(table.column_names)
     if "audit.role" in columns:

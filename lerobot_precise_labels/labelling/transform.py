@@ -32,7 +32,9 @@ from lerobot_precise_labels.contract import (
     STATE_KEY,
     STATE_NAMES,
     STATE_SOURCE_CODES,
+    DatasetLayoutError,
     Sidecar,
+    check_environment_state,
     read_sidecar,
     write_sidecar,
 )
@@ -104,6 +106,10 @@ def _open(root: Path):
     info = json.loads((root / "meta" / "info.json").read_text()) if (root / "meta" / "info.json").exists() else None
     if info is None:
         raise LabellingError(f"{root}: not a LeRobot dataset (no meta/info.json)")
+    try:
+        check_environment_state(info.get("features", {}), root)
+    except DatasetLayoutError as e:
+        raise LabellingError(str(e)) from e
     sidecar = read_sidecar(root)
     repo_id = sidecar.repo_id or f"local/{root.name}"
     return LeRobotDataset(repo_id, root=root, depth_output_unit="m"), sidecar

@@ -13,6 +13,7 @@ episode came from. The output appears at ``output_root`` only when complete.
 
 from __future__ import annotations
 
+import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,7 +25,9 @@ from lerobot_precise_labels.contract import (
     ENVIRONMENT_STATE_KEY,
     POLICY_CAMERAS,
     STATE_KEY,
+    DatasetLayoutError,
     Sidecar,
+    check_environment_state,
     read_sidecar,
     rgb_key,
     write_sidecar,
@@ -93,6 +96,10 @@ def _open_source(root: Path, role: str, require_labelled: bool, images: bool = T
     if role == "hd" and require_labelled and not sidecar.labelled:
         raise MixError(f"HD source {root} is not labelled: run `lerobot-precise-labels label --input_root={root} "
                        "...` first (or pass --require_labelled_hd=false to train on ground-truth labels)")
+    try:
+        check_environment_state(json.loads((root / "meta" / "info.json").read_text()).get("features", {}), root)
+    except DatasetLayoutError as e:
+        raise MixError(f"{role.upper()} source {e}") from e
     dataset = LeRobotDataset(sidecar.repo_id or f"local/{root.name}", root=root)
     needed = [STATE_KEY, ACTION_KEY, *(rgb_key(c) for c in POLICY_CAMERAS if images)]
     if not images:

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+from dataclasses import replace
 
 import numpy as np
 from robosuite.models.objects import CylinderObject, MujocoXMLObject
@@ -376,14 +377,8 @@ SPEC = register_task(
         source_env_names=("Coffee_D1", "Coffee", "PreciseCoffee", "CoffeePodMachine"),
     )
 )
+# D0: the same task with MimicGen D0 reset ranges
 SPEC_D0 = register_task(
-    TaskSpec(
-        task_id="coffee_d0",
-        env_name="PreciseCoffeeD0",
-        instruction="Put the coffee pod into the coffee machine and close the lid.",
-        horizon_steps=400,
-        demonstrator=CoffeeDemonstrator,
-        object_bodies=_COFFEE_OBJECTS,
-        source_env_names=("Coffee_D0", "PreciseCoffeeD0", "CoffeePodMachineD0"),
-    )
+    replace(SPEC, task_id="coffee_d0", env_name="PreciseCoffeeD0", aliases=(),
+            source_env_names=("Coffee_D0", "PreciseCoffeeD0", "CoffeePodMachineD0"))
 )
