@@ -6,7 +6,7 @@ back-project them with the stored K and camera-to-world. The mask is not eroded 
 and with them the opening. Silhouette pixels (colour blended with the background, depth of
 one or the other) stay and bias the position slightly; removing them without losing the
 fingers is open work (see docs/labelling.md). The views are fused, cropped to the workspace, and the largest spatial
-cluster is kept (stray tool-coloured specks elsewhere are dropped).
+cluster (DBSCAN, cluster_kernels.py) is kept (stray tool-coloured specks elsewhere are dropped).
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ import numpy as np
 from scipy.ndimage import binary_erosion
 
 from lerobot_precise_labels.camera_geometry import backproject_depth
+from lerobot_precise_labels.labelling.cluster_kernels import largest_cluster_mask
 from lerobot_precise_labels.labelling.segment_kernels import tool_points_compiled
 from lerobot_precise_labels.tool_colour import HsvColourRange
 
@@ -75,17 +76,11 @@ def tool_points_from_camera(frame: CameraFrame, colour: HsvColourRange, erode_px
 
 
 def largest_cluster(points: np.ndarray, eps_m: float, min_points: int = 10) -> np.ndarray:
-    """Points of the largest DBSCAN cluster (Open3D)."""
-    import open3d as o3d
-
+    """Points of the largest DBSCAN cluster: Open3D's ``cluster_dbscan`` labels, computed on a
+    grid instead of a KD-tree (cluster_kernels.py: 4-5x faster on a frame's 2,000 points)."""
     if len(points) < min_points:
         return points
-    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
-    labels = np.asarray(pcd.cluster_dbscan(eps=eps_m, min_points=min_points, print_progress=False))
-    if labels.max() < 0:
-        return points[:0]
-    biggest = np.bincount(labels[labels >= 0]).argmax()
-    return points[labels == biggest]
+    return points[largest_cluster_mask(points, eps_m, min_points)]
 
 
 def fuse_tool_points(frames: list[CameraFrame], colour: HsvColourRange, *, erode_px: int = 0,

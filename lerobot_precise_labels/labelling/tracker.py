@@ -196,6 +196,22 @@ def _part_grids(model: GripperModel, margin_m: float, cell_m: float):
     return _GRIDS[key][1], _GRIDS[key][2]
 
 
+_MODEL_FEATURES: dict = {}
+
+
+def _fpfh(points: np.ndarray, g: GlobalRegistration):
+    """Voxel-downsampled cloud with normals, and its FPFH features (Open3D)."""
+    import open3d as o3d
+
+    v = g.voxel_m
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points)).voxel_down_sample(v)
+    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=g.normal_radius_voxels * v,
+                                                              max_nn=g.normal_max_nn))
+    feature = o3d.pipelines.registration.compute_fpfh_feature(pcd, o3d.geometry.KDTreeSearchParamHybrid(
+        radius=g.feature_radius_voxels * v, max_nn=g.feature_max_nn))
+    return pcd, feature
+
+
 @contextmanager
 def _open3d_single_thread():
     import open3d as o3d
@@ -345,20 +361,15 @@ class GripperTracker:
         # the JSON a command or benchmark prints; the fallback it announces is what we want
         o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
         o3d.utility.random.seed(g.seed)
-        v = g.voxel_m
-        model_pts, _ = self.model.points(opening_m)
-
-        def prep(pts):
-            pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts)).voxel_down_sample(v)
-            pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=g.normal_radius_voxels * v,
-                                                                      max_nn=g.normal_max_nn))
-            feat = reg.compute_fpfh_feature(pcd, o3d.geometry.KDTreeSearchParamHybrid(
-                radius=g.feature_radius_voxels * v, max_nn=g.feature_max_nn))
-            return pcd, feat
-
-        src, src_f = prep(points_world)
-        tgt, tgt_f = prep(model_pts)
-        max_corr = g.max_correspondence_voxels * v
+        src, src_f = _fpfh(points_world, g)
+        # the model's side depends only on the opening: computed once per process (a third of
+        # a re-initialisation's FPFH time), the same objects Open3D would compute again
+        key = (id(self.model), float(opening_m), g.voxel_m, g.normal_radius_voxels, g.normal_max_nn,
+               g.feature_radius_voxels, g.feature_max_nn)
+        if key not in _MODEL_FEATURES:
+            _MODEL_FEATURES[key] = (self.model, *_fpfh(self.model.points(opening_m)[0], g))
+        _, tgt, tgt_f = _MODEL_FEATURES[key]
+        max_corr = g.max_correspondence_voxels * g.voxel_m
         result = reg.registration_ransac_based_on_feature_matching(
             src, tgt, src_f, tgt_f, True, max_corr, reg.TransformationEstimationPointToPoint(False), g.ransac_n,
             [reg.CorrespondenceCheckerBasedOnEdgeLength(g.edge_length_similarity),
