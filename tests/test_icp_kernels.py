@@ -72,13 +72,12 @@ def test_normal_equations_equal_the_numpy_construction(tracker):
 
 def test_opening_cost_is_lowest_at_the_true_opening(tracker):
     truth = 0.05
-    _, f1, f2 = tracker._kernel_grids
     pts, _ = tracker.model.points(truth)
     fingers = np.ascontiguousarray(pts[pts[:, 2] > tracker.model.finger_region_min_z])
-    costs = {w: icp_kernels.opening_cost(fingers, 0.5 * w * tracker._axis, f1, f2, 0.005)
+    costs = {w: icp_kernels.opening_cost(fingers, 0.5 * w * tracker._axis, tracker._kernel_parts, 0.005)
              for w in (0.03, 0.045, truth, 0.055, 0.07)}
     # at the truth what is left is the look-up's cell-centre approximation (nearest_grid.py):
     # measured 1.5 mm mean with 2 mm samples and 1 mm cells; 20 mm off, 3.7 mm
     assert min(costs, key=costs.get) == truth and costs[truth] < 0.002
     assert costs[0.03] > 2 * costs[truth]
-    assert np.isnan(icp_kernels.opening_cost(np.zeros((0, 3)), np.zeros(3), f1, f2, 0.005))
+    assert np.isnan(icp_kernels.opening_cost(np.zeros((0, 3)), np.zeros(3), tracker._kernel_parts, 0.005))

@@ -11,8 +11,12 @@ and the former numpy code, point by point: a cell is ``floor((p - origin) / cell
 outside the grid is at distance inf and maps to table entry 0, ties between parts go to the
 first part (hand, finger 1, finger 2). Only the order of floating-point sums differs.
 
-A grid is passed as the tuple ``(origin[3], cell_m, shape[3], table, samples[N, 3],
-normals[N, 3])`` (:func:`grid_arrays`).
+The three parts' grids are passed as one tuple (:func:`part_arrays`): ``(origins[P, 3],
+cells_m[P], shapes[P, 3], table_offsets[P], tables, samples[N, 3], normals[N, 3])``, the parts'
+tables and samples concatenated (table entries index the concatenated samples). Why one tuple
+of flat arrays and a scalar cell helper: a look-up that unpacks a tuple of arrays per call
+costs numba a reference-count round trip per array, measured 50-100 ns per point against 14 ns
+for the same look-up with the arrays unpacked once (1,900 points, 8.7 MB hand table).
 """
 
 from __future__ import annotations
@@ -22,56 +26,68 @@ import math
 import numpy as np
 from numba import njit
 
-
-def grid_arrays(grid, normals: np.ndarray) -> tuple:
-    """A :class:`NearestSampleGrid` and its samples' normals as the kernels' tuple."""
-    return (np.ascontiguousarray(grid.origin, dtype=np.float64), float(grid.cell_m),
-            np.ascontiguousarray(grid.shape, dtype=np.int64), np.ascontiguousarray(grid.table, dtype=np.int32),
-            grid.samples, np.ascontiguousarray(normals, dtype=np.float64))
+# per part (hand, finger 1, finger 2): the finger's shift is applied with this sign
+PART_SIGNS = (0.0, 1.0, -1.0)
 
 
-@njit(cache=True, inline="always")
-def _lookup(px, py, pz, grid):
-    """(sample index, distance) of one point; outside the grid: (table[0], inf)."""
-    origin, cell_m, shape, table, samples, _ = grid
-    cx = math.floor((px - origin[0]) / cell_m)
-    cy = math.floor((py - origin[1]) / cell_m)
-    cz = math.floor((pz - origin[2]) / cell_m)
-    if 0 <= cx < shape[0] and 0 <= cy < shape[1] and 0 <= cz < shape[2]:
-        i = table[(cx * shape[1] + cy) * shape[2] + cz]
-        dx, dy, dz = px - samples[i, 0], py - samples[i, 1], pz - samples[i, 2]
-        return i, math.sqrt(dx * dx + dy * dy + dz * dz)
-    return table[0], math.inf
+def part_arrays(grids, normals) -> tuple:
+    """:class:`NearestSampleGrid` s of hand, finger 1 and finger 2 and their samples' normals as
+    the kernels' tuple of concatenated arrays."""
+    sample_offsets = np.cumsum([0] + [len(g.samples) for g in grids[:-1]])
+    table_offsets = np.cumsum([0] + [len(g.table) for g in grids[:-1]]).astype(np.int64)
+    tables = np.concatenate([g.table.astype(np.int64) + o for g, o in zip(grids, sample_offsets, strict=True)])
+    return (np.ascontiguousarray([g.origin for g in grids], dtype=np.float64),
+            np.array([g.cell_m for g in grids], dtype=np.float64),
+            np.ascontiguousarray([g.shape for g in grids], dtype=np.int64), table_offsets,
+            # int16 when the samples allow (18,410 for the Panda model at 2 mm): half the memory
+            # of the hand's 2.2 M-cell table, fewer cache misses per look-up
+            tables.astype(np.int16 if len(tables) and tables.max() < 2**15 else np.int32), np.ascontiguousarray(np.concatenate([g.samples for g in grids]), dtype=np.float64),
+            np.ascontiguousarray(np.concatenate(normals), dtype=np.float64))
 
 
 @njit(cache=True)
-def nearest_parts(points, shift, hand, finger1, finger2):
+def _cell_index(px, py, pz, o0, o1, o2, cell_m, n0, n1, n2):
+    """Flat index of a point's cell in one part's table, or -1 outside the grid."""
+    cx = math.floor((px - o0) / cell_m)
+    cy = math.floor((py - o1) / cell_m)
+    cz = math.floor((pz - o2) / cell_m)
+    if 0 <= cx < n0 and 0 <= cy < n1 and 0 <= cz < n2:
+        return (cx * n1 + cy) * n2 + cz
+    return -1
+
+
+@njit(cache=True)
+def nearest_parts(points, shift, parts):
     """Nearest sample over hand and both fingers (finger 1 at +shift, finger 2 at -shift):
-    (point, normal, distance, opening sign 0 / +1 / -1) per point."""
+    (point, normal, distance, opening sign 0 / +1 / -1) per point. Outside a part's grid its
+    distance is inf and its sample is table entry 0; ties go to the earlier part."""
+    origins, cells, shapes, offsets, tables, samples, normals = parts
     n = points.shape[0]
     q = np.empty((n, 3))
     nrm = np.empty((n, 3))
     d = np.empty(n)
     sign = np.empty(n)
     for k in range(n):
-        px, py, pz = points[k, 0], points[k, 1], points[k, 2]
-        ih, dh = _lookup(px, py, pz, hand)
-        i1, d1 = _lookup(px - shift[0], py - shift[1], pz - shift[2], finger1)
-        i2, d2 = _lookup(px + shift[0], py + shift[1], pz + shift[2], finger2)
-        if dh <= d1 and dh <= d2:
-            s, i, grid, off = 0.0, ih, hand, 0.0
-            d[k] = dh
-        elif d1 <= d2:
-            s, i, grid, off = 1.0, i1, finger1, 1.0
-            d[k] = d1
-        else:
-            s, i, grid, off = -1.0, i2, finger2, -1.0
-            d[k] = d2
-        samples, normals = grid[4], grid[5]
+        best_i, best_d, best_p = 0, math.inf, 0
+        for p in range(3):
+            s = PART_SIGNS[p]
+            px, py, pz = points[k, 0] - s * shift[0], points[k, 1] - s * shift[1], points[k, 2] - s * shift[2]
+            c = _cell_index(px, py, pz, origins[p, 0], origins[p, 1], origins[p, 2], cells[p], shapes[p, 0],
+                            shapes[p, 1], shapes[p, 2])
+            if c >= 0:
+                i = tables[offsets[p] + c]
+                dx, dy, dz = px - samples[i, 0], py - samples[i, 1], pz - samples[i, 2]
+                dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+            else:
+                i, dist = tables[offsets[p]], math.inf
+            if p == 0 or dist < best_d:
+                best_i, best_d, best_p = i, dist, p
+        off = PART_SIGNS[best_p]
         for c in range(3):
-            q[k, c] = samples[i, c] + off * shift[c]
-            nrm[k, c] = normals[i, c]
-        sign[k] = s
+            q[k, c] = samples[best_i, c] + off * shift[c]
+            nrm[k, c] = normals[best_i, c]
+        d[k] = best_d
+        sign[k] = off
     return q, nrm, d, sign
 
 
@@ -107,15 +123,23 @@ def normal_equations(x, q, nrm, d, sign, axis, max_correspondence_m, huber_m):
 
 
 @njit(cache=True)
-def opening_cost(points, shift, finger1, finger2, truncation_m):
+def opening_cost(points, shift, parts, truncation_m):
     """Mean over points of the distance to the nearer finger (finger 1 at +shift, 2 at -shift),
     each distance truncated at ``truncation_m`` (nan for no points, as numpy's mean)."""
+    origins, cells, shapes, offsets, tables, samples, _ = parts
     if points.shape[0] == 0:
         return np.nan
     total = 0.0
     for k in range(points.shape[0]):
-        px, py, pz = points[k, 0], points[k, 1], points[k, 2]
-        d1 = _lookup(px - shift[0], py - shift[1], pz - shift[2], finger1)[1]
-        d2 = _lookup(px + shift[0], py + shift[1], pz + shift[2], finger2)[1]
-        total += min(min(d1, d2), truncation_m)
+        nearest = truncation_m
+        for p in range(1, 3):
+            s = PART_SIGNS[p]
+            px, py, pz = points[k, 0] - s * shift[0], points[k, 1] - s * shift[1], points[k, 2] - s * shift[2]
+            c = _cell_index(px, py, pz, origins[p, 0], origins[p, 1], origins[p, 2], cells[p], shapes[p, 0],
+                            shapes[p, 1], shapes[p, 2])
+            if c >= 0:
+                i = tables[offsets[p] + c]
+                dx, dy, dz = px - samples[i, 0], py - samples[i, 1], pz - samples[i, 2]
+                nearest = min(nearest, math.sqrt(dx * dx + dy * dy + dz * dz))
+        total += nearest
     return total / points.shape[0]

@@ -185,13 +185,13 @@ _GRIDS: dict = {}
 
 def _part_grids(model: GripperModel, margin_m: float, cell_m: float):
     """Look-up grids of hand, finger 1 and finger 2 (closed), and the same as the compiled
-    loops' tuples (icp_kernels.grid_arrays), built once per model."""
+    loops' arrays (icp_kernels.part_arrays), built once per model."""
     key = (id(model), margin_m, cell_m)
     if key not in _GRIDS:
         grids = tuple(NearestSampleGrid(p, margin_m, cell_m) for p in
                       (model.hand_points, model.finger1_points_closed, model.finger2_points_closed))
         normals = (model.hand_normals, model.finger1_normals, model.finger2_normals)
-        kernel = tuple(icp_kernels.grid_arrays(g, n) for g, n in zip(grids, normals, strict=True))
+        kernel = icp_kernels.part_arrays(grids, normals)
         _GRIDS[key] = (model, grids, kernel)
     return _GRIDS[key][1], _GRIDS[key][2]
 
@@ -252,7 +252,7 @@ class GripperTracker:
     def __init__(self, model: GripperModel, config: TrackerConfig | None = None):
         self.model = model
         self.cfg = config or TrackerConfig()
-        self._grids, self._kernel_grids = _part_grids(model, self.cfg.icp.max_correspondence_m + self.cfg.grid_margin_m,
+        self._grids, self._kernel_parts = _part_grids(model, self.cfg.icp.max_correspondence_m + self.cfg.grid_margin_m,
                                                       self.cfg.grid_cell_m)
         self._axis = np.ascontiguousarray(model.finger1_axis, dtype=np.float64)
         self.reset()
@@ -283,7 +283,7 @@ class GripperTracker:
         """Nearest model sample (point, normal, distance, opening sign) over hand and both fingers
         at an opening (icp_kernels.py)."""
         return icp_kernels.nearest_parts(np.ascontiguousarray(points_tool, dtype=np.float64),
-                                         0.5 * opening_m * self._axis, *self._kernel_grids)
+                                         0.5 * opening_m * self._axis, self._kernel_parts)
 
     def _icp(self, points_world: np.ndarray, tool_from_world_init: np.ndarray, opening_m: float) -> FitResult:
         """Articulated point-to-plane ICP (scene -> model): pose and opening, Gauss-Newton steps.
@@ -323,8 +323,8 @@ class GripperTracker:
 
     def _opening_cost(self, finger_pts: np.ndarray, opening_m: float) -> float:
         """Mean truncated distance of finger-region points to the nearer finger at an opening."""
-        _, f1, f2 = self._kernel_grids
-        return icp_kernels.opening_cost(finger_pts, 0.5 * opening_m * self._axis, f1, f2, self.cfg.opening.truncation_m)
+        return icp_kernels.opening_cost(finger_pts, 0.5 * opening_m * self._axis, self._kernel_parts,
+                                        self.cfg.opening.truncation_m)
 
     def _fit_opening(self, points_tool: np.ndarray, opening_m: float, full_range: bool = False) -> float:
         """The opening that best explains the points below the hand (a 1-D search, then refined).
