@@ -81,3 +81,49 @@ def test_opening_cost_is_lowest_at_the_true_opening(tracker):
     assert min(costs, key=costs.get) == truth and costs[truth] < 0.002
     assert costs[0.03] > 2 * costs[truth]
     assert np.isnan(icp_kernels.opening_cost(np.zeros((0, 3)), np.zeros(3), tracker._kernel_parts, 0.005))
+
+
+def _python_icp(tracker, pts, T, opening):
+    """The articulated ICP's iterations as the tracker wrote them in Python before they were compiled."""
+    cfg = tracker.cfg.icp
+    for _ in range(cfg.max_iterations):
+        x = pts @ T[:3, :3].T + T[:3, 3]
+        q, n, d, sign = tracker._nearest(x, opening)
+        A, g, count = icp_kernels.normal_equations(x, q, n, d, sign, tracker._axis, cfg.max_correspondence_m,
+                                                   cfg.huber_m)
+        if count < cfg.min_correspondences:
+            break
+        A[6, 6] += cfg.opening_damping
+        step = np.linalg.solve(A, -g)
+        w = step[:3]
+        angle = np.linalg.norm(w)
+        K = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]]) / angle
+        M = np.eye(4)
+        M[:3, :3] = np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+        M[:3, 3] = step[3:6]
+        T = M @ T
+        opening = float(np.clip(opening + step[6], 0.0, 0.08))
+        if (np.linalg.norm(step[:3]) < cfg.converged_rotation_rad and np.linalg.norm(step[3:6]) < cfg.converged_translation_m
+                and abs(step[6]) < cfg.converged_opening_m):
+            break
+    return T, opening
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_compiled_icp_iterations_equal_the_python_loop(tracker, seed):
+    """From a pose 1 cm / 3 deg off and an opening 6 mm off, on jittered model points."""
+    from lerobot_precise_labels.labelling.tracker import small_motion
+
+    rng = np.random.default_rng(seed)
+    truth = 0.04
+    pts = _points(tracker, truth, n=1500, seed=seed)[100:]  # drop the far-outside points
+    T0 = small_motion(np.r_[rng.normal(0, 0.03, 3), rng.normal(0, 0.006, 3)])
+    cfg = tracker.cfg.icp
+    T, opening = icp_kernels.articulated_icp(
+        pts, T0, truth + 0.006, tracker._axis, tracker._kernel_parts, cfg.max_iterations, cfg.max_correspondence_m,
+        cfg.huber_m, cfg.min_correspondences, cfg.opening_damping, cfg.converged_rotation_rad,
+        cfg.converged_translation_m, cfg.converged_opening_m, 0.08)
+    rT, ropening = _python_icp(tracker, pts, T0, truth + 0.006)
+    np.testing.assert_allclose(T, rT, rtol=0, atol=1e-9)
+    assert abs(opening - ropening) < 1e-9
+    assert np.linalg.norm(T[:3, 3]) < 0.002 and abs(opening - truth) < 0.002  # it did converge near the truth

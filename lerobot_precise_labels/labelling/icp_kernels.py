@@ -143,3 +143,56 @@ def opening_cost(points, shift, parts, truncation_m):
                 nearest = min(nearest, math.sqrt(dx * dx + dy * dy + dz * dz))
         total += nearest
     return total / points.shape[0]
+
+
+@njit(cache=True)
+def small_motion(step):
+    """4x4 rigid motion from a (rotation vector, translation) Gauss-Newton step (Rodrigues)."""
+    wx, wy, wz = step[0], step[1], step[2]
+    angle = math.sqrt(wx * wx + wy * wy + wz * wz)
+    K = np.array([[0.0, -wz, wy], [wz, 0.0, -wx], [-wy, wx, 0.0]])
+    R = np.eye(3)
+    if angle < 1e-12:
+        R += K
+    else:
+        K /= angle
+        R += math.sin(angle) * K + (1.0 - math.cos(angle)) * (K @ K)
+    out = np.eye(4)
+    out[:3, :3] = R
+    out[:3, 3] = step[3:6]
+    return out
+
+
+@njit(cache=True)
+def _transform(points, T):
+    out = np.empty_like(points)
+    for k in range(points.shape[0]):
+        for c in range(3):
+            out[k, c] = T[c, 0] * points[k, 0] + T[c, 1] * points[k, 1] + T[c, 2] * points[k, 2] + T[c, 3]
+    return out
+
+
+@njit(cache=True)
+def articulated_icp(points, tool_from_world, opening_m, axis, parts, max_iterations, max_correspondence_m, huber_m,
+                    min_correspondences, opening_damping, converged_rotation_rad, converged_translation_m,
+                    converged_opening_m, max_opening_m):
+    """Gauss-Newton iterations of the articulated point-to-plane ICP (GripperTracker._icp):
+    (tool_from_world, opening). One compiled loop: per iteration the Python version spent about
+    as long in its own numpy calls (transform, solve, Rodrigues) as in the look-ups."""
+    T = tool_from_world.copy()
+    opening = opening_m
+    for _ in range(max_iterations):
+        x = _transform(points, T)
+        q, n, d, sign = nearest_parts(x, 0.5 * opening * axis, parts)
+        A, g, count = normal_equations(x, q, n, d, sign, axis, max_correspondence_m, huber_m)
+        if count < min_correspondences:
+            break
+        A[6, 6] += opening_damping
+        step = np.linalg.solve(A, -g)
+        T = small_motion(step) @ T
+        opening = min(max(opening + step[6], 0.0), max_opening_m)
+        if (math.sqrt(step[0] ** 2 + step[1] ** 2 + step[2] ** 2) < converged_rotation_rad
+                and math.sqrt(step[3] ** 2 + step[4] ** 2 + step[5] ** 2) < converged_translation_m
+                and abs(step[6]) < converged_opening_m):
+            break
+    return T, opening

@@ -226,17 +226,7 @@ def _open3d_single_thread():
 
 def small_motion(step: np.ndarray) -> np.ndarray:
     """4x4 rigid motion from a (rotation vector, translation) Gauss-Newton step."""
-    w, t = step[:3], step[3:]
-    angle = np.linalg.norm(w)
-    K = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
-    if angle < 1e-12:
-        R = np.eye(3) + K
-    else:
-        K /= angle
-        R = np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
-    out = np.eye(4)
-    out[:3, :3], out[:3, 3] = R, t
-    return out
+    return icp_kernels.small_motion(np.ascontiguousarray(step[:6], dtype=np.float64))
 
 
 def invert(T: np.ndarray) -> np.ndarray:
@@ -297,23 +287,14 @@ class GripperTracker:
         """
         cfg = self.cfg.icp
         stride = max(1, int(np.ceil(len(points_world) / cfg.max_points)))
-        pts = points_world[::stride]
-        T, opening = tool_from_world_init.copy(), float(opening_m)
-        for _ in range(cfg.max_iterations):
-            x = pts @ T[:3, :3].T + T[:3, 3]
-            q, n, d, sign = self._nearest(x, opening)
-            # Huber weights: flying pixels at the fingers' edges pull less than surface points
-            A, g, count = icp_kernels.normal_equations(x, q, n, d, sign, self._axis, cfg.max_correspondence_m,
-                                                       cfg.huber_m)
-            if count < cfg.min_correspondences:
-                break
-            A[6, 6] += cfg.opening_damping
-            step = np.linalg.solve(A, -g)
-            T = small_motion(step[:6]) @ T
-            opening = float(np.clip(opening + step[6], 0.0, MAX_OPENING_M))
-            if (np.linalg.norm(step[:3]) < cfg.converged_rotation_rad and np.linalg.norm(step[3:6]) < cfg.converged_translation_m
-                    and abs(step[6]) < cfg.converged_opening_m):
-                break
+        pts = np.ascontiguousarray(points_world[::stride], dtype=np.float64)
+        # Huber weights: flying pixels at the fingers' edges pull less than surface points
+        T, opening = icp_kernels.articulated_icp(
+            pts, np.ascontiguousarray(tool_from_world_init, dtype=np.float64), float(opening_m), self._axis,
+            self._kernel_parts, cfg.max_iterations, cfg.max_correspondence_m, cfg.huber_m, cfg.min_correspondences,
+            cfg.opening_damping, cfg.converged_rotation_rad, cfg.converged_translation_m, cfg.converged_opening_m,
+            MAX_OPENING_M)
+        opening = float(opening)
         x = points_world @ T[:3, :3].T + T[:3, 3]
         d = self._nearest(x, opening)[2]
         ok = d <= cfg.max_correspondence_m
