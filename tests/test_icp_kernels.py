@@ -84,7 +84,7 @@ def test_opening_cost_is_lowest_at_the_true_opening(tracker):
 
 
 def _python_icp(tracker, pts, T, opening):
-    """The articulated ICP's iterations as the tracker wrote them in Python before they were compiled."""
+    """The articulated ICP's iterations in numpy, as the tracker ran them before they were compiled."""
     cfg = tracker.cfg.icp
     for _ in range(cfg.max_iterations):
         x = pts @ T[:3, :3].T + T[:3, 3]
@@ -102,9 +102,10 @@ def _python_icp(tracker, pts, T, opening):
         M[:3, :3] = np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
         M[:3, 3] = step[3:6]
         T = M @ T
-        opening = float(np.clip(opening + step[6], 0.0, 0.08))
+        clipped = float(np.clip(opening + step[6], 0.0, 0.08))
+        change, opening = abs(clipped - opening), clipped
         if (np.linalg.norm(step[:3]) < cfg.converged_rotation_rad and np.linalg.norm(step[3:6]) < cfg.converged_translation_m
-                and abs(step[6]) < cfg.converged_opening_m):
+                and change < cfg.converged_opening_m):
             break
     return T, opening
 
@@ -127,3 +128,26 @@ def test_compiled_icp_iterations_equal_the_python_loop(tracker, seed):
     np.testing.assert_allclose(T, rT, rtol=0, atol=1e-9)
     assert abs(opening - ropening) < 1e-9
     assert np.linalg.norm(T[:3, 3]) < 0.002 and abs(opening - truth) < 0.002  # it did converge near the truth
+
+
+def test_icp_stops_when_the_opening_sits_at_its_bound(tracker):
+    """A gripper fully open (0.08 m) with points that pull it wider: the step is clipped every
+    iteration, and the loop must stop once the pose has converged, not run to the cap."""
+    pts, _ = tracker.model.points(0.08)
+    pts = np.ascontiguousarray(pts[::3])
+    # the finger points 1.5 mm further out than the widest model: the opening wants > 0.08
+    finger = pts[:, 2] > tracker.model.finger_region_min_z
+    pts[finger] += 0.0015 * np.sign(pts[finger] @ tracker._axis)[:, None] * tracker._axis
+    cfg = tracker.cfg.icp
+    args = (tracker._axis, tracker._kernel_parts, None, cfg.max_correspondence_m, cfg.huber_m, cfg.min_correspondences,
+            cfg.opening_damping, cfg.converged_rotation_rad, cfg.converged_translation_m, cfg.converged_opening_m, 0.08)
+    def run(iterations):
+        a = list(args)
+        a[2] = iterations
+        return icp_kernels.articulated_icp(pts, np.eye(4), 0.08, *a)
+    T_cap, opening_cap = run(cfg.max_iterations)
+    assert opening_cap == 0.08
+    # the result is reached well before the cap: the same pose and opening with a third of it
+    T_few, opening_few = run(cfg.max_iterations // 3)
+    np.testing.assert_array_equal(T_cap, T_few)
+    assert opening_few == opening_cap

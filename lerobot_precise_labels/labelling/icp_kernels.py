@@ -190,9 +190,14 @@ def articulated_icp(points, tool_from_world, opening_m, axis, parts, max_iterati
         A[6, 6] += opening_damping
         step = np.linalg.solve(A, -g)
         T = small_motion(step) @ T
-        opening = min(max(opening + step[6], 0.0), max_opening_m)
+        # the opening's test is on the change applied, not the step: at a bound (a fully open
+        # gripper under depth noise) the step keeps pushing outward and is clipped, and a test
+        # on it never passed (83% of structured_light ICP calls ran all 30 iterations)
+        clipped = min(max(opening + step[6], 0.0), max_opening_m)
+        opening_change = abs(clipped - opening)
+        opening = clipped
         if (math.sqrt(step[0] ** 2 + step[1] ** 2 + step[2] ** 2) < converged_rotation_rad
                 and math.sqrt(step[3] ** 2 + step[4] ** 2 + step[5] ** 2) < converged_translation_m
-                and abs(step[6]) < converged_opening_m):
+                and opening_change < converged_opening_m):
             break
     return T, opening
