@@ -49,7 +49,7 @@ from lerobot_precise_labels.training import NORMALIZATION_MAPPING
 ENV_PLUGIN = "lerobot_precise_labels.envs"
 # Per task: TD (and HD) demonstrations, training steps, U-Net widths, evaluation interval. The aim
 # is a TD policy that clears 80% (docs/actions.md). lift: 50 demos x ~120 frames, 4,000 steps of 64
-# (~42 epochs) with widths 64/128/256: TD 86%. square is NOT sized yet: 100 demos / 64-128-256
+# (~42 epochs) with widths 64/128/256: TD 86% with the object state raw, 100% normalised (HD 98%). square is NOT sized yet: 100 demos / 64-128-256
 # reached 0 / 0 / 8 / 18% at 2k-8k steps, and 50 demos / 32-64-128 (3.1x faster a step; a step is
 # compute-bound, the data query is fixed in compat/) 0 / 0 / 8% at 3k / 6k / 9k steps (~36
 # epochs, loss still falling), and 20,000 steps (~80 epochs, evaluated twice: an evaluation of 50
