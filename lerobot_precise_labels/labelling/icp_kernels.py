@@ -16,7 +16,11 @@ cells_m[P], shapes[P, 3], table_offsets[P], tables, samples[N, 3], normals[N, 3]
 tables and samples concatenated (table entries index the concatenated samples). Why one tuple
 of flat arrays and a scalar cell helper: a look-up that unpacks a tuple of arrays per call
 costs numba a reference-count round trip per array, measured 50-100 ns per point against 14 ns
-for the same look-up with the arrays unpacked once (1,900 points, 8.7 MB hand table).
+for the same look-up with the arrays unpacked once (1,900 points, 8.7 MB hand table). Why the
+per-part look-up is written out in both :func:`nearest_parts` and :func:`opening_cost`: a shared
+``@njit(inline="always")`` helper returning (sample, distance) gave the same results but measured
+1.7x slower in ``nearest_parts`` and 7-9x slower in ``opening_cost`` (throwaway micro-benchmark,
+same points, both versions in one run on a loaded machine).
 """
 
 from __future__ import annotations
