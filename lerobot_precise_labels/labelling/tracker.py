@@ -93,7 +93,13 @@ class GlobalRegistration:
     ransac_n: int = 3
     max_correspondence_voxels: float = 1.5  # RANSAC inlier distance and distance checker
     edge_length_similarity: float = 0.9
-    ransac_iterations: int = 100000
+    # RANSAC's iteration cap (it stops earlier at ransac_confidence). On noisy depth the
+    # confidence is rarely reached, so the cap sets the cost: on the first frames of 16 lift
+    # episodes x 3 openings, 100,000 / 30,000 / 10,000 / 3,000 iterations put 58 / 54 / 52 / 44%
+    # of the structured_light tries in the right basin (clean: 88 / 85 / 85 / 75%) at 1.46 /
+    # 0.74 / 0.57 / 0.46 s of RANSAC a try (a loaded machine); a whole first-frame re-initialisation of 8 such frames took
+    # 34.6 s at 100,000 and 9.8 s at 10,000, with nothing accepted at a wrong pose either way
+    ransac_iterations: int = 10000
     ransac_confidence: float = 0.999
     openings_tried: int = 9  # model openings tried, evenly over the range, until a good fit
     coarse_icp_correspondences_m: tuple[float, ...] = (0.03, 0.015)  # wide-basin rounds after RANSAC
@@ -332,8 +338,10 @@ class GripperTracker:
             w = float(candidates[int(np.argmin([self._opening_cost(finger_pts, c) for c in candidates]))])
         return w
 
-    def global_registration(self, points_world: np.ndarray, opening_m: float) -> np.ndarray:
-        """tool_from_world from FPFH + RANSAC (observed -> model) at one model opening."""
+    def global_registration(self, points_world: np.ndarray, opening_m: float, observed_features=None) -> np.ndarray:
+        """tool_from_world from FPFH + RANSAC (observed -> model) at one model opening.
+        ``observed_features``: ``_fpfh(points_world, ...)`` when the caller has it already (a
+        re-initialisation tries several openings on the same points)."""
         import open3d as o3d
 
         reg = o3d.pipelines.registration
@@ -342,7 +350,7 @@ class GripperTracker:
         # the JSON a command or benchmark prints; the fallback it announces is what we want
         o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
         o3d.utility.random.seed(g.seed)
-        src, src_f = _fpfh(points_world, g)
+        src, src_f = observed_features or _fpfh(points_world, g)
         # the model's side depends only on the opening: computed once per process (a third of
         # a re-initialisation's FPFH time), the same objects Open3D would compute again
         key = (id(self.model), float(opening_m), g.voxel_m, g.normal_radius_voxels, g.normal_max_nn,
@@ -386,8 +394,11 @@ class GripperTracker:
     def _reinitialise_search(self, points_world) -> FitResult:
         g = self.cfg.global_registration
         best = None
+        # the observed side's features are the same for every opening: computed once, not per
+        # opening (0.16-0.35 s each on a lift frame's ~3,500 points, throwaway profile)
+        observed = _fpfh(points_world, g)
         for opening in np.linspace(0.0, MAX_OPENING_M, g.openings_tried):
-            tool_from_world = self.global_registration(points_world, opening)
+            tool_from_world = self.global_registration(points_world, opening, observed)
             for corr in g.coarse_icp_correspondences_m:
                 tool_from_world = self._icp_open3d(points_world, tool_from_world, opening, corr)
             candidate = self._refine(points_world, tool_from_world, opening)
