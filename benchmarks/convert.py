@@ -10,23 +10,30 @@ camera once per frame (4 reconstruction RGB-D + agentview + wrist) and encodes 1
 
 from __future__ import annotations
 
-import argparse
 import json
 import statistics
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
+
+from flags import parse
+
+
+@dataclass
+class ConvertBenchConfig:
+    """Flags of this benchmark (``--help`` lists them)."""
+
+    episodes: int = 2  # Lift iiwa demonstrations generated and converted
+    size_px: int = 256  # reconstruction camera size
+    repeats: int = 1  # timed conversions per worker count (the median is reported)
 
 
 def main() -> None:
     from lerobot_precise_labels.conversion.convert import ConvertConfig, convert
     from lerobot_precise_labels.sim.generate import GenerateConfig, generate
 
-    p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--episodes", type=int, default=2)
-    p.add_argument("--size_px", type=int, default=256)
-    p.add_argument("--repeats", type=int, default=1)
-    a = p.parse_args()
+    a = parse(ConvertBenchConfig)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         src = tmp / "lift_iiwa.hdf5"

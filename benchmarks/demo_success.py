@@ -8,10 +8,12 @@ are the rates `generate` sees. One process per pair, at most two at a time (2 co
 
 from __future__ import annotations
 
-import argparse
 import json
 import multiprocessing as mp
 import time
+from dataclasses import dataclass
+
+from flags import parse
 
 
 def _rate(job):
@@ -32,14 +34,19 @@ def _rate(job):
     }
 
 
+@dataclass
+class DemoSuccessConfig:
+    """Flags of this benchmark (``--help`` lists them)."""
+
+    attempts: int = 20  # seeded attempts per (task, robot)
+    seed: int = 0  # attempt k uses the seeds of `generate --seed=SEED`'s attempt k
+    tasks: str = "lift,stack,square"  # comma-separated
+    robots: str = "iiwa,panda"  # comma-separated
+    processes: int = 2  # pairs run at a time
+
+
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--attempts", type=int, default=20)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--tasks", default="lift,stack,square")
-    p.add_argument("--robots", default="iiwa,panda")
-    p.add_argument("--processes", type=int, default=2)
-    a = p.parse_args()
+    a = parse(DemoSuccessConfig)
     jobs = [(t, r, a.attempts, a.seed) for t in a.tasks.split(",") for r in a.robots.split(",")]
     with mp.get_context("spawn").Pool(a.processes) as pool:
         rows = pool.map(_rate, jobs)

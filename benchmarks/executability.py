@@ -38,15 +38,16 @@ setpoints (median / p95 mm; HD: the iiwa's commands, the same OSC law). Stages a
 
 from __future__ import annotations
 
-import argparse
 import json
 import multiprocessing as mp
 import os
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from flags import parse
 
 RULES = ("next_pose_1", "next_pose_4", "controller_inverse", "fitted")
 ROWS_EXPECTED = ("td_setpoints", "hd_commanded", *(f"{p}/{r}" for p in ("td", "hd", "hd_oracle") for r in RULES))
@@ -329,17 +330,22 @@ def markdown(results: list[dict]) -> str:
     return "\n".join(lines)
 
 
+@dataclass
+class ExecutabilityConfig:
+    """Flags of this benchmark (``--help`` lists them)."""
+
+    tasks: str = ",".join(TASKS)  # comma-separated
+    episodes: int = 5  # TD and HD demonstrations per task
+    fit_episodes: int = 5  # other TD demonstrations the fitted rule is fitted on
+    chunk: int = 8  # closed loop: actions played per nearest-frame match
+    seed: int = 0  # of the TD / HD scenes (the fitted rule's demonstrations use seed + 1)
+    workers: int = 2  # rollout processes
+    workdir: Path = Path("runs/executability")  # cached data and results, per task
+    markdown: bool = False  # also print the markdown table (stderr)
+
+
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--tasks", default=",".join(TASKS))
-    p.add_argument("--episodes", type=int, default=5, help="TD and HD demonstrations per task")
-    p.add_argument("--fit_episodes", type=int, default=5, help="other TD demonstrations the fitted rule is fitted on")
-    p.add_argument("--chunk", type=int, default=8, help="closed loop: actions played per nearest-frame match")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=2, help="rollout processes")
-    p.add_argument("--workdir", type=Path, default=Path("runs/executability"))
-    p.add_argument("--markdown", action="store_true", help="also print the markdown table (stderr)")
-    a = p.parse_args()
+    a = parse(ExecutabilityConfig)
     a.workdir.mkdir(parents=True, exist_ok=True)
     results = []
     for task in a.tasks.split(","):

@@ -10,12 +10,13 @@ The baseline in the same run is a bare MuJoCo `mj_step` loop on the same compile
 
 from __future__ import annotations
 
-import argparse
 import json
 import statistics
 import time
+from dataclasses import dataclass
 
 import numpy as np
+from flags import parse
 
 
 def _median_rate(fn, count: int, repeats: int) -> float:
@@ -28,6 +29,17 @@ def _median_rate(fn, count: int, repeats: int) -> float:
     return statistics.median(rates)
 
 
+@dataclass
+class GenerateBenchConfig:
+    """Flags of this benchmark (``--help`` lists them)."""
+
+    task: str = "lift"  # a registered task
+    robot: str = "iiwa"  # iiwa or panda
+    repeats: int = 5  # timed repeats (the median is reported)
+    steps: int = 100  # control steps per timed repeat
+    renders: int = 10  # renders per timed repeat
+
+
 def main() -> None:
     import mujoco
 
@@ -35,13 +47,7 @@ def main() -> None:
     from lerobot_precise_labels.sim.factory import make_env
     from lerobot_precise_labels.sim.ground_truth import tool_state
 
-    p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--task", default="lift")
-    p.add_argument("--robot", default="iiwa")
-    p.add_argument("--repeats", type=int, default=5)
-    p.add_argument("--steps", type=int, default=100)
-    p.add_argument("--renders", type=int, default=10)
-    a = p.parse_args()
+    a = parse(GenerateBenchConfig)
 
     env = make_env(a.task, a.robot, render=True)
     env.reset()

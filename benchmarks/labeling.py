@@ -17,14 +17,15 @@ degraded before the timed loop, with frames/s relative to the clean row.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from flags import parse
 
 
 def _stats(x):
@@ -32,20 +33,24 @@ def _stats(x):
             "max": round(float(np.max(x)), 4)}
 
 
+@dataclass
+class LabelingBenchConfig:
+    """Flags of this benchmark (``--help`` lists them)."""
+
+    tasks: str = "lift,stack,square"  # comma-separated; one iiwa episode set per task
+    episodes: int = 1  # iiwa episodes per task
+    size_px: int = 256  # reconstruction camera size
+    cores: int = 1  # cores the timed loop may use
+    max_frames: int | None = None  # first frames of each episode only
+    # rows of ours on degraded views: sensor presets (labelling/rig_model.py), '+calibration'
+    # adds the calibration error, '+selfcal' self-calibrates first; comma-separated
+    rigs: str = "white,structured_light,stereo,tof,structured_light+calibration,structured_light+calibration+selfcal"
+    calibration_error_mm: float = 1.5  # per camera, in the '+calibration' rows
+    calibration_error_deg: float = 0.15
+
+
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--tasks", default="lift,stack,square")
-    p.add_argument("--episodes", type=int, default=1)
-    p.add_argument("--size_px", type=int, default=256)
-    p.add_argument("--cores", type=int, default=1, help="cores the timed loop may use")
-    p.add_argument("--max_frames", type=int, default=None, help="first frames of each episode only")
-    p.add_argument("--rigs", default="white,structured_light,stereo,tof,structured_light+calibration,"
-                                     "structured_light+calibration+selfcal",
-                   help="rows of ours on degraded views: sensor presets (labelling/rig_model.py), "
-                        "'+calibration' adds the calibration error, '+selfcal' self-calibrates first")
-    p.add_argument("--calibration_error_mm", type=float, default=1.5)
-    p.add_argument("--calibration_error_deg", type=float, default=0.15)
-    a = p.parse_args()
+    a = parse(LabelingBenchConfig)
     # OpenMP threads of this process (Open3D): must be set before Open3D is imported
     os.environ["OMP_NUM_THREADS"] = str(a.cores)
     from lerobot.datasets.lerobot_dataset import LeRobotDataset

@@ -31,7 +31,6 @@ seconds per stage, and the data-loading share of a training step (medians of LeR
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -42,7 +41,10 @@ import subprocess
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
+
+from flags import parse
 
 from lerobot_precise_labels.training import NORMALIZATION_MAPPING
 
@@ -161,25 +163,34 @@ def _check_hd_start(path: Path, expected: str) -> None:
                          f"--hd_start_at_home_of={expected}; use another --workdir")
 
 
+@dataclass
+class PolicyLowdimConfig:
+    """Flags of this benchmark (``--help`` lists them)."""
+
+    task: str = "lift"  # one of TASK_DEFAULTS
+    td_episodes: int | None = None  # TD (and HD) demonstrations per full set (default: the task's)
+    small_td_episodes: int = 10  # TD demonstrations of the small sets (td_small, td_small_hd_best)
+    steps: int | None = None  # training steps per policy (default: the task's)
+    down_dims: str | None = None  # U-Net widths, e.g. 64,128,256 (default: the task's)
+    eval_every: int | None = None  # evaluate (and checkpoint) every this many steps (default: the task's, or steps/4)
+    rollouts: int = 50  # seeded Panda rollouts per evaluation
+    eval_batch: int = 10  # rollouts simulated together (sync vector env)
+    best_rule: str | None = None  # action rule of the hd_best rows (default: the labeller's)
+    # training sets, trained in this order, --parallel at a time; comma-separated
+    sets: str = "td,hd_best,hd_next_pose_1,td_small_hd_best,td_small,hd_best_oracle"
+    parallel: int = 2  # trainings at a time (one torch thread each)
+    # HD episodes start with the tool at this arm's home tool pose ('own': the iiwa's home)
+    hd_start_at_home_of: str = "panda"
+    workdir: Path | None = None  # default: runs/policy_lowdim/<task>
+    seed: int = 0  # training seed and episode pick, the same for every set
+
+    def __post_init__(self):
+        if self.task not in TASK_DEFAULTS:
+            raise ValueError(f"--task={self.task}: choose from {', '.join(sorted(TASK_DEFAULTS))}")
+
+
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--task", default="lift", choices=sorted(TASK_DEFAULTS))
-    p.add_argument("--td_episodes", type=int, default=None, help="TD (and HD) demonstrations per full set")
-    p.add_argument("--small_td_episodes", type=int, default=10)
-    p.add_argument("--steps", type=int, default=None, help="training steps per policy")
-    p.add_argument("--down_dims", default=None, help="U-Net widths, e.g. 64,128,256 (default: the task's)")
-    p.add_argument("--eval_every", type=int, default=None, help="evaluate (and checkpoint) every this many steps (default: the task's, or steps/4)")
-    p.add_argument("--rollouts", type=int, default=50, help="seeded Panda rollouts per evaluation")
-    p.add_argument("--eval_batch", type=int, default=10, help="rollouts simulated together (sync vector env)")
-    p.add_argument("--best_rule", default=None, help="action rule of the hd_best rows (default: the labeller's)")
-    p.add_argument("--sets", default="td,hd_best,hd_next_pose_1,td_small_hd_best,td_small,hd_best_oracle",
-                   help="training sets, trained in this order, --parallel at a time")
-    p.add_argument("--parallel", type=int, default=2, help="trainings at a time (one torch thread each)")
-    p.add_argument("--hd_start_at_home_of", default="panda",
-                   help="HD episodes start with the tool at this arm's home tool pose ('own': the iiwa's home)")
-    p.add_argument("--workdir", type=Path, default=None)
-    p.add_argument("--seed", type=int, default=0)
-    a = p.parse_args()
+    a = parse(PolicyLowdimConfig)
     from lerobot_precise_labels.labelling.actions import DEFAULT_RULE
     from lerobot_precise_labels.sim.object_state import environment_state_dim
     from lerobot_precise_labels.sim.tasks import get_task

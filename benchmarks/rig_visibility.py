@@ -10,10 +10,11 @@ cameras that see at least `min_pixels` tool pixels (the labeller wants several s
 
 from __future__ import annotations
 
-import argparse
 import json
+from dataclasses import dataclass
 
 import numpy as np
+from flags import parse
 
 
 def measure(task: str, robot: str, stride: int, min_pixels: int) -> dict:
@@ -51,13 +52,18 @@ def measure(task: str, robot: str, stride: int, min_pixels: int) -> dict:
     }
 
 
+@dataclass
+class RigVisibilityConfig:
+    """Flags of this benchmark (``--help`` lists them)."""
+
+    tasks: str = "lift,stack,square"  # comma-separated
+    robots: str = "iiwa,panda"  # comma-separated
+    stride: int = 2  # every this many frames is checked
+    min_pixels: int = 100  # tool pixels a camera must see to count as seeing it
+
+
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--tasks", default="lift,stack,square")
-    p.add_argument("--robots", default="iiwa,panda")
-    p.add_argument("--stride", type=int, default=2)
-    p.add_argument("--min_pixels", type=int, default=100)
-    a = p.parse_args()
+    a = parse(RigVisibilityConfig)
     rows = [measure(t, r, a.stride, a.min_pixels) for t in a.tasks.split(",") for r in a.robots.split(",")]
     print(json.dumps({"benchmark": "rig_visibility", "min_pixels": a.min_pixels, "results": rows,
                       "min_cameras_seeing_tool": min(r["min_cameras_seeing_tool"] for r in rows)}, indent=1))

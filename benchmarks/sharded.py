@@ -13,13 +13,15 @@ in the same run. The load average is printed too: on a shared machine it bounds 
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import statistics
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
+
+from flags import parse
 
 
 def cut_demos(src: Path, dst: Path, frames: int) -> Path:
@@ -45,17 +47,22 @@ def cut_demos(src: Path, dst: Path, frames: int) -> Path:
     return dst
 
 
+@dataclass
+class ShardedConfig:
+    """Flags of this benchmark (``--help`` lists them)."""
+
+    episodes: int = 4  # Lift iiwa demonstrations
+    frames: int = 40  # frames kept per demo
+    size_px: int = 128  # reconstruction camera size
+    repeats: int = 1  # timed runs per worker count (the median is reported)
+
+
 def main() -> None:
     from lerobot_precise_labels.conversion.convert import ConvertConfig, convert
     from lerobot_precise_labels.labelling.transform import LabelConfig, label_dataset
     from lerobot_precise_labels.sim.generate import GenerateConfig, generate
 
-    p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--episodes", type=int, default=4)
-    p.add_argument("--frames", type=int, default=40, help="frames kept per demo")
-    p.add_argument("--size_px", type=int, default=128)
-    p.add_argument("--repeats", type=int, default=1)
-    a = p.parse_args()
+    a = parse(ShardedConfig)
     load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)

@@ -12,21 +12,27 @@ Prints JSON: median seconds per batch for each and their ratio (same run, same s
 
 from __future__ import annotations
 
-import argparse
 import json
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from flags import parse
+
+
+@dataclass
+class TrainingDataConfig:
+    """Flags of this benchmark (``--help`` lists them)."""
+
+    episodes: int = 5  # Lift Panda demonstrations
+    batches: int = 20  # timed batches
+    batch_size: int = 64  # samples per batch
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--episodes", type=int, default=5)
-    p.add_argument("--batches", type=int, default=20)
-    p.add_argument("--batch_size", type=int, default=64)
-    a = p.parse_args()
+    a = parse(TrainingDataConfig)
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from lerobot_precise_labels.compat import lerobot_column_query as fix

@@ -87,6 +87,17 @@ SUBCOMMANDS: dict[str, Subcommand] = {
 }
 
 
+def parsing_error_message(error: BaseException) -> str:
+    """What a user should read of a draccus error: for a value that does not decode, the decoding
+    error, which names the flag ("`episodes`: Couldn't parse 'x' into an int"); for a config's own
+    validation error, which draccus wraps ("Couldn't instantiate ..."), the original error."""
+    chain = [error]
+    while chain[-1].__cause__ is not None:
+        chain.append(chain[-1].__cause__)
+    decoding = [e for e in chain if isinstance(e, draccus.utils.DecodingError)]
+    return str(decoding[-1] if decoding else chain[-1])
+
+
 def _take_verbose(name: str, args: list[str]) -> list[str]:
     """Remove ``--verbose[=true|false]`` from ``args``; when true, the libraries' console logging
     that compat/ filters out stays on, in this process and in its workers (environment)."""
@@ -126,11 +137,7 @@ def main(argv: list[str] | None = None) -> None:
     try:
         SUBCOMMANDS[name](rest)
     except draccus.utils.ParsingError as e:
-        # draccus wraps a config's own validation error ("Couldn't instantiate ..."): show the cause
-        root = e
-        while root.__cause__ is not None:
-            root = root.__cause__
-        sys.exit(f"lerobot-precise-labels {name}: error: {root}")
+        sys.exit(f"lerobot-precise-labels {name}: error: {parsing_error_message(e)}")
     except (FileExistsError, ValueError, KeyError, RuntimeError, OSError) as e:
         sys.exit(f"lerobot-precise-labels {name}: error: {e}")
 

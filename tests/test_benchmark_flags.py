@@ -1,0 +1,77 @@
+"""Every benchmark parses its flags as the package's commands do (benchmarks/flags.py, draccus):
+defaults without flags, ``--key=value``, ``--config_path``, ``--help``, and errors that name the
+script and the flag."""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+SCRIPTS = sorted(p for p in BENCHMARKS.glob("*.py") if p.name != "flags.py")
+
+
+def _load(path: Path):
+    sys.path.insert(0, str(BENCHMARKS))
+    try:
+        spec = importlib.util.spec_from_file_location(f"bench_{path.stem}", path)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = module  # dataclasses resolves the string annotations through it
+        spec.loader.exec_module(module)
+    finally:
+        sys.path.remove(str(BENCHMARKS))
+    flags = sys.modules["flags"]
+    configs = [v for v in vars(module).values()
+               if dataclasses.is_dataclass(v) and isinstance(v, type) and v.__module__ == module.__name__
+               and v.__name__.endswith("Config")]
+    assert len(configs) == 1, f"{path.name}: one flags dataclass expected, found {configs}"
+    return flags, configs[0]
+
+
+def test_every_benchmark_is_covered():
+    assert len(SCRIPTS) == 9 and all("argparse" not in p.read_text() for p in SCRIPTS)
+
+
+@pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.stem)
+def test_flags_parse_like_the_commands(script, tmp_path, monkeypatch, capsys):
+    flags, config = _load(script)
+    defaults = flags.parse(config, [])
+    assert defaults == config()
+    int_field = next(f for f in dataclasses.fields(config) if f.type in ("int", int))
+    assert getattr(flags.parse(config, [f"--{int_field.name}=7"]), int_field.name) == 7
+    # a config file, with a flag overriding it
+    cfg_file = tmp_path / "flags.yaml"
+    cfg_file.write_text(f"{int_field.name}: 3\n")
+    assert getattr(flags.parse(config, [f"--config_path={cfg_file}"]), int_field.name) == 3
+    assert getattr(flags.parse(config, [f"--config_path={cfg_file}", f"--{int_field.name}=5"]), int_field.name) == 5
+    monkeypatch.setattr(sys, "argv", [str(script)])
+    with pytest.raises(SystemExit) as bad:
+        flags.parse(config, [f"--{int_field.name}=many"])
+    assert str(bad.value) == f"{script.name}: error: `{int_field.name}`: Couldn't parse 'many' into an int"
+    with pytest.raises(SystemExit):
+        flags.parse(config, ["--no_such_flag=1"])
+    assert "unrecognized arguments: --no_such_flag=1" in capsys.readouterr().err
+
+
+def test_booleans_and_validation(monkeypatch):
+    flags, executability = _load(BENCHMARKS / "executability.py")
+    assert flags.parse(executability, ["--markdown=true", "--tasks=lift,square"]).markdown is True
+    _, policy = _load(BENCHMARKS / "policy_lowdim.py")
+    assert flags.parse(policy, ["--task=square", "--steps=300"]).steps == 300
+    with pytest.raises(SystemExit, match=r"policy_lowdim.py: error: --task=bogus: choose from lift, square, stack"):
+        monkeypatch.setattr(sys, "argv", ["policy_lowdim.py"])
+        flags.parse(policy, ["--task=bogus"])
+
+
+def test_help_lists_every_flag_with_its_comment():
+    out = subprocess.run([sys.executable, str(BENCHMARKS / "labeling.py"), "--help"], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    for flag in ("--tasks", "--max_frames", "--rigs", "--calibration_error_mm", "--config_path"):
+        assert flag in out.stdout
+    assert "cores the timed loop may use (default: 1)" in " ".join(out.stdout.split())
