@@ -21,6 +21,7 @@ from lerobot_precise_labels.conversion.render_episode import EpisodeJob, close_s
 from lerobot_precise_labels.conversion.schema import build_features
 from lerobot_precise_labels.conversion.sources import SourceFile, open_source
 from lerobot_precise_labels.scale.config import LocalScale, ScaleConfig
+from lerobot_precise_labels.scale.progress import episode_progress, progress_file
 from lerobot_precise_labels.scale.staging import open_stage, publish, refuse_existing
 from lerobot_precise_labels.sim.cameras import camera_to_world, intrinsic_matrix
 from lerobot_precise_labels.sim.factory import CONTROL_FREQ_HZ, make_env_from_args
@@ -168,7 +169,8 @@ class ConversionPlan:
         done = []
         for i in episodes:
             if not Path(self.jobs[i].shard_dir).exists():
-                convert_episode(self.jobs[i])
+                with episode_progress(progress_file(self.partial, i)):
+                    convert_episode(self.jobs[i])
                 done.append(i)
         return done
 

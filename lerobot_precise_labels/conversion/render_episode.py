@@ -33,6 +33,7 @@ from lerobot_precise_labels.contract import (
 from lerobot_precise_labels.conversion.scene_sync import apply_recorded_geom_sizes
 from lerobot_precise_labels.conversion.schema import action_vector, state_vector
 from lerobot_precise_labels.conversion.sources import SourceDemo, load_demo
+from lerobot_precise_labels.scale.progress import counted
 from lerobot_precise_labels.sim.cameras import render_rgb, render_rgbd
 from lerobot_precise_labels.sim.ground_truth import tool_state
 from lerobot_precise_labels.sim.object_state import environment_state
@@ -108,7 +109,7 @@ def convert_episode(job: EpisodeJob) -> str:
     shutil.rmtree(tmp_dir, ignore_errors=True)
 
     frames = []
-    for state in states:
+    for state in counted(states):
         sim.set_state_from_flattened(state)
         sim.forward()
         frame = {AUDIT_TRUE_STATE: state_vector(tool_state(sim))}

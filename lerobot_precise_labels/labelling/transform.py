@@ -52,6 +52,7 @@ from lerobot_precise_labels.labelling.rig_model import RigDegrader
 from lerobot_precise_labels.labelling.self_calibration import SelfCalibrationResult, self_calibrate
 from lerobot_precise_labels.labelling.tracker import FrameEstimate
 from lerobot_precise_labels.scale.config import LocalScale, ScaleConfig
+from lerobot_precise_labels.scale.progress import counted, episode_progress, progress_file
 from lerobot_precise_labels.scale.staging import open_stage, publish, refuse_existing
 
 QUALITY_FEATURES = {
@@ -161,7 +162,7 @@ def _label_one(job: tuple[str, int, dict, str, bool, dict | None, str | None, bo
             labels = labels_from_ground_truth(true_state, labeller)
         else:
             corrections = SelfCalibrationResult.from_record(calibration).corrections if calibration else None
-            labels = label_episode(dataset_camera_frames(dataset, episode), labeller,
+            labels = label_episode(counted(dataset_camera_frames(dataset, episode)), labeller,
                                    episode_name=f"{root}: episode {episode}", episode_index=episode,
                                    corrections=corrections)
     tmp = out_file + ".tmp.npz"
@@ -211,9 +212,10 @@ class LabellingPlan:
         labeller = self.labeller.to_record()
         for e in episodes:
             if not self.files[e].exists():
-                _label_one((str(self.cfg.input_root), e, labeller, str(self.files[e]), self.cfg.oracle,
-                            self.calibration, None if self.cfg.poses_from is None else str(self.cfg.poses_from),
-                            self.same_smoothing))
+                with episode_progress(progress_file(self.partial, e)):
+                        _label_one((str(self.cfg.input_root), e, labeller, str(self.files[e]), self.cfg.oracle,
+                                self.calibration, None if self.cfg.poses_from is None else str(self.cfg.poses_from),
+                                self.same_smoothing))
                 done.append(e)
         return done
 

@@ -32,6 +32,7 @@ from datatrove.utils.logging import logger
 from datatrove.utils.stats import PipelineStats
 
 from lerobot_precise_labels.scale.config import ScaleConfig
+from lerobot_precise_labels.scale.progress import frames_done, progress_file
 from lerobot_precise_labels.scale.steps import EpisodeShard, FinishDataset, shard_episodes
 
 
@@ -98,9 +99,9 @@ class AllTasksLocalExecutor(LocalPipelineExecutor):
 
 @contextmanager
 def _frame_progress(plan, desc: str, enabled: bool):
-    """One tqdm bar over the plan's frames, advanced as episodes finish: the workers are separate
-    processes, and an episode's output file (what ``plan.missing()`` looks for) is what they
-    leave when it is done. Counts frames, not shards, so a run cut into two shards still moves."""
+    """One tqdm bar over the plan's frames: those of finished episodes (their output files, what
+    ``plan.missing()`` looks for) and those the workers report of the episodes they are on
+    (``scale/progress.py``). Counts frames, not shards or episodes, so a two-episode run moves."""
     if not enabled:
         yield
         return
@@ -114,7 +115,9 @@ def _frame_progress(plan, desc: str, enabled: bool):
         with tqdm(total=total, desc=desc, unit="frame", unit_scale=False, smoothing=0.05) as bar:
             while True:
                 finished = stop.wait(0.5)
-                done = total - sum(frames[e] for e in plan.missing())
+                # finished episodes, plus the frames the workers report of the ones they are on
+                done = total - sum(frames[e] - min(frames[e], frames_done(progress_file(plan.partial, e)))
+                                   for e in plan.missing())
                 bar.update(done - bar.n)
                 if finished:
                     return
