@@ -97,8 +97,9 @@ class GlobalRegistration:
     # confidence is rarely reached, so the cap sets the cost: on the first frames of 16 lift
     # episodes x 3 openings, 100,000 / 30,000 / 10,000 / 3,000 iterations put 58 / 54 / 52 / 44%
     # of the structured_light tries in the right basin (clean: 88 / 85 / 85 / 75%) at 1.46 /
-    # 0.74 / 0.57 / 0.46 s of RANSAC a try (a loaded machine); a whole first-frame re-initialisation of 8 such frames took
-    # 34.6 s at 100,000 and 9.8 s at 10,000, with nothing accepted at a wrong pose either way
+    # 0.74 / 0.57 / 0.46 s of RANSAC a try (a loaded machine); the whole first-frame
+    # re-initialisation of 8 such frames took 34.6 s at 100,000 and 9.8 s at 10,000, with
+    # nothing accepted at a wrong pose either way
     ransac_iterations: int = 10000
     ransac_confidence: float = 0.999
     openings_tried: int = 9  # model openings tried, evenly over the range, until a good fit
