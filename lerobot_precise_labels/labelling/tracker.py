@@ -46,12 +46,15 @@ class IcpCriteria:
     huber_m: float = 0.0005
     opening_damping: float = 1e-3  # an unseen finger keeps the opening
     min_correspondences: int = 7  # the seven unknowns
-    # a step below all three ends the iterations: 1 um is 40x below the clean-depth median error
-    # (0.04 mm); on 150 square frames these (instead of 1e-7 m / 1e-6 rad) took 9.9 instead of
-    # 11.7 correspondence look-ups per frame and moved no pose by more than 3 um (same median, p95)
-    converged_rotation_rad: float = 1e-5
-    converged_translation_m: float = 1e-6
-    converged_opening_m: float = 1e-6
+    # a step below all three ends the iterations. Under structured_light depth noise the
+    # correspondences keep switching and the steps never fell below 1 um / 1e-5 rad: 70% of the
+    # frames ran all 30 iterations (240 frames of 2 lift episodes, throwaway script). 30 um /
+    # 3e-4 rad: median iterations 30 -> 16 there and 7 -> 4 on clean depth, position error the
+    # same (clean 0.030 -> 0.029 mm median, p95 0.055 both; noisy 2.60 -> 2.62 mm, p95 3.97 ->
+    # 3.95); 100 um moved the noisy p95 to 4.20 mm
+    converged_rotation_rad: float = 3e-4
+    converged_translation_m: float = 3e-5
+    converged_opening_m: float = 3e-5
 
     def __post_init__(self):
         _require(self.max_correspondence_m > 0 and self.huber_m > 0, "icp.max_correspondence_m and .huber_m must be > 0")
