@@ -47,7 +47,7 @@ class IcpCriteria:
     opening_damping: float = 1e-3  # an unseen finger keeps the opening
     min_correspondences: int = 7  # the seven unknowns
     # a step below all three ends the iterations. Under structured_light depth noise the
-    # correspondences keep switching and the steps never fell below 1 um / 1e-5 rad: 70% of the
+    # correspondences keep switching and the steps never fell below 1 um / 1e-5 rad: 70 per cent of the
     # frames ran all 30 iterations (240 frames of 2 lift episodes, throwaway script). 30 um /
     # 3e-4 rad: median iterations 30 -> 16 there and 7 -> 4 on clean depth, position error the
     # same (clean 0.030 -> 0.029 mm median, p95 0.055 both; noisy 2.60 -> 2.62 mm, p95 3.97 ->
@@ -98,8 +98,8 @@ class GlobalRegistration:
     edge_length_similarity: float = 0.9
     # RANSAC's iteration cap (it stops earlier at ransac_confidence). On noisy depth the
     # confidence is rarely reached, so the cap sets the cost: on the first frames of 16 lift
-    # episodes x 3 openings, 100,000 / 30,000 / 10,000 / 3,000 iterations put 58 / 54 / 52 / 44%
-    # of the structured_light tries in the right basin (clean: 88 / 85 / 85 / 75%) at 1.46 /
+    # episodes x 3 openings, 100,000 / 30,000 / 10,000 / 3,000 iterations put 58 / 54 / 52 / 44
+    # per cent of the structured_light tries in the right basin (clean: 88 / 85 / 85 / 75) at 1.46 /
     # 0.74 / 0.57 / 0.46 s of RANSAC a try (a loaded machine); the whole first-frame
     # re-initialisation of 8 such frames took 34.6 s at 100,000 and 9.8 s at 10,000, with
     # nothing accepted at a wrong pose either way
