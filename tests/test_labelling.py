@@ -261,7 +261,12 @@ def test_label_command_writes_a_labelled_dataset_and_resumes(episode, tmp_path):
 def test_tracker_settings_are_nested_records_and_validated():
     """The tracker's settings round-trip as nested records; the flat records of datasets labelled
     before the nested configs read back to the same values; nonsense is refused by name."""
-    from lerobot_precise_labels.labelling.tracker import FitResult, IcpCriteria, TrackerConfig
+    from lerobot_precise_labels.labelling.tracker import (
+        FitResult,
+        GlobalRegistration,
+        IcpCriteria,
+        TrackerConfig,
+    )
 
     cfg = TrackerConfig()
     record = json.loads(json.dumps(cfg.to_record()))
@@ -271,7 +276,10 @@ def test_tracker_settings_are_nested_records_and_validated():
             "opening_damping": 1e-3, "huber_m": 0.0005, "min_finger_points": 20, "opening_truncation_m": 0.005,
             "min_tool_points": 60, "fitness_min": 0.9, "rmse_max_m": 0.003, "grid_cell_m": 0.001,
             "global_voxel_m": 0.005, "ransac_iterations": 100000, "seed": 0}
-    assert TrackerConfig.from_record(flat) == cfg
+    # the values a flat record states are kept (RANSAC's cap was 100,000 then); what it does not
+    # state takes today's defaults
+    assert TrackerConfig.from_record(flat) == TrackerConfig(
+        global_registration=GlobalRegistration(ransac_iterations=100000))
     assert TrackerConfig.from_record({**flat, "icp_max_iterations": 12}).icp.max_iterations == 12
     with pytest.raises(ValueError, match=r"--labeller\.tracker\.fitness_min must be in \(0, 1\], got 1.5"):
         TrackerConfig(fitness_min=1.5)

@@ -145,7 +145,8 @@ class TrackerConfig:
     @classmethod
     def from_record(cls, record: dict) -> TrackerConfig:
         """Inverse of :meth:`to_record`; also reads the flat records of datasets labelled before
-        the nested configs (same values, same labels)."""
+        the nested configs: the values they state are kept, the fields they lack (added since,
+        e.g. the ICP stopping steps) take today's defaults."""
         d = dict(record)
         if "icp" not in d:  # flat record: {icp_max_iterations, global_voxel_m, ...}
             d = {"icp": {"max_correspondence_m": d.pop("icp_max_correspondence_m"),
