@@ -28,4 +28,3 @@ def parse(config_class: type[T], argv: list[str] | None = None) -> T:
         return draccus.parse(config_class=config_class, args=args)
     except draccus.utils.ParsingError as e:
         sys.exit(f"{Path(sys.argv[0]).name}: error: {parsing_error_message(e)}")
-

@@ -355,7 +355,7 @@ class GripperTracker:
         # the JSON a command or benchmark prints; the fallback it announces is what we want
         o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
         o3d.utility.random.seed(g.seed)
-        src, src_f = observed_features or _fpfh(points_world, g)
+        src, src_f = _fpfh(points_world, g) if observed_features is None else observed_features
         # the model's side depends only on the opening: computed once per process (a third of
         # a re-initialisation's FPFH time), the same objects Open3D would compute again
         key = (id(self.model), float(opening_m), g.voxel_m, g.normal_radius_voxels, g.normal_max_nn,

@@ -212,10 +212,10 @@ class LabellingPlan:
         labeller = self.labeller.to_record()
         for e in episodes:
             if not self.files[e].exists():
+                poses_from = None if self.cfg.poses_from is None else str(self.cfg.poses_from)
                 with episode_progress(progress_file(self.partial, e)):
-                        _label_one((str(self.cfg.input_root), e, labeller, str(self.files[e]), self.cfg.oracle,
-                                self.calibration, None if self.cfg.poses_from is None else str(self.cfg.poses_from),
-                                self.same_smoothing))
+                    _label_one((str(self.cfg.input_root), e, labeller, str(self.files[e]), self.cfg.oracle,
+                                self.calibration, poses_from, self.same_smoothing))
                 done.append(e)
         return done
 
