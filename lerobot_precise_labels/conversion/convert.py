@@ -21,7 +21,7 @@ from lerobot_precise_labels.conversion.render_episode import EpisodeJob, close_s
 from lerobot_precise_labels.conversion.schema import build_features
 from lerobot_precise_labels.conversion.sources import SourceFile, open_source
 from lerobot_precise_labels.scale.config import LocalScale, ScaleConfig
-from lerobot_precise_labels.scale.progress import episode_progress, progress_file
+from lerobot_precise_labels.scale.plan import EpisodePlan
 from lerobot_precise_labels.scale.staging import open_stage, publish, refuse_existing
 from lerobot_precise_labels.sim.cameras import camera_to_world, intrinsic_matrix
 from lerobot_precise_labels.sim.factory import CONTROL_FREQ_HZ, make_env_from_args
@@ -135,12 +135,12 @@ def _stream_sizes(root: Path, frames: int) -> dict:
     return sizes
 
 
-class ConversionPlan:
+class ConversionPlan(EpisodePlan):
     """Everything decided before any episode is rendered: one job (and one shard) per demo.
 
     A plan is what an executor's tasks share (`lerobot_precise_labels.scale`): a task converts
-    some of its episodes with :meth:`process`, and :meth:`finish` aggregates the shards once all
-    exist. It is picklable, so a Slurm job can carry it.
+    some of its episodes with :meth:`process` (``scale/plan.py``), and :meth:`finish` aggregates
+    the shards once all exist. It is picklable, so a Slurm job can carry it.
     """
 
     stage = "convert"
@@ -150,8 +150,9 @@ class ConversionPlan:
         self.cfg, self.out, self.partial, self.run_id = cfg, out, partial, run_id
         self.jobs, self.sidecar, self.summary = jobs, sidecar, summary
 
-    def __repr__(self) -> str:
-        return f"ConversionPlan({self.cfg.input} -> {self.out}, {self.num_episodes} episodes)"
+    @property
+    def source(self) -> Path:
+        return self.cfg.input
 
     @property
     def num_episodes(self) -> int:
@@ -160,19 +161,11 @@ class ConversionPlan:
     def episode_frames(self, episode: int) -> int:
         return self.jobs[episode].demo.num_samples
 
-    def missing(self) -> list[int]:
-        """Episodes whose shard is not finished yet."""
-        return [i for i, j in enumerate(self.jobs) if not Path(j.shard_dir).exists()]
+    def episode_output(self, episode: int) -> Path:
+        return Path(self.jobs[episode].shard_dir)
 
-    def process(self, episodes) -> list[int]:
-        """Convert those of ``episodes`` that have no finished shard; returns the ones converted."""
-        done = []
-        for i in episodes:
-            if not Path(self.jobs[i].shard_dir).exists():
-                with episode_progress(progress_file(self.partial, i)):
-                    convert_episode(self.jobs[i])
-                done.append(i)
-        return done
+    def run_episode(self, episode: int) -> None:
+        convert_episode(self.jobs[episode])
 
     def release(self) -> None:
         close_scenes()

@@ -52,7 +52,8 @@ from lerobot_precise_labels.labelling.rig_model import RigDegrader
 from lerobot_precise_labels.labelling.self_calibration import SelfCalibrationResult, self_calibrate
 from lerobot_precise_labels.labelling.tracker import FrameEstimate
 from lerobot_precise_labels.scale.config import LocalScale, ScaleConfig
-from lerobot_precise_labels.scale.progress import counted, episode_progress, progress_file
+from lerobot_precise_labels.scale.plan import EpisodePlan
+from lerobot_precise_labels.scale.progress import counted
 from lerobot_precise_labels.scale.staging import open_stage, publish, refuse_existing
 
 QUALITY_FEATURES = {
@@ -175,12 +176,12 @@ def _labeller_from_dict(d: dict) -> LabellerConfig:
     return LabellerConfig.from_record(d)
 
 
-class LabellingPlan:
+class LabellingPlan(EpisodePlan):
     """Everything decided before any episode is labelled: one label file per episode.
 
     Shared by an executor's tasks (`lerobot_precise_labels.scale`): a task labels some episodes
-    with :meth:`process`; :meth:`finish` writes the labelled dataset once every file exists.
-    Picklable (it holds paths and configs, not the open dataset).
+    with :meth:`process` (``scale/plan.py``); :meth:`finish` writes the labelled dataset once
+    every file exists. Picklable (it holds paths and configs, not the open dataset).
     """
 
     stage = "label"
@@ -193,8 +194,9 @@ class LabellingPlan:
         self.files = [partial / "labels" / f"episode_{e:06d}.npz" for e in range(len(episode_frames))]
         self.same_smoothing = False  # --poses_from with the source's smoothers: its state is reused as it is
 
-    def __repr__(self) -> str:
-        return f"LabellingPlan({self.cfg.input_root} -> {self.out}, {self.num_episodes} episodes)"
+    @property
+    def source(self) -> Path:
+        return self.cfg.input_root
 
     @property
     def num_episodes(self) -> int:
@@ -203,21 +205,13 @@ class LabellingPlan:
     def episode_frames(self, episode: int) -> int:
         return self.frames[episode]
 
-    def missing(self) -> list[int]:
-        return [e for e, f in enumerate(self.files) if not f.exists()]
+    def episode_output(self, episode: int) -> Path:
+        return self.files[episode]
 
-    def process(self, episodes) -> list[int]:
-        """Label those of ``episodes`` that have no label file yet; returns the ones labelled."""
-        done = []
-        labeller = self.labeller.to_record()
-        for e in episodes:
-            if not self.files[e].exists():
-                poses_from = None if self.cfg.poses_from is None else str(self.cfg.poses_from)
-                with episode_progress(progress_file(self.partial, e)):
-                    _label_one((str(self.cfg.input_root), e, labeller, str(self.files[e]), self.cfg.oracle,
-                                self.calibration, poses_from, self.same_smoothing))
-                done.append(e)
-        return done
+    def run_episode(self, episode: int) -> None:
+        poses_from = None if self.cfg.poses_from is None else str(self.cfg.poses_from)
+        _label_one((str(self.cfg.input_root), episode, self.labeller.to_record(), str(self.files[episode]),
+                    self.cfg.oracle, self.calibration, poses_from, self.same_smoothing))
 
     def release(self) -> None:
         _WORKER.clear()

@@ -1,7 +1,8 @@
 """datatrove pipeline steps: a shard of episodes, and the step that finishes the dataset.
 
 A *plan* (:class:`~lerobot_precise_labels.conversion.convert.ConversionPlan` or
-:class:`~lerobot_precise_labels.labelling.transform.LabellingPlan`) says what every episode
+:class:`~lerobot_precise_labels.labelling.transform.LabellingPlan`, both ``scale/plan.py``'s
+:class:`~lerobot_precise_labels.scale.plan.EpisodePlan`) says what every episode
 becomes and where its output goes (a one-episode shard dataset, or a label file); the steps
 only decide which episodes a task does. Each episode's output is written to a temporary name
 and renamed when complete, and an episode whose output exists is skipped, so a task can be

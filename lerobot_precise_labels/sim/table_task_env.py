@@ -47,29 +47,26 @@ class TableTaskEnv(ManipulationEnv):
         return arena
 
     # -- observables ------------------------------------------------------------------------------
-    def _body_pos_sensor(self, name: str, body_id: int, modality: str = "object"):
+    @staticmethod
+    def _named_sensor(name: str, read, modality: str):
+        """A robosuite sensor returning ``read()``, named after its observation key."""
+
         @sensor(modality=modality)
         def f(obs_cache):
-            return np.array(self.sim.data.body_xpos[body_id])
+            return read()
 
         f.__name__ = name
         return f
+
+    def _body_pos_sensor(self, name: str, body_id: int, modality: str = "object"):
+        return self._named_sensor(name, lambda: np.array(self.sim.data.body_xpos[body_id]), modality)
 
     def _body_quat_sensor(self, name: str, body_id: int, modality: str = "object"):
-        @sensor(modality=modality)
-        def f(obs_cache):
-            return convert_quat(np.array(self.sim.data.body_xquat[body_id]), to="xyzw")
-
-        f.__name__ = name
-        return f
+        return self._named_sensor(
+            name, lambda: convert_quat(np.array(self.sim.data.body_xquat[body_id]), to="xyzw"), modality)
 
     def _site_pos_sensor(self, name: str, site_id: int, modality: str = "object"):
-        @sensor(modality=modality)
-        def f(obs_cache):
-            return np.array(self.sim.data.site_xpos[site_id])
-
-        f.__name__ = name
-        return f
+        return self._named_sensor(name, lambda: np.array(self.sim.data.site_xpos[site_id]), modality)
 
     def _object_sensors(self, modality: str) -> list:
         """The task's object sensors (functions named after their observation key)."""

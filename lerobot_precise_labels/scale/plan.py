@@ -1,0 +1,60 @@
+"""The protocol a plan gives the executors, and the episode loop every plan shares.
+
+A plan (:class:`~lerobot_precise_labels.conversion.convert.ConversionPlan`,
+:class:`~lerobot_precise_labels.labelling.transform.LabellingPlan`) is everything decided
+before any episode is processed. A subclass says three things per episode: how many frames it
+has, where its finished output lies (a one-episode shard dataset, a label file), and how to make
+that output. What is done, what is missing, skipping finished episodes on a rerun and counting
+frames for the progress bar (``scale/progress.py``) are written once, here.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from lerobot_precise_labels.scale.progress import episode_progress, progress_file
+
+
+class EpisodePlan:
+    """Base of the plans the executors run. Picklable: it holds paths and configs."""
+
+    stage: str  # the command's name, in the executor's logs and errors
+    source: object  # what the plan reads, in its repr
+    out: Path  # the published dataset
+    partial: Path  # ``<out>.partial``, where every episode's output and progress count go
+
+    @property
+    def num_episodes(self) -> int:
+        raise NotImplementedError
+
+    def episode_frames(self, episode: int) -> int:
+        raise NotImplementedError
+
+    def episode_output(self, episode: int) -> Path:
+        """The file or folder that exists once ``episode`` is finished (written under a temporary
+        name and renamed, so its existence means it is complete)."""
+        raise NotImplementedError
+
+    def run_episode(self, episode: int) -> None:
+        """Make :meth:`episode_output` for ``episode``."""
+        raise NotImplementedError
+
+    def release(self) -> None:
+        """Free what a worker cached between episodes (scenes, datasets)."""
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.source} -> {self.out}, {self.num_episodes} episodes)"
+
+    def missing(self) -> list[int]:
+        """Episodes whose output is not finished yet."""
+        return [e for e in range(self.num_episodes) if not Path(self.episode_output(e)).exists()]
+
+    def process(self, episodes) -> list[int]:
+        """Run those of ``episodes`` that are not finished; returns the ones run."""
+        done = []
+        for e in episodes:
+            if not Path(self.episode_output(e)).exists():
+                with episode_progress(progress_file(self.partial, e)):
+                    self.run_episode(e)
+                done.append(e)
+        return done
