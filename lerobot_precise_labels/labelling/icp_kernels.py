@@ -20,7 +20,9 @@ for the same look-up with the arrays unpacked once (1,900 points, 8.7 MB hand ta
 per-part look-up is written out in both :func:`nearest_parts` and :func:`opening_cost`: a shared
 ``@njit(inline="always")`` helper returning (sample, distance) gave the same results but measured
 1.7x slower in ``nearest_parts`` and 7-9x slower in ``opening_cost`` (throwaway micro-benchmark,
-same points, both versions in one run on a loaded machine).
+same points, both versions in one run on a loaded machine). Two more tries, 2026-12-17 (3,000
+and 800 model points, bit-identical results): a helper taking the arrays one by one and
+returning (sample, distance), 4x and 10x slower; one returning only the distance, 1.7x and 2.5x.
 """
 
 from __future__ import annotations
