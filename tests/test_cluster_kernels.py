@@ -1,12 +1,12 @@
-"""The compiled largest-cluster search (cluster_kernels.py) picks exactly the points that
-Open3D's DBSCAN labels as its largest cluster (the labeller used Open3D's before)."""
+"""The compiled largest-cluster search and voxel down-sampling (cluster_kernels.py) give exactly
+what Open3D's DBSCAN and ``voxel_down_sample`` give (the labeller used Open3D's before)."""
 
 import numpy as np
 import open3d as o3d
 import pytest
 from conftest import scene
 
-from lerobot_precise_labels.labelling.cluster_kernels import largest_cluster_mask
+from lerobot_precise_labels.labelling.cluster_kernels import largest_cluster_mask, voxel_centroids
 from lerobot_precise_labels.labelling.observe import ToolPointsConfig
 from lerobot_precise_labels.labelling.segment_kernels import tool_points_compiled
 from lerobot_precise_labels.sim.cameras import render_rgbd
@@ -58,10 +58,38 @@ def test_rendered_frames_of_the_painted_tool():
         frame = render_rgbd(env.sim, cam, 256, 256)
         parts.append(tool_points_compiled(frame.rgb, frame.depth_m, frame.K, frame.camera_to_world, colour,
                                           (p.depth_min_m, p.depth_max_m)))
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.concatenate(parts)))
-    down = np.asarray(cloud.voxel_down_sample(p.cluster_voxel_m).points)
+    fused = np.concatenate(parts)
+    down = _open3d_voxel_down(fused, p.cluster_voxel_m)
     assert len(down) > 300
+    assert np.array_equal(_sorted_rows(voxel_centroids(fused, p.cluster_voxel_m)), _sorted_rows(down))
     for eps_m in (p.cluster_eps_m, 0.004, 0.006):
         expected = _open3d_largest(down, eps_m, p.cluster_min_points)
         assert expected.sum() > 50
         assert np.array_equal(largest_cluster_mask(down, eps_m, p.cluster_min_points), expected), eps_m
+
+
+def _sorted_rows(points):
+    return points[np.lexsort(points.T[::-1])]
+
+
+def _open3d_voxel_down(points, voxel_m):
+    return np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points)).voxel_down_sample(voxel_m).points)
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_voxel_centroids_are_open3ds_to_the_bit(seed):
+    """The same centroids, bit for bit (only their order differs): clouds of every size and
+    spread, voxels from 1 mm to 5 cm, points on voxel boundaries, repeated points."""
+    rng = np.random.default_rng(seed)
+    for _ in range(150):
+        n = int(rng.integers(1, 3000))
+        points = rng.normal(0.0, rng.uniform(0.001, 0.2), (n, 3)) + rng.uniform(-1.0, 1.0, 3)
+        voxel_m = float(rng.uniform(0.001, 0.05))
+        if rng.random() < 0.3:  # on a grid: every point on a voxel boundary, many repeated
+            points = np.round(points / voxel_m) * voxel_m
+        got = voxel_centroids(points, voxel_m)
+        expected = _open3d_voxel_down(points, voxel_m)
+        assert got.shape == expected.shape and np.array_equal(_sorted_rows(got), _sorted_rows(expected)), (n, voxel_m)
+    assert voxel_centroids(np.zeros((0, 3)), 0.004).shape == (0, 3)
+    with pytest.raises(ValueError, match="too fine a grid"):
+        voxel_centroids(rng.uniform(-1e3, 1e3, (1000, 3)), 1e-6)

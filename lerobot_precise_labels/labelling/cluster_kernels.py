@@ -157,3 +157,63 @@ def largest_cluster_mask(points: np.ndarray, eps_m: float, min_points: int) -> n
     if len(pts) == 0:
         return np.zeros(0, dtype=bool)
     return _largest_cluster(pts, float(eps_m), int(min_points))
+
+
+@njit(cache=True)
+def _voxel_centroids(points, voxel_m):
+    n = points.shape[0]
+    lo = points[0].copy()
+    hi = points[0].copy()
+    for i in range(n):
+        for k in range(3):
+            lo[k] = min(lo[k], points[i, k])
+            hi[k] = max(hi[k], points[i, k])
+    for k in range(3):
+        lo[k] -= 0.5 * voxel_m
+    span1 = np.int64(np.floor((hi[1] - lo[1]) / voxel_m)) + 1
+    span2 = np.int64(np.floor((hi[2] - lo[2]) / voxel_m)) + 1
+    # (voxel key, input index) in one integer: one plain sort orders the voxels and keeps each
+    # voxel's points in input order (the order Open3D sums them in)
+    packed = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        c0 = np.int64(np.floor((points[i, 0] - lo[0]) / voxel_m))
+        c1 = np.int64(np.floor((points[i, 1] - lo[1]) / voxel_m))
+        c2 = np.int64(np.floor((points[i, 2] - lo[2]) / voxel_m))
+        packed[i] = ((c0 * span1 + c1) * span2 + c2) * n + i
+    packed.sort()
+    out = np.empty((n, 3))
+    m, count, previous = -1, 0, np.int64(-1)
+    for s in range(n):
+        key, i = packed[s] // n, packed[s] % n
+        if key != previous:
+            if m >= 0:
+                for k in range(3):
+                    out[m, k] /= count
+            m += 1
+            count = 0
+            previous = key
+            for k in range(3):
+                out[m, k] = 0.0
+        for k in range(3):
+            out[m, k] += points[i, k]
+        count += 1
+    for k in range(3):
+        out[m, k] /= count
+    return out[: m + 1]
+
+
+def voxel_centroids(points: np.ndarray, voxel_m: float) -> np.ndarray:
+    """The centroid of the points in each occupied voxel: Open3D's ``voxel_down_sample`` (0.19:
+    voxels of ``voxel_m`` from the cloud's minimum bound less half a voxel, each point summed
+    in input order, divided by the count), in voxel-key order instead of a hash map's.
+
+    Why: Open3D's took 1.1 ms of a lift frame's ~13 (3,800 points, 37 frames, a loaded machine),
+    this 0.3-0.37 ms, the same centroids (``tests/test_cluster_kernels.py``)."""
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    if len(pts) == 0:
+        return np.zeros((0, 3))
+    cells = np.floor((pts.max(axis=0) - pts.min(axis=0)) / voxel_m) + 2
+    if float(np.prod(cells)) * len(pts) >= 2.0**62:  # the packed sort key would overflow int64
+        raise ValueError(f"voxel_centroids: {len(pts)} points over {cells.astype(int).tolist()} voxels of "
+                         f"{voxel_m} m is too fine a grid")
+    return _voxel_centroids(pts, float(voxel_m))

@@ -17,7 +17,7 @@ import numpy as np
 from scipy.ndimage import binary_erosion
 
 from lerobot_precise_labels.camera_geometry import backproject_depth
-from lerobot_precise_labels.labelling.cluster_kernels import largest_cluster_mask
+from lerobot_precise_labels.labelling.cluster_kernels import largest_cluster_mask, voxel_centroids
 from lerobot_precise_labels.labelling.segment_kernels import tool_points_compiled
 from lerobot_precise_labels.tool_colour import HsvColourRange
 
@@ -99,9 +99,7 @@ def fuse_tool_points(frames: list[CameraFrame], colour: HsvColourRange, *, erode
     pts = pts[keep]
     if len(pts) == 0:
         return pts
-    import open3d as o3d
-
-    down = np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts)).voxel_down_sample(p.cluster_voxel_m).points)
+    down = voxel_centroids(pts, p.cluster_voxel_m)
     anchor = largest_cluster(down, p.cluster_eps_m, min_points=p.cluster_min_points)
     if len(anchor) == 0:
         return pts[:0]
