@@ -163,6 +163,11 @@ class WaypointDemonstrator:
         for _ in range(max(1, int(round(duration_s / CONTROL_DT_S)))):
             yield self._action(self._cmd_pos, self._cmd_rot)
 
+    def rise(self, height_m: float, duration_s: float, **settle) -> Iterator[np.ndarray]:
+        """Straight up by ``height_m`` from the commanded position (lifting an object, leaving a
+        placed one); ``settle``: :meth:`move_to`'s settle arguments."""
+        yield from self.move_to(self._cmd_pos + np.array([0.0, 0.0, height_m]), duration_s=duration_s, **settle)
+
     def grasp_box_from_above(self, body_name: str, grasp_height_m: float, symmetry_rad: float,
                              yaw_offset_rad: float = 0.0, grasp_point=None,
                              timing: GraspTiming = DEFAULT_GRASP_TIMING) -> Iterator[np.ndarray]:

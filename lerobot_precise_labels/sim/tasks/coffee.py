@@ -320,7 +320,7 @@ class CoffeeDemonstrator(WaypointDemonstrator):
         pod_pos, pod_rot = self.body_pose(self.pod_body)
         yield from self.grasp_box_from_above(self.pod_body, grasp_height_m=0.004, symmetry_rad=np.pi,
                                              yaw_offset_rad=yaw_of(rot) + np.pi / 2 - yaw_of(pod_rot))
-        yield from self.move_to(self._cmd_pos + np.array([0.0, 0.0, 0.12]), duration_s=0.9)
+        yield from self.rise(0.12, duration_s=0.9)
 
         rim_z = holder[2] + HOLDER_WALL_HEIGHT_M
         pod_pos, _ = self.body_pose(self.pod_body)
@@ -359,7 +359,7 @@ class CoffeeDemonstrator(WaypointDemonstrator):
             self._cmd_pos = self._arc_point(hinge, rot, angle, gap) + max(0.0, 1.0 - 3 * s) * start_error
             yield self._action(self._cmd_pos, self._cmd_rot)
         yield from self.hold(0.25)
-        yield from self.move_to(self._cmd_pos + np.array([0.0, 0.0, 0.05]), duration_s=0.4)
+        yield from self.rise(0.05, duration_s=0.4)
         yield from self.hold(0.1)
 
 

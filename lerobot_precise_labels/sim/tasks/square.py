@@ -55,7 +55,7 @@ class SquareDemonstrator(WaypointDemonstrator):
 
     def plan(self):
         yield from self.grasp_handle(self.nut_body, HANDLE_GRASP_OFFSET_M)
-        yield from self.move_to(self._cmd_pos + np.array([0.0, 0.0, 0.12]), duration_s=1.0)
+        yield from self.rise(0.12, duration_s=1.0)
 
         # Carry: rotate the held nut about the world z axis to the nearest peg-aligned yaw.
         peg_pos, _ = self.body_pose(self.peg_body)
@@ -82,7 +82,7 @@ class SquareDemonstrator(WaypointDemonstrator):
         lower_z = self._cmd_pos[2] - (nut_pos[2] - (peg_top_z - 0.08))
         yield from self.move_to(np.array([*self._cmd_pos[:2], lower_z]), duration_s=1.2, max_settle_steps=10)
         yield from self.set_gripper(GRIP_OPEN, 0.4)
-        yield from self.move_to(self._cmd_pos + np.array([0.0, 0.0, 0.1]), duration_s=0.8)
+        yield from self.rise(0.1, duration_s=0.8)
         yield from self.hold(0.3)
 
 

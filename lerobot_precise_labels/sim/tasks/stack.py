@@ -25,7 +25,7 @@ CUBE_B_HALF_M = 0.025
 class StackDemonstrator(WaypointDemonstrator):
     def plan(self):
         yield from self.grasp_box_from_above("cubeA_main", grasp_height_m=0.0, symmetry_rad=np.pi / 2)
-        yield from self.move_to(self._cmd_pos + np.array([0.0, 0.0, 0.1]), duration_s=0.9)
+        yield from self.rise(0.1, duration_s=0.9)
         # Where the grasp really holds cubeA, measured now (the grasp may have slipped).
         a_pos, _ = self.body_pose("cubeA_main")
         offset = self._cmd_pos - a_pos  # commanded tool minus cube centre
@@ -37,7 +37,7 @@ class StackDemonstrator(WaypointDemonstrator):
         offset[:2] = (self._cmd_pos - a_pos)[:2]
         yield from self.move_to(place_centre + offset, duration_s=1.0, settle_tol_m=0.003)
         yield from self.set_gripper(GRIP_OPEN, float(self.rng.uniform(0.4, 0.6)))
-        yield from self.move_to(self._cmd_pos + np.array([0.0, 0.0, 0.08]), duration_s=0.8)
+        yield from self.rise(0.08, duration_s=0.8)
         yield from self.hold(0.3)
 
 

@@ -275,7 +275,7 @@ class ThreadingDemonstrator(WaypointDemonstrator):
 
     def plan(self):
         yield from self.grasp_handle(self.needle_body, HANDLE_GRASP_X_M)
-        yield from self.move_to(self._cmd_pos + np.array([0.0, 0.0, 0.10]), duration_s=1.0)
+        yield from self.rise(0.10, duration_s=1.0)
         yield from self.hold(0.2)
 
         centre, axis = self.env.ring_frame()  # from the sim, as a person sees it

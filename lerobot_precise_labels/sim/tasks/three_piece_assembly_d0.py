@@ -287,7 +287,7 @@ class ThreePieceAssemblyDemonstrator(WaypointDemonstrator):
         """Top-down grasp across the block (4 equivalent yaws: square block, half-turn gripper), then lift."""
         yield from self.grasp_box_from_above(body, grasp_height_m=grasp_height_m, symmetry_rad=np.pi / 2,
                                              timing=PICK_TIMING)
-        yield from self.move_to(self._cmd_pos + np.array([0.0, 0.0, lift_m]), duration_s=0.7, max_settle_steps=10)
+        yield from self.rise(lift_m, duration_s=0.7, max_settle_steps=10)
 
     def _insert(self, body, peg_local, socket, seat_depth_m):
         s_pos, s_rot = self.env.socket_frame(socket)  # from the sim, as a person sees it
@@ -318,7 +318,7 @@ class ThreePieceAssemblyDemonstrator(WaypointDemonstrator):
             if self.env.insertion_state(body.split("_")[0], socket)["depth_m"] > seat_depth_m - 0.004:
                 break
         yield from self.set_gripper(GRIP_OPEN, float(self.rng.uniform(0.35, 0.5)))
-        yield from self.move_to(self._cmd_pos + np.array([0.0, 0.0, 0.06]), duration_s=0.6, max_settle_steps=5)
+        yield from self.rise(0.06, duration_s=0.6, max_settle_steps=5)
 
     def plan(self):
         p1, p2 = self.env.piece1, self.env.piece2
