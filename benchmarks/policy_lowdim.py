@@ -324,7 +324,9 @@ def main() -> None:
     from lerobot_precise_labels.training.report import ReportConfig, build_report, format_markdown
 
     runs = [work / "train" / results[name]["run"] for name in chosen]
-    paper_table = build_report(ReportConfig(runs=runs, names=chosen, window=2, plot=work / "training_curves.png"))
+    # against steps: every set trains for the same steps, on datasets of 10 to 60 demonstrations
+    paper_table = build_report(ReportConfig(runs=runs, names=chosen, window=2, plot=work / "training_curves.png",
+                                            plot_x="step"))
     (work / "report.md").write_text(format_markdown(paper_table))
     report = {
         "benchmark": "policy_lowdim", "task": t, "horizon_steps": spec.horizon_steps,

@@ -246,6 +246,29 @@ def test_log_given_directly_and_source_choice(runs):
         build_report(ReportConfig(runs=[run1], source="log", plot=None))  # run1 has no training log
 
 
+def test_curves_against_steps(runs, monkeypatch):
+    """``plot_x="step"`` draws a panel against training steps even where its epochs are known
+    (the default draws epochs there)."""
+    import matplotlib.axes
+
+    tmp, run1, _, _ = runs
+    drawn = []
+    real_plot = matplotlib.axes.Axes.plot
+
+    def record(self, xs, ys, **kw):
+        drawn.append(list(xs))
+        return real_plot(self, xs, ys, **kw)
+
+    monkeypatch.setattr(matplotlib.axes.Axes, "plot", record)
+    (row,) = build_report(ReportConfig(runs=[run1], plot=tmp / "epochs.png"))["runs"]
+    (row_by_step,) = build_report(ReportConfig(runs=[run1], plot=tmp / "steps.png", plot_x="step"))["runs"]
+    assert (tmp / "steps.png").exists() and row_by_step == row
+    assert drawn[0] == [p["epoch"] for p in row["curve"]] == [1.0 * k for k in range(1, 1 + len(row["curve"]))]
+    assert drawn[1] == [p["step"] for p in row["curve"]] == [100 * k for k in range(1, 1 + len(row["curve"]))]
+    with pytest.raises(ValueError, match="--plot_x must be epoch or step, got 'time'"):
+        ReportConfig(runs=[run1], plot_x="time")
+
+
 def test_errors(tmp_path):
     with pytest.raises(ValueError, match="--runs is empty"):
         ReportConfig(runs=[])

@@ -80,6 +80,9 @@ class ReportConfig:
     window: int = 10  # consecutive evaluations averaged ("best 10")
     json: bool = False  # print JSON instead of the markdown table
     plot: Path | None = Path("outputs/report/training_curves.png")  # PNG of the curves; null: none
+    # the curves' x axis: "epoch" (the paper's) or "step" (runs trained for the same steps on
+    # datasets of different sizes, e.g. 10 TD against 10 TD + 50 HD)
+    plot_x: str = "epoch"
 
     def __post_init__(self):
         self.runs = [Path(r) for r in self.runs]
@@ -87,6 +90,8 @@ class ReportConfig:
             raise ValueError("--runs is empty: give one or more run directories or training logs")
         if self.source not in ("auto", "eval_info", "log"):
             raise ValueError(f"--source must be auto, eval_info or log, got {self.source!r}")
+        if self.plot_x not in ("epoch", "step"):
+            raise ValueError(f"--plot_x must be epoch or step, got {self.plot_x!r}")
         if self.window < 1:
             raise ValueError(f"--window must be >= 1, got {self.window}")
         for opt in ("logs", "names"):
@@ -345,7 +350,7 @@ def build_report(cfg: ReportConfig) -> dict:
         if seen[r.mix] > 1:
             r.mix = f"{r.mix} [{Path(r.run).name}]"
     rows = _order(rows)
-    plot = str(plot_curves(rows, cfg.plot)) if cfg.plot is not None else None
+    plot = str(plot_curves(rows, cfg.plot, cfg.plot_x)) if cfg.plot is not None else None
     return {"window": cfg.window, "runs": [asdict(r) for r in rows], "plot": plot}
 
 
@@ -380,9 +385,9 @@ def format_markdown(report: dict) -> str:
     return "\n".join(lines)
 
 
-def plot_curves(rows: list[RunSummary], png: Path) -> Path:
-    """Success rate vs epoch, one line per mix, one panel per task (a panel with a run whose
-    epochs are unknown is drawn against steps)."""
+def plot_curves(rows: list[RunSummary], png: Path, x: str = "epoch") -> Path:
+    """Success rate vs epoch (``x="epoch"``) or training step, one line per mix, one panel per
+    task (a panel with a run whose epochs are unknown is drawn against steps)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -394,7 +399,7 @@ def plot_curves(rows: list[RunSummary], png: Path) -> Path:
     fig, axes = plt.subplots(1, len(tasks), figsize=(6 * len(tasks), 4), squeeze=False)
     for ax, task in zip(axes[0], tasks, strict=True):
         panel = [r for r in rows if r.task == task]
-        use_epoch = all(p["epoch"] is not None for r in panel for p in r.curve)  # one x unit per panel
+        use_epoch = x == "epoch" and all(p["epoch"] is not None for r in panel for p in r.curve)  # one unit a panel
         for r in panel:
             xs = [p["epoch"] if use_epoch else p["step"] for p in r.curve]
             ax.plot(xs, [p["pc_success"] for p in r.curve], marker="." if len(xs) < 30 else None, label=r.mix)
