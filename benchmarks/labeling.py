@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from flags import parse
+from flags import parse, quiet_libraries
 
 
 def _stats(x):
@@ -50,9 +50,11 @@ class LabelingBenchConfig:
 
 
 def main() -> None:
-    a = parse(LabelingBenchConfig)
-    # OpenMP threads of this process (Open3D): must be set before Open3D is imported
+    a = parse(LabelingBenchConfig, quiet=False)
+    # OpenMP threads of this process (Open3D): must be set before Open3D (or torch, which
+    # quiet_libraries imports) is loaded
     os.environ["OMP_NUM_THREADS"] = str(a.cores)
+    quiet_libraries()
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from lerobot_precise_labels.conversion.convert import ConvertConfig, convert

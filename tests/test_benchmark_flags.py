@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.util
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -14,6 +15,15 @@ import pytest
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 SCRIPTS = sorted(p for p in BENCHMARKS.glob("*.py") if p.name != "flags.py")
+
+
+@pytest.fixture(autouse=True)
+def _libraries_left_as_they_are(monkeypatch):
+    """``flags.parse`` installs the console filters (tested in a fresh interpreter below); in this
+    process they would outlive the test."""
+    from lerobot_precise_labels.compat import VERBOSE_ENV
+
+    monkeypatch.setenv(VERBOSE_ENV, "1")
 
 
 def _load(path: Path):
@@ -75,3 +85,17 @@ def test_help_lists_every_flag_with_its_comment():
     for flag in ("--tasks", "--max_frames", "--rigs", "--calibration_error_mm", "--config_path"):
         assert flag in out.stdout
     assert "cores the timed loop may use (default: 1)" in " ".join(out.stdout.split())
+
+
+def test_parse_quiets_the_libraries_as_the_commands_do():
+    """A benchmark's console shows no per-episode "Map" bars: after ``parse``, HF datasets' bars
+    are off and LeRobot's merge bars are built disabled (compat/lerobot_bars_quiet.py)."""
+    code = (f"import sys; sys.path.insert(0, {str(BENCHMARKS)!r}); import flags, dataclasses\n"
+            "@dataclasses.dataclass\nclass C:\n    n: int = 1\n"
+            "flags.parse(C, [])\n"
+            "import datasets, lerobot.datasets.aggregate as agg\n"
+            "print(datasets.is_progress_bar_enabled(), agg.tqdm.tqdm(range(2)).disable)")
+    env = {k: v for k, v in os.environ.items() if k != "LEROBOT_PRECISE_LABELS_VERBOSE"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["False", "True"]

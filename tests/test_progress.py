@@ -31,6 +31,9 @@ def test_convert_and_label_workers_count_their_frames(lift_td_hd, tmp_path):
     assert label.process([1]) == [1]
     assert frames_done(progress_file(label.partial, 1)) == label.episode_frames(1) == 30
     assert not progress_file(label.partial, 0).exists()
+    # what the bar shows: episode 1 finished, episode 0 half done by a worker
+    progress_file(label.partial, 0).write_text("12")
+    assert label.frames_done() == 30 + 12 and label.total_frames() == 3 * 30
 
     source = lift_td_hd["hd"].parent / "lift_iiwa.hdf5"
     conversion = plan_conversion(ConvertConfig(input=source, output_root=tmp_path / "converted", repo_id="local/c",

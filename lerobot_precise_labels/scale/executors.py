@@ -32,7 +32,6 @@ from datatrove.utils.logging import logger
 from datatrove.utils.stats import PipelineStats
 
 from lerobot_precise_labels.scale.config import ScaleConfig
-from lerobot_precise_labels.scale.progress import frames_done, progress_file
 from lerobot_precise_labels.scale.steps import EpisodeShard, FinishDataset, shard_episodes
 
 
@@ -99,25 +98,22 @@ class AllTasksLocalExecutor(LocalPipelineExecutor):
 
 @contextmanager
 def _frame_progress(plan, desc: str, enabled: bool):
-    """One tqdm bar over the plan's frames: those of finished episodes (their output files, what
-    ``plan.missing()`` looks for) and those the workers report of the episodes they are on
-    (``scale/progress.py``). Counts frames, not shards or episodes, so a two-episode run moves."""
+    """One tqdm bar over the plan's frames (``EpisodePlan.frames_done``: finished episodes plus
+    what the workers report of the ones they are on). Counts frames, not shards or episodes, so a
+    two-episode run moves."""
     if not enabled:
         yield
         return
     from tqdm import tqdm
 
-    frames = [plan.episode_frames(e) for e in range(plan.num_episodes)]
-    total = sum(frames)
+    total = plan.total_frames()
     stop = threading.Event()
 
     def poll() -> None:
         with tqdm(total=total, desc=desc, unit="frame", unit_scale=False, smoothing=0.05) as bar:
             while True:
                 finished = stop.wait(0.5)
-                # finished episodes, plus the frames the workers report of the ones they are on
-                done = total - sum(frames[e] - min(frames[e], frames_done(progress_file(plan.partial, e)))
-                                   for e in plan.missing())
+                done = plan.frames_done()
                 bar.update(done - bar.n)
                 if finished:
                     return

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from lerobot_precise_labels.scale.progress import episode_progress, progress_file
+from lerobot_precise_labels.scale.progress import episode_progress, frames_done, progress_file
 
 
 class EpisodePlan:
@@ -48,6 +48,16 @@ class EpisodePlan:
     def missing(self) -> list[int]:
         """Episodes whose output is not finished yet."""
         return [e for e in range(self.num_episodes) if not Path(self.episode_output(e)).exists()]
+
+    def total_frames(self) -> int:
+        return sum(self.episode_frames(e) for e in range(self.num_episodes))
+
+    def frames_done(self) -> int:
+        """Frames of the finished episodes plus those the workers have reported of the ones they
+        are on (``scale/progress.py``): what the command's progress bar shows."""
+        return sum(self.episode_frames(e) if Path(self.episode_output(e)).exists()
+                   else min(self.episode_frames(e), frames_done(progress_file(self.partial, e)))
+                   for e in range(self.num_episodes))
 
     def process(self, episodes) -> list[int]:
         """Run those of ``episodes`` that are not finished; returns the ones run."""

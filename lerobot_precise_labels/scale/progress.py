@@ -2,9 +2,10 @@
 
 The workers are separate processes (datatrove's spawned local workers, or Slurm jobs). A worker
 writes how many frames of its current episode it has done into a small file under
-``<output_root>.partial/progress/``; the bar (``executors._frame_progress``) adds those counts to
-the frames of the finished episodes. Without it the bar moved only when an episode finished: a
-two-episode quickstart sat at 0 of 238 frames for 93 s of its 97 s.
+``<output_root>.partial/progress/``; ``EpisodePlan.frames_done`` adds those counts to the frames
+of the finished episodes, for the bar that ``executors._frame_progress`` draws. Without it the
+bar moved only when an episode finished: a two-episode quickstart sat at 0 of 238 frames for 93 s
+of its 97 s.
 
 A plan's ``process`` wraps an episode in :func:`episode_progress`, and the frame loop iterates
 through :func:`counted`; outside an :func:`episode_progress` (tests, the Python API) ``counted``
