@@ -262,6 +262,7 @@ def test_tracker_settings_are_nested_records_and_validated():
     """The tracker's settings round-trip as nested records; the flat records of datasets labelled
     before the nested configs read back to the same values; nonsense is refused by name."""
     from lerobot_precise_labels.labelling.tracker import (
+        AxesAcquisition,
         FitResult,
         GlobalRegistration,
         IcpCriteria,
@@ -270,8 +271,9 @@ def test_tracker_settings_are_nested_records_and_validated():
 
     cfg = TrackerConfig()
     record = json.loads(json.dumps(cfg.to_record()))
-    assert set(record) >= {"icp", "opening", "global_registration"} and record["icp"]["max_iterations"] == 30
+    assert set(record) >= {"icp", "opening", "axes", "global_registration"} and record["icp"]["max_iterations"] == 30
     assert TrackerConfig.from_record(record) == cfg
+    assert TrackerConfig.from_record({**record, "axes": {**record["axes"], "enabled": False}}).axes.enabled is False
     flat = {"icp_max_correspondence_m": 0.008, "icp_max_iterations": 30, "icp_max_points": 2000,
             "opening_damping": 1e-3, "huber_m": 0.0005, "min_finger_points": 20, "opening_truncation_m": 0.005,
             "min_tool_points": 60, "fitness_min": 0.9, "rmse_max_m": 0.003, "grid_cell_m": 0.001,
@@ -285,6 +287,8 @@ def test_tracker_settings_are_nested_records_and_validated():
         TrackerConfig(fitness_min=1.5)
     with pytest.raises(ValueError, match=r"icp\.max_points"):
         IcpCriteria(max_points=3)
+    with pytest.raises(ValueError, match=r"--labeller\.tracker\.axes\.openings_m must be one or more openings"):
+        AxesAcquisition(openings_m=(0.0, 0.2))
     a, b = FitResult(np.eye(4), 0.02, 0.95, 0.001), FitResult(np.eye(4), 0.02, 0.95, 0.002)
     assert a.better_than(b) and not b.better_than(a) and a.better_than(None)
 
@@ -416,3 +420,43 @@ def test_explicit_tool_colour_is_never_replaced(lift_td_hd, tmp_path):
                                           labeller=LabellerConfig(tool_rgba=(0.0, 0.0, 1.0, 1.0))))
     assert explicit.labeller.tool_rgba == (0.0, 0.0, 1.0, 1.0)
     assert tuple(explicit.sidecar.labelling["labeller"]["tool_rgba"]) == (0.0, 0.0, 1.0, 1.0)
+
+
+def test_axes_acquisition_finds_the_pose_without_ransac(episode):
+    """The cheap re-initialisation (principal axes, then ICP) alone acquires the tool on every
+    10th frame of the clip, within what tracking achieves; it refuses a box cloud of the
+    gripper's size; and the RANSAC path still acquires when it is switched off."""
+    from lerobot_precise_labels.labelling.gripper_model import panda_gripper_model
+    from lerobot_precise_labels.labelling.observe import fuse_tool_points
+    from lerobot_precise_labels.labelling.tracker import (
+        AxesAcquisition,
+        GlobalRegistration,
+        GripperTracker,
+        TrackerConfig,
+        invert,
+    )
+
+    _, frames, truth, _ = episode
+    cfg = LabellerConfig()
+    model = panda_gripper_model(cfg.model_spacing_m)
+    axes_only = GripperTracker(model, TrackerConfig(global_registration=GlobalRegistration(ransac_iterations=1,
+                                                                                          openings_tried=1)))
+    ransac_only = GripperTracker(model, TrackerConfig(axes=AxesAcquisition(enabled=False)))
+    for t in range(0, FRAMES, 10):
+        points = fuse_tool_points(frames[t], cfg.colour_range(), erode_px=cfg.erode_px, points=cfg.points)
+        fit = axes_only.axes_acquisition(points)
+        assert axes_only._good(fit), f"frame {t}: fitness {fit.fitness:.3f}, rmse {fit.rmse_m * 1000:.2f} mm"
+        world_from_tool = axes_only.resolve_symmetry(invert(fit.tool_from_world))
+        assert np.linalg.norm(world_from_tool[:3, 3] - truth[t, :3]) < 0.2e-3, f"frame {t}"
+        assert abs(fit.opening_m - truth[t, 9]) < 1e-3, f"frame {t}"
+        if t == 0:
+            assert ransac_only.axes_acquisition(points) is None
+            est = ransac_only.update(points)
+            assert not est.flagged and est.reinitialised
+            assert np.linalg.norm(est.world_from_tool[:3, 3] - truth[t, :3]) < 1e-3
+    rng = np.random.default_rng(0)
+    box = rng.uniform(-0.5, 0.5, (4000, 3)) * [0.2, 0.06, 0.1]
+    face = rng.integers(0, 3, 4000)
+    box[np.arange(4000), face] = np.sign(box[np.arange(4000), face]) * np.array([0.1, 0.03, 0.05])[face]
+    fit = axes_only.axes_acquisition(box + [0.0, 0.0, 1.0])
+    assert not axes_only._good(fit), f"a box passed: fitness {fit.fitness:.3f}, rmse {fit.rmse_m * 1000:.2f} mm"

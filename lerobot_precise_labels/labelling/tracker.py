@@ -7,8 +7,11 @@ median). Point-to-plane ICP uses the model's mesh normals.
 
 Per frame: a wide 1-D search of the opening at the previous pose, then an articulated ICP
 (pose and opening together: the fingers slide along the tool x axis) seeded by the previous
-pose, on tabulated nearest model samples with Huber-weighted residuals. When the fit is poor (fitness or RMSE), a global registration (FPFH + RANSAC) re-initialises, then ICP.
-A frame that stays poor is flagged. The half-turn symmetry about the approach axis is resolved
+pose, on tabulated nearest model samples with Huber-weighted residuals. When the fit is poor
+(fitness or RMSE), or on a first frame, the tracker re-initialises: first from the observed
+cloud's principal axes (four candidate rotations, tens of milliseconds), then, when none of
+those fits, by global registration (FPFH + RANSAC, hundreds), each followed by ICP. A frame
+that stays poor is flagged. The half-turn symmetry about the approach axis is resolved
 by continuity with the previous pose, and on the first frame (or after a loss with no
 history) by the convention that the tool's x axis points to world +y or sideways, which is
 where both arms start.
@@ -118,9 +121,43 @@ class GlobalRegistration:
 
 
 @dataclass
+class AxesAcquisition:
+    """The first try of a re-initialisation, before FPFH + RANSAC: the observed cloud's centroid
+    and principal axes put onto the model's, for each of the four sign choices that keep a
+    rotation proper, best pre-score first, each followed by the wide-basin ICP rounds and the
+    articulated ICP; the first fit that passes the quality gate is taken.
+
+    Why: the gripper is elongated (finger spread, approach axis and depth have distinct extents),
+    so its axes pin the rotation up to those signs. Forced re-initialisations on every 10th frame
+    of a lift and a square iiwa episode (26 frames each, clean and structured_light depth):
+    every one passed the gate, in the basin that RANSAC finds (position error median 0.04 /
+    2.56 mm against RANSAC's 0.26 / 2.57), in 25 / 49 ms median (67 / 83 max) against RANSAC's
+    300 / 520 ms (1.06 / 2.50 s max); a loaded machine, throwaway script. The two first frames'
+    acquisitions were 30 per cent of the tracking time of 259 clean frames (150-frame clips).
+    """
+
+    enabled: bool = True
+    openings_m: tuple[float, ...] = (0.0, 0.04, 0.08)  # model openings tried, in this order
+    # the wide-basin rounds run on at most this many observed points (evenly strided): they only
+    # need the basin; the articulated ICP after them uses all points
+    coarse_points: int = 600
+    # candidates are ordered by the mean distance of this many observed points to the model,
+    # each distance truncated here (a 1-2 cm centroid offset of a one-sided view is expected)
+    prescore_points: int = 300
+    prescore_truncation_m: float = 0.01
+
+    def __post_init__(self):
+        _require(len(self.openings_m) >= 1 and all(0 <= o <= MAX_OPENING_M for o in self.openings_m),
+                 f"axes.openings_m must be one or more openings in [0, {MAX_OPENING_M}], got {self.openings_m}")
+        _require(self.coarse_points >= 7 and self.prescore_points >= 1 and self.prescore_truncation_m > 0,
+                 "axes.coarse_points must be >= 7, axes.prescore_points >= 1, axes.prescore_truncation_m > 0")
+
+
+@dataclass
 class TrackerConfig:
     icp: IcpCriteria = field(default_factory=IcpCriteria)
     opening: OpeningSearch = field(default_factory=OpeningSearch)
+    axes: AxesAcquisition = field(default_factory=AxesAcquisition)
     global_registration: GlobalRegistration = field(default_factory=GlobalRegistration)
     min_tool_points: int = 60  # fewer segmented points: the frame is lost
     # A fit is good when this fraction of the observed points lies within the correspondence
@@ -162,7 +199,10 @@ class TrackerConfig:
         glob = dict(d.pop("global_registration"))
         if "coarse_icp_correspondences_m" in glob:
             glob["coarse_icp_correspondences_m"] = tuple(glob["coarse_icp_correspondences_m"])
-        return cls(icp=IcpCriteria(**d.pop("icp")), opening=OpeningSearch(**opening),
+        axes = dict(d.pop("axes", {}))
+        if "openings_m" in axes:
+            axes["openings_m"] = tuple(axes["openings_m"])
+        return cls(icp=IcpCriteria(**d.pop("icp")), opening=OpeningSearch(**opening), axes=AxesAcquisition(**axes),
                    global_registration=GlobalRegistration(**glob), **d)
 
 
@@ -192,6 +232,21 @@ class FrameEstimate:
 
 
 _GRIDS: dict = {}
+_MODEL_AXES: dict = {}
+# the four sign choices of the principal axes that keep a rotation proper (identity and the
+# half turns about each axis)
+_AXIS_SIGNS = (np.diag([1.0, 1.0, 1.0]), np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0]),
+               np.diag([-1.0, -1.0, 1.0]))
+
+
+def principal_axes(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centroid and principal axes (columns, largest extent first, right-handed) of a cloud."""
+    centre = points.mean(axis=0)
+    _, vectors = np.linalg.eigh(np.cov((points - centre).T))
+    axes = vectors[:, ::-1].copy()
+    if np.linalg.det(axes) < 0:
+        axes[:, 2] = -axes[:, 2]
+    return centre, axes
 
 
 def _part_grids(model: GripperModel, margin_m: float, cell_m: float):
@@ -396,9 +451,44 @@ class GripperTracker:
         with _open3d_single_thread():
             return self._reinitialise_search(points_world)
 
+    def axes_acquisition(self, points_world: np.ndarray) -> FitResult | None:
+        """The cheap re-initialisation (:class:`AxesAcquisition`): the best fit found, good or
+        not (``None`` when disabled)."""
+        a = self.cfg.axes
+        if not a.enabled:
+            return None
+        centre, axes = principal_axes(points_world)
+        coarse = points_world[::max(1, int(np.ceil(len(points_world) / a.coarse_points)))]
+        probe = points_world[::max(1, int(np.ceil(len(points_world) / a.prescore_points)))]
+        best = None
+        for opening in a.openings_m:
+            key = (id(self.model), float(opening))
+            if key not in _MODEL_AXES:
+                _MODEL_AXES[key] = (self.model, *principal_axes(self.model.points(opening)[0]))
+            _, model_centre, model_axes = _MODEL_AXES[key]
+            candidates = []
+            for signs in _AXIS_SIGNS:
+                rotation = model_axes @ signs @ axes.T  # tool_from_world: observed axes onto the model's
+                tool_from_world = np.eye(4)
+                tool_from_world[:3, :3] = rotation
+                tool_from_world[:3, 3] = model_centre - rotation @ centre
+                distance = self._nearest(probe @ rotation.T + tool_from_world[:3, 3], opening)[2]
+                candidates.append((float(np.mean(np.minimum(distance, a.prescore_truncation_m))), tool_from_world))
+            for _, tool_from_world in sorted(candidates, key=lambda c: c[0]):
+                for corr in self.cfg.global_registration.coarse_icp_correspondences_m:
+                    tool_from_world = self._icp_open3d(coarse, tool_from_world, opening, corr)
+                candidate = self._refine(points_world, tool_from_world, opening, full_range=True)
+                if candidate.better_than(best):
+                    best = candidate
+                if self._good(best):
+                    return best
+        return best
+
     def _reinitialise_search(self, points_world) -> FitResult:
         g = self.cfg.global_registration
-        best = None
+        best = self.axes_acquisition(points_world)
+        if best is not None and self._good(best):
+            return best
         # the observed side's features are the same for every opening: computed once, not per
         # opening (0.16-0.35 s each on a lift frame's ~3,500 points, throwaway profile)
         observed = _fpfh(points_world, g)
@@ -406,17 +496,18 @@ class GripperTracker:
             tool_from_world = self.global_registration(points_world, opening, observed)
             for corr in g.coarse_icp_correspondences_m:
                 tool_from_world = self._icp_open3d(points_world, tool_from_world, opening, corr)
-            candidate = self._refine(points_world, tool_from_world, opening)
+            candidate = self._refine(points_world, tool_from_world, opening, full_range=True)
             if candidate.better_than(best):
                 best = candidate
             if self._good(best):
                 break
         return best
 
-    def _refine(self, points_world, tool_from_world, opening) -> FitResult:
-        """Opening searched at the current pose (wide basin), then pose and opening together."""
+    def _refine(self, points_world, tool_from_world, opening, full_range: bool = False) -> FitResult:
+        """Opening searched at the current pose (wide basin; ``full_range``: over every opening,
+        not around ``opening``), then pose and opening together."""
         pts_tool = points_world @ tool_from_world[:3, :3].T + tool_from_world[:3, 3]
-        opening = self._fit_opening(pts_tool, opening)
+        opening = self._fit_opening(pts_tool, opening, full_range)
         return self._icp(points_world, tool_from_world, opening)
 
     # -- per frame ---------------------------------------------------------------------------
