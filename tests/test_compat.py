@@ -156,6 +156,41 @@ def test_lerobot_bars_quiet_hooks_the_names_lerobot_imported(monkeypatch):
         fix.install()
 
 
+def test_reading_a_dataset_leaves_the_map_bars_off(monkeypatch, tmp_path):
+    """LeRobot's SuppressProgressBars (around every parquet load) turns HF datasets' bars on as
+    it exits; after install, reading a dataset leaves them as they were, on or off."""
+    import importlib
+
+    import datasets
+    import pandas as pd
+
+    from lerobot_precise_labels.compat import VERBOSE_ENV
+    from lerobot_precise_labels.compat import lerobot_bars_quiet as fix
+
+    io_utils = importlib.import_module(fix.SUPPRESS_MODULE)
+    monkeypatch.delenv(VERBOSE_ENV, raising=False)
+    fix.uninstall()
+    assert "with SuppressProgressBars():" in inspect.getsource(io_utils.load_nested_dataset), (
+        "LeRobot no longer wraps its parquet loads in SuppressProgressBars: re-check the fix")
+    (tmp_path / "chunk-000").mkdir()
+    pd.DataFrame({"episode_index": [0, 0], "x": [1.0, 2.0]}).to_parquet(tmp_path / "chunk-000" / "file-000.parquet")
+    try:
+        datasets.disable_progress_bars()
+        io_utils.load_nested_dataset(tmp_path)
+        assert datasets.is_progress_bar_enabled(), "LeRobot's context no longer re-enables the bars: drop the fix"
+        fix.install()
+        assert io_utils.SuppressProgressBars is fix.RestoringSuppressProgressBars
+        assert len(io_utils.load_nested_dataset(tmp_path)) == 2
+        assert not datasets.is_progress_bar_enabled()
+        datasets.enable_progress_bars()
+        with io_utils.SuppressProgressBars():
+            assert not datasets.is_progress_bar_enabled()
+        assert datasets.is_progress_bar_enabled()  # as it was
+    finally:
+        fix.install()
+        datasets.disable_progress_bars()
+
+
 def test_lerobot_bars_stay_under_verbose(monkeypatch):
     import datasets
 

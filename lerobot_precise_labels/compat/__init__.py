@@ -8,7 +8,9 @@ checked against and a test that fails when the hooked internals change (tests/te
 - :mod:`.datatrove_quiet`: datatrove 0.10.1 logs banners and INFO lines of every shard to the
   console; they go to the task logs only (warnings and errors still show).
 - :mod:`.lerobot_bars_quiet`: LeRobot 0.6.1 and HF ``datasets`` draw a bar per saved episode
-  ("Map") and per merge step ("Copy data and videos"); they are constructed disabled.
+  ("Map") and per merge step ("Copy data and videos"); they are constructed disabled, and
+  LeRobot's ``SuppressProgressBars``, which turned HF's bars back on after every parquet load,
+  restores what it found.
 - :mod:`.ffmpeg_quiet`: LeRobot 0.6.1 returns FFmpeg's logging to FFmpeg's INFO printer
   after each video; libav's threshold is raised to ERROR.
 

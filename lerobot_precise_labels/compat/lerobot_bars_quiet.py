@@ -10,6 +10,12 @@ The fix: HF ``datasets``' own switch (``datasets.disable_progress_bars()``, publ
 LeRobot's bars constructed with ``disable=True`` by replacing the ``tqdm`` names that its
 ``aggregate`` (the module) and ``dataset_tools`` (the class) modules imported. Our own bars
 (tqdm imported by our modules) are untouched. ``--verbose=true`` keeps them all.
+
+A second hole: LeRobot's ``SuppressProgressBars`` (``utils/utils.py``), around every parquet
+load in ``io_utils.load_nested_dataset``, *enables* HF ``datasets``' bars on exit whatever they
+were before, so the first dataset a process reads turned the "Map" bars back on (a benchmark
+that converts, reads, then converts again printed them). ``io_utils``' name is replaced by a
+context that restores the previous state.
 """
 
 from __future__ import annotations
@@ -21,7 +27,25 @@ from lerobot_precise_labels.compat import verbose
 CHECKED_LEROBOT_VERSIONS = ("0.6.1",)
 # module -> how it imported tqdm ("module": ``import tqdm``; "class": ``from tqdm import tqdm``)
 HOOKED_MODULES = {"lerobot.datasets.aggregate": "module", "lerobot.datasets.dataset_tools": "class"}
+SUPPRESS_MODULE = "lerobot.datasets.io_utils"  # imported SuppressProgressBars by name
 _ORIGINAL: dict = {}
+
+
+class RestoringSuppressProgressBars:
+    """LeRobot's ``SuppressProgressBars``, but leaving HF datasets' bars as it found them."""
+
+    def __enter__(self):
+        import datasets
+
+        self._enabled = datasets.is_progress_bar_enabled()
+        datasets.disable_progress_bars()
+        return self
+
+    def __exit__(self, exc_type, exc_val, exc_tb):
+        import datasets
+
+        if self._enabled:
+            datasets.enable_progress_bars()
 
 
 class _QuietTqdmModule:
@@ -53,6 +77,9 @@ def install() -> None:
         original = module.tqdm
         _ORIGINAL[name] = original
         module.tqdm = _QuietTqdmModule(original) if kind == "module" else functools.partial(original, disable=True)
+    io_utils = importlib.import_module(SUPPRESS_MODULE)
+    _ORIGINAL[SUPPRESS_MODULE] = io_utils.SuppressProgressBars
+    io_utils.SuppressProgressBars = RestoringSuppressProgressBars
 
 
 def uninstall() -> None:
@@ -62,5 +89,7 @@ def uninstall() -> None:
 
     if _ORIGINAL.pop("datasets", None):
         datasets.enable_progress_bars()
+    if SUPPRESS_MODULE in _ORIGINAL:
+        importlib.import_module(SUPPRESS_MODULE).SuppressProgressBars = _ORIGINAL.pop(SUPPRESS_MODULE)
     for name in list(_ORIGINAL):
         importlib.import_module(name).tqdm = _ORIGINAL.pop(name)
