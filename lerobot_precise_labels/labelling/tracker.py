@@ -124,8 +124,9 @@ class GlobalRegistration:
 class AxesAcquisition:
     """The first try of a re-initialisation, before FPFH + RANSAC: the observed cloud's centroid
     and principal axes put onto the model's, for each of the four sign choices that keep a
-    rotation proper, best pre-score first, each followed by the wide-basin ICP rounds and the
-    articulated ICP; the first fit that passes the quality gate is taken.
+    rotation proper, best pre-score first, each followed by the wide-basin ICP rounds, a search
+    of the opening over its whole range and the articulated ICP; the first fit that passes the
+    quality gate is taken.
 
     Why: the gripper is elongated (finger spread, approach axis and depth have distinct extents),
     so its axes pin the rotation up to those signs. Forced re-initialisations on every 10th frame
