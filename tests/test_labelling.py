@@ -430,7 +430,6 @@ def test_axes_acquisition_finds_the_pose_without_ransac(episode):
     from lerobot_precise_labels.labelling.observe import fuse_tool_points
     from lerobot_precise_labels.labelling.tracker import (
         AxesAcquisition,
-        GlobalRegistration,
         GripperTracker,
         TrackerConfig,
         invert,
@@ -439,8 +438,7 @@ def test_axes_acquisition_finds_the_pose_without_ransac(episode):
     _, frames, truth, _ = episode
     cfg = LabellerConfig()
     model = panda_gripper_model(cfg.model_spacing_m)
-    axes_only = GripperTracker(model, TrackerConfig(global_registration=GlobalRegistration(ransac_iterations=1,
-                                                                                          openings_tried=1)))
+    axes_only = GripperTracker(model)  # axes_acquisition alone: no RANSAC behind it
     ransac_only = GripperTracker(model, TrackerConfig(axes=AxesAcquisition(enabled=False)))
     for t in range(0, FRAMES, 10):
         points = fuse_tool_points(frames[t], cfg.colour_range(), erode_px=cfg.erode_px, points=cfg.points)
