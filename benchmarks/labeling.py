@@ -104,7 +104,7 @@ def main() -> None:
         """``as_labels``: errors of the labels that `label` writes (labels_from_estimates: flagged
         frames filled, temporal smoothers, gripper rule); off for the paper-literal reference,
         whose raw per-frame estimates are its labels. Both report the raw tracker errors too."""
-        pos, rot, opn, agree, flagged, seconds, frames = [], [], [], [], 0, 0.0, 0
+        pos, rot, opn, agree, flagged, seconds, frames, iterations = [], [], [], [], 0, 0.0, 0, []
         raw_pos, raw_rot, raw_opn = [], [], []
         bad_unflagged, calib_s, moved = 0, 0.0, []
         degraded = []
@@ -135,6 +135,7 @@ def main() -> None:
             seconds += time.perf_counter() - t0
             frames += len(views)
             flagged += sum(e.flagged for e in est)
+            iterations += [e.icp_iterations for e in est]
             T = np.stack([e.world_from_tool if e.world_from_tool is not None else np.eye(4) for e in est])
             o = np.array([e.opening_m for e in est])
             true_rot = matrix_from_rot6d(truth[:, 3:9])
@@ -159,6 +160,9 @@ def main() -> None:
             "opening_error_mm": _stats(np.concatenate(opn)),
             "gripper_command_agreement": round(float(np.concatenate(agree).mean()), 4),
             "flagged_frames": int(flagged), "unflagged_frames_over_5mm": bad_unflagged, "frames": frames,
+            # per frame, of the fit taken (0 for the reference, whose ICP is Open3D's): unlike
+            # frames/s, a count the machine's load does not move
+            "icp_iterations": {"median": float(np.median(iterations)), "mean": round(float(np.mean(iterations)), 2)},
             "tracker_before_smoothing": {"position_error_mm": _stats(np.concatenate(raw_pos)),
                                          "rotation_error_deg": _stats(np.concatenate(raw_rot)),
                                          "opening_error_mm": _stats(np.concatenate(raw_opn))},

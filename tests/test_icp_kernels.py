@@ -83,10 +83,13 @@ def test_opening_cost_is_lowest_at_the_true_opening(tracker):
     assert np.isnan(icp_kernels.opening_cost(np.zeros((0, 3)), np.zeros(3), tracker._kernel_parts, 0.005))
 
 
-def _python_icp(tracker, pts, T, opening):
-    """The articulated ICP's iterations in numpy, as the tracker ran them before they were compiled."""
-    cfg = tracker.cfg.icp
+def _python_icp(tracker, pts, T, opening, cfg=None):
+    """The articulated ICP's iterations in numpy, as the tracker ran them before they were
+    compiled, with the over-relaxation of aligned, slowly shrinking steps (IcpCriteria)."""
+    cfg = cfg or tracker.cfg.icp
+    previous, iterations = np.zeros(7), 0
     for _ in range(cfg.max_iterations):
+        iterations += 1
         x = pts @ T[:3, :3].T + T[:3, 3]
         q, n, d, sign = tracker._nearest(x, opening)
         A, g, count = icp_kernels.normal_equations(x, q, n, d, sign, tracker._axis, cfg.max_correspondence_m,
@@ -95,6 +98,15 @@ def _python_icp(tracker, pts, T, opening):
             break
         A[6, 6] += cfg.opening_damping
         step = np.linalg.solve(A, -g)
+        converged = (np.linalg.norm(step[:3]) < cfg.converged_rotation_rad
+                     and np.linalg.norm(step[3:6]) < cfg.converged_translation_m)
+        raw = step.copy()
+        if iterations > 1 and not converged and np.linalg.norm(previous) > 0:
+            cosine = step @ previous / (np.linalg.norm(step) * np.linalg.norm(previous))
+            ratio = np.linalg.norm(step) / np.linalg.norm(previous)
+            if cosine > cfg.over_relaxation_min_cosine and ratio > cfg.over_relaxation_min_ratio:
+                step = step * cfg.over_relaxation
+        previous = raw
         w = step[:3]
         angle = np.linalg.norm(w)
         K = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]]) / angle
@@ -104,30 +116,55 @@ def _python_icp(tracker, pts, T, opening):
         T = M @ T
         clipped = float(np.clip(opening + step[6], 0.0, 0.08))
         change, opening = abs(clipped - opening), clipped
-        if (np.linalg.norm(step[:3]) < cfg.converged_rotation_rad and np.linalg.norm(step[3:6]) < cfg.converged_translation_m
-                and change < cfg.converged_opening_m):
+        if converged and change < cfg.converged_opening_m:
             break
-    return T, opening
+    return T, opening, iterations
 
 
+@pytest.mark.parametrize("relaxed", [True, False])
 @pytest.mark.parametrize("seed", range(3))
-def test_compiled_icp_iterations_equal_the_python_loop(tracker, seed):
-    """From a pose 1 cm / 3 deg off and an opening 6 mm off, on jittered model points."""
-    from lerobot_precise_labels.labelling.tracker import small_motion
+def test_compiled_icp_iterations_equal_the_python_loop(tracker, seed, relaxed):
+    """From a pose 1 cm / 3 deg off and an opening 6 mm off, on jittered model points; with the
+    over-relaxation (the default) and without it."""
+    from lerobot_precise_labels.labelling.tracker import IcpCriteria, small_motion
 
     rng = np.random.default_rng(seed)
     truth = 0.04
     pts = _points(tracker, truth, n=1500, seed=seed)[100:]  # drop the far-outside points
     T0 = small_motion(np.r_[rng.normal(0, 0.03, 3), rng.normal(0, 0.006, 3)])
-    cfg = tracker.cfg.icp
-    T, opening = icp_kernels.articulated_icp(
-        pts, T0, truth + 0.006, tracker._axis, tracker._kernel_parts, cfg.max_iterations, cfg.max_correspondence_m,
-        cfg.huber_m, cfg.min_correspondences, cfg.opening_damping, cfg.converged_rotation_rad,
-        cfg.converged_translation_m, cfg.converged_opening_m, 0.08)
-    rT, ropening = _python_icp(tracker, pts, T0, truth + 0.006)
+    cfg = tracker.cfg.icp if relaxed else IcpCriteria(over_relaxation=1.0)
+    T, opening, iterations = icp_kernels.articulated_icp(pts, T0, truth + 0.006, tracker._axis, tracker._kernel_parts,
+                                                         cfg.kernel_criteria(0.08))
+    rT, ropening, riterations = _python_icp(tracker, pts, T0, truth + 0.006, cfg)
     np.testing.assert_allclose(T, rT, rtol=0, atol=1e-9)
-    assert abs(opening - ropening) < 1e-9
+    assert abs(opening - ropening) < 1e-9 and iterations == riterations
     assert np.linalg.norm(T[:3, 3]) < 0.002 and abs(opening - truth) < 0.002  # it did converge near the truth
+
+
+def test_over_relaxation_shortens_a_noisy_approach_to_the_same_fit(tracker):
+    """Points with 2 mm of depth-like noise along the normals (4x the Huber scale: the slow, linear
+    regime), from poses 5 mm / 2 deg off, six draws: the relaxed loop needs fewer iterations in
+    all and ends where the unrelaxed one does, up to how flat the noisy optimum is (measured: 84
+    against 108 iterations, fits at most 0.18 mm and openings 0.38 mm apart; the loops stop at
+    steps of 30 um, not at the optimum)."""
+    from lerobot_precise_labels.labelling.tracker import IcpCriteria, small_motion
+
+    plain = IcpCriteria(over_relaxation=1.0)
+    used = {"relaxed": 0, "plain": 0}
+    for seed in range(6):
+        rng = np.random.default_rng(seed)
+        pts, normals = tracker.model.points(0.04)
+        pick = rng.choice(len(pts), 2000, replace=False)
+        pts = np.ascontiguousarray(pts[pick] + normals[pick] * rng.normal(0, 0.002, (2000, 1)))
+        T0 = small_motion(np.r_[np.deg2rad(2.0) * rng.normal(size=3) / np.sqrt(3), 0.005 * rng.normal(size=3) / np.sqrt(3)])
+        T_r, o_r, it_r = icp_kernels.articulated_icp(pts, T0, 0.04, tracker._axis, tracker._kernel_parts,
+                                                     tracker.cfg.icp.kernel_criteria(0.08))
+        T_p, o_p, it_p = icp_kernels.articulated_icp(pts, T0, 0.04, tracker._axis, tracker._kernel_parts,
+                                                     plain.kernel_criteria(0.08))
+        used["relaxed"] += it_r
+        used["plain"] += it_p
+        assert np.linalg.norm(T_r[:3, 3] - T_p[:3, 3]) < 5e-4 and abs(o_r - o_p) < 6e-4, seed
+    assert used["relaxed"] < 0.85 * used["plain"], used
 
 
 def test_icp_stops_when_the_opening_sits_at_its_bound(tracker):
@@ -139,15 +176,12 @@ def test_icp_stops_when_the_opening_sits_at_its_bound(tracker):
     finger = pts[:, 2] > tracker.model.finger_region_min_z
     pts[finger] += 0.0015 * np.sign(pts[finger] @ tracker._axis)[:, None] * tracker._axis
     cfg = tracker.cfg.icp
-    args = (tracker._axis, tracker._kernel_parts, None, cfg.max_correspondence_m, cfg.huber_m, cfg.min_correspondences,
-            cfg.opening_damping, cfg.converged_rotation_rad, cfg.converged_translation_m, cfg.converged_opening_m, 0.08)
     def run(iterations):
-        a = list(args)
-        a[2] = iterations
-        return icp_kernels.articulated_icp(pts, np.eye(4), 0.08, *a)
-    T_cap, opening_cap = run(cfg.max_iterations)
-    assert opening_cap == 0.08
+        criteria = (iterations, *cfg.kernel_criteria(0.08)[1:])
+        return icp_kernels.articulated_icp(pts, np.eye(4), 0.08, tracker._axis, tracker._kernel_parts, criteria)
+    T_cap, opening_cap, used = run(cfg.max_iterations)
+    assert opening_cap == 0.08 and used < cfg.max_iterations // 3
     # the result is reached well before the cap: the same pose and opening with a third of it
-    T_few, opening_few = run(cfg.max_iterations // 3)
+    T_few, opening_few, _ = run(cfg.max_iterations // 3)
     np.testing.assert_array_equal(T_cap, T_few)
     assert opening_few == opening_cap

@@ -179,15 +179,28 @@ def _transform(points, T):
 
 
 @njit(cache=True)
-def articulated_icp(points, tool_from_world, opening_m, axis, parts, max_iterations, max_correspondence_m, huber_m,
-                    min_correspondences, opening_damping, converged_rotation_rad, converged_translation_m,
-                    converged_opening_m, max_opening_m):
+def articulated_icp(points, tool_from_world, opening_m, axis, parts, criteria):
     """Gauss-Newton iterations of the articulated point-to-plane ICP (GripperTracker._icp):
-    (tool_from_world, opening). One compiled loop: per iteration the Python version spent about
-    as long in its own numpy calls (transform, solve, Rodrigues) as in the look-ups."""
+    (tool_from_world, opening, iterations run). One compiled loop: per iteration the Python
+    version spent about as long in its own numpy calls (transform, solve, Rodrigues) as in the
+    look-ups. ``criteria``: ``IcpCriteria.kernel_criteria(max_opening_m)``, a tuple (max_iterations,
+    max_correspondence_m, huber_m, min_correspondences, opening_damping, converged_rotation_rad,
+    converged_translation_m, converged_opening_m, max_opening_m, over_relaxation,
+    over_relaxation_min_cosine, over_relaxation_min_ratio).
+
+    Over-relaxation: a step that points the way the previous one did (cosine above the minimum)
+    and is not much shorter (length ratio above the minimum) is a slow, linear approach, which
+    the Huber weights cause when most residuals lie past the Huber scale (depth noise): the step
+    is then scaled by ``over_relaxation``. A fast (superlinear) approach, as on clean depth, has
+    short ratios and is left alone. The convergence test reads the unscaled step."""
+    (max_iterations, max_correspondence_m, huber_m, min_correspondences, opening_damping, converged_rotation_rad,
+     converged_translation_m, converged_opening_m, max_opening_m, relax, relax_min_cosine, relax_min_ratio) = criteria
     T = tool_from_world.copy()
     opening = opening_m
+    previous = np.zeros(7)
+    iterations = 0
     for _ in range(max_iterations):
+        iterations += 1
         x = _transform(points, T)
         q, n, d, sign = nearest_parts(x, 0.5 * opening * axis, parts)
         A, g, count = normal_equations(x, q, n, d, sign, axis, max_correspondence_m, huber_m)
@@ -195,6 +208,15 @@ def articulated_icp(points, tool_from_world, opening_m, axis, parts, max_iterati
             break
         A[6, 6] += opening_damping
         step = np.linalg.solve(A, -g)
+        converged = (math.sqrt(step[0] ** 2 + step[1] ** 2 + step[2] ** 2) < converged_rotation_rad
+                     and math.sqrt(step[3] ** 2 + step[4] ** 2 + step[5] ** 2) < converged_translation_m)
+        raw = step.copy()
+        if relax != 1.0 and iterations > 1 and not converged:
+            norms = math.sqrt(np.dot(step, step) * np.dot(previous, previous))
+            if (norms > 0.0 and np.dot(step, previous) > relax_min_cosine * norms
+                    and np.dot(step, step) > relax_min_ratio ** 2 * np.dot(previous, previous)):
+                step = step * relax
+        previous = raw
         T = small_motion(step) @ T
         # the opening's test is on the change applied, not the step: at a bound (a fully open
         # gripper under depth noise) the step keeps pushing outward and is clipped, and a test
@@ -202,8 +224,6 @@ def articulated_icp(points, tool_from_world, opening_m, axis, parts, max_iterati
         clipped = min(max(opening + step[6], 0.0), max_opening_m)
         opening_change = abs(clipped - opening)
         opening = clipped
-        if (math.sqrt(step[0] ** 2 + step[1] ** 2 + step[2] ** 2) < converged_rotation_rad
-                and math.sqrt(step[3] ** 2 + step[4] ** 2 + step[5] ** 2) < converged_translation_m
-                and opening_change < converged_opening_m):
+        if converged and opening_change < converged_opening_m:
             break
-    return T, opening
+    return T, opening, iterations

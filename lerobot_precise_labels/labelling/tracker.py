@@ -58,6 +58,17 @@ class IcpCriteria:
     converged_rotation_rad: float = 3e-4
     converged_translation_m: float = 3e-5
     converged_opening_m: float = 3e-5
+    # A step pointing the way the previous one did (cosine above min_cosine) and at least
+    # min_ratio of its length is a slow linear approach (most residuals beyond the Huber scale,
+    # as under depth noise) and is scaled by over_relaxation (1 turns it off). On 411
+    # structured_light ICP calls (lift, square, stack, 150 frames each) the iterations went
+    # 5,892 -> 4,083 and the position error stayed 2.247 -> 2.246 mm median, 5.69 -> 5.70 p95;
+    # on the same clean frames 2,137 -> 2,060 iterations, 0.028 mm median both (throwaway
+    # script, iteration counts). 2.5 instead of 1.9: 3,788 structured_light iterations but 3
+    # calls at the cap; relaxing every aligned step (no ratio test) added iterations on clean depth.
+    over_relaxation: float = 1.9
+    over_relaxation_min_cosine: float = 0.5
+    over_relaxation_min_ratio: float = 0.5
 
     def __post_init__(self):
         _require(self.max_correspondence_m > 0 and self.huber_m > 0, "icp.max_correspondence_m and .huber_m must be > 0")
@@ -65,6 +76,19 @@ class IcpCriteria:
         _require(self.max_points >= self.min_correspondences >= 7,
                  f"icp.max_points >= icp.min_correspondences >= 7 (the unknowns) does not hold: "
                  f"{self.max_points}, {self.min_correspondences}")
+        _require(1.0 <= self.over_relaxation < 2.0 and -1.0 <= self.over_relaxation_min_cosine < 1.0
+                 and 0.0 <= self.over_relaxation_min_ratio,
+                 f"icp.over_relaxation must be in [1, 2), icp.over_relaxation_min_cosine in [-1, 1) and "
+                 f"icp.over_relaxation_min_ratio >= 0, got {self.over_relaxation}, "
+                 f"{self.over_relaxation_min_cosine}, {self.over_relaxation_min_ratio}")
+
+    def kernel_criteria(self, max_opening_m: float) -> tuple:
+        """The compiled loop's ``criteria`` tuple (icp_kernels.articulated_icp), in its order."""
+        return (int(self.max_iterations), float(self.max_correspondence_m), float(self.huber_m),
+                int(self.min_correspondences), float(self.opening_damping), float(self.converged_rotation_rad),
+                float(self.converged_translation_m), float(self.converged_opening_m), float(max_opening_m),
+                float(self.over_relaxation), float(self.over_relaxation_min_cosine),
+                float(self.over_relaxation_min_ratio))
 
 
 @dataclass
@@ -215,6 +239,7 @@ class FitResult:
     opening_m: float
     fitness: float  # share of the observed points within the correspondence distance
     rmse_m: float  # RMS of those points' distances
+    icp_iterations: int = 0  # Gauss-Newton iterations of the articulated ICP that made it
 
     def better_than(self, other: FitResult | None) -> bool:
         """More points explained, then the smaller RMS."""
@@ -230,6 +255,7 @@ class FrameEstimate:
     num_points: int
     reinitialised: bool
     flagged: bool
+    icp_iterations: int = 0  # of the articulated ICP whose fit was taken (FitResult.icp_iterations)
 
 
 _GRIDS: dict = {}
@@ -356,18 +382,16 @@ class GripperTracker:
         stride = max(1, int(np.ceil(len(points_world) / cfg.max_points)))
         pts = np.ascontiguousarray(points_world[::stride], dtype=np.float64)
         # Huber weights: flying pixels at the fingers' edges pull less than surface points
-        T, opening = icp_kernels.articulated_icp(
+        T, opening, iterations = icp_kernels.articulated_icp(
             pts, np.ascontiguousarray(tool_from_world_init, dtype=np.float64), float(opening_m), self._axis,
-            self._kernel_parts, cfg.max_iterations, cfg.max_correspondence_m, cfg.huber_m, cfg.min_correspondences,
-            cfg.opening_damping, cfg.converged_rotation_rad, cfg.converged_translation_m, cfg.converged_opening_m,
-            MAX_OPENING_M)
+            self._kernel_parts, cfg.kernel_criteria(MAX_OPENING_M))
         opening = float(opening)
         x = points_world @ T[:3, :3].T + T[:3, 3]
         d = self._nearest(x, opening)[2]
         ok = d <= cfg.max_correspondence_m
         fitness = float(ok.mean()) if len(d) else 0.0
         rmse = float(np.sqrt(np.mean(d[ok] ** 2))) if ok.any() else float("inf")
-        return FitResult(T, opening, fitness, rmse)
+        return FitResult(T, opening, fitness, rmse, int(iterations))
 
     def _opening_cost(self, finger_pts: np.ndarray, opening_m: float) -> float:
         """Mean truncated distance of finger-region points to the nearer finger at an opening."""
@@ -531,4 +555,5 @@ class GripperTracker:
         good = self._good(result)
         self._prev = world_from_tool if good else None
         self._opening = result.opening_m
-        return FrameEstimate(world_from_tool, result.opening_m, result.fitness, result.rmse_m, n, reinit, not good)
+        return FrameEstimate(world_from_tool, result.opening_m, result.fitness, result.rmse_m, n, reinit, not good,
+                             result.icp_iterations)
