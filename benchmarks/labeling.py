@@ -43,10 +43,15 @@ class LabelingBenchConfig:
     cores: int = 1  # cores the timed loop may use
     max_frames: int | None = None  # first frames of each episode only
     # rows of ours on degraded views: sensor presets (labelling/rig_model.py), '+calibration'
-    # adds the calibration error, '+selfcal' self-calibrates first; comma-separated
+    # adds the calibration error, '+selfcal' self-calibrates first, '+anchor' then fits the world
+    # anchor on a robot-held recording (anchor_task); comma-separated
     rigs: str = "white,structured_light,stereo,tof,structured_light+calibration,structured_light+calibration+selfcal"
     calibration_error_mm: float = 1.5  # per camera, in the '+calibration' rows
     calibration_error_deg: float = 0.15
+    # '+anchor' rows (after '+selfcal'): the world anchor is fitted on this many Panda episodes of
+    # anchor_task (the robot holding the tool on the same rig; its state is its kinematics)
+    anchor_task: str = "lift"
+    anchor_episodes: int = 1
 
 
 def main() -> None:
@@ -92,21 +97,51 @@ def main() -> None:
                 episodes.append((task, list(dataset_camera_frames(ds, e, range(n))), truth_all[lo:lo + n],
                                  cmd_all[lo:lo + n, 9]))
 
+        anchor_views, anchor_poses = [], []  # per anchor episode: frames, robot tool poses [N, 4, 4]
+        if any("anchor" in name.split("+") for name in a.rigs.split(",")):
+            src = Path(tmp) / "anchor.hdf5"
+            generate(GenerateConfig(task=a.anchor_task, robot="panda", episodes=a.anchor_episodes, seed=0, output=src,
+                                    workers=2, reconstruction_size_px=a.size_px), show_progress=False)
+            convert(ConvertConfig(input=src, output_root=Path(tmp) / "anchor", repo_id="bench/anchor", role="td",
+                                  workers=2), show_progress=False)
+            ds = LeRobotDataset("bench/anchor", root=Path(tmp) / "anchor", depth_output_unit="m")
+            state = np.asarray(ds.hf_dataset.with_format("numpy")["observation.state"], dtype=np.float64)
+            for e in range(ds.meta.total_episodes):
+                lo, hi = int(ds.meta.episodes[e]["dataset_from_index"]), int(ds.meta.episodes[e]["dataset_to_index"])
+                T = np.tile(np.eye(4), (hi - lo, 1, 1))
+                T[:, :3, :3], T[:, :3, 3] = matrix_from_rot6d(state[lo:hi, 3:9]), state[lo:hi, :3]
+                anchor_views.append(list(dataset_camera_frames(ds, e)))
+                anchor_poses.append(T)
+
     from lerobot_precise_labels.labelling.rig_model import CalibrationErrorConfig, RigDegrader, RigModelConfig
     from lerobot_precise_labels.labelling.self_calibration import (
         SelfCalibrationConfig,
+        anchored,
         apply_corrections,
         self_calibrate,
+        world_anchor,
     )
-    from lerobot_precise_labels.labelling.transform import self_calibration_sample
+    from lerobot_precise_labels.labelling.transform import ANCHOR_NOISE_STREAM, self_calibration_sample
 
-    def run(make_tracker, rig: RigModelConfig | None = None, selfcal: bool = False, as_labels: bool = True):
+    def fit_anchor(rig: RigModelConfig, corrections):
+        """The world anchor on the anchor episodes, sampled and degraded as `label` does."""
+        sc = SelfCalibrationConfig(enabled=True)
+        frames_a, poses_a = [], []
+        for e, rows in self_calibration_sample([len(v) for v in anchor_views], sc.anchor_max_frames):
+            degrade = RigDegrader(rig, stream=ANCHOR_NOISE_STREAM + e)
+            frames_a += [degrade(anchor_views[e][i]) for i in rows] + [None]
+            poses_a += [anchor_poses[e][i] for i in rows] + [None]
+        return world_anchor(frames_a, poses_a, model, colour, corrections, erode_px=cfg.erode_px,
+                            tracker=cfg.tracker, points=cfg.points, cfg=sc)
+
+    def run(make_tracker, rig: RigModelConfig | None = None, selfcal: bool = False, as_labels: bool = True,
+            anchor: bool = False):
         """``as_labels``: errors of the labels that `label` writes (labels_from_estimates: flagged
         frames filled, temporal smoothers, gripper rule); off for the paper-literal reference,
         whose raw per-frame estimates are its labels. Both report the raw tracker errors too."""
         pos, rot, opn, agree, flagged, seconds, frames, iterations = [], [], [], [], 0, 0.0, 0, []
         raw_pos, raw_rot, raw_opn = [], [], []
-        bad_unflagged, calib_s, moved = 0, 0.0, []
+        bad_unflagged, calib_s, moved, anchor_record = 0, 0.0, [], None
         degraded = []
         for k, (_, views, _truth, _commanded) in enumerate(episodes):
             if rig is not None:  # a real rig's errors come with its frames: drawn outside the timed loop
@@ -122,8 +157,12 @@ def main() -> None:
             t0 = time.perf_counter()
             result = self_calibrate(frames_cal, model, colour, tracker=cfg.tracker, points=cfg.points,
                                     cfg=SelfCalibrationConfig(enabled=True))
-            calib_s = time.perf_counter() - t0
             corrections = result.corrections
+            if anchor:
+                fitted = fit_anchor(rig, corrections)
+                corrections = anchored(corrections, fitted)
+                anchor_record = fitted.to_record()
+            calib_s = time.perf_counter() - t0
             moved = [c.moved(v.camera_to_world) for c, v in zip(corrections, degraded[0][0], strict=False)]
         for k, (_, _, truth, commanded) in enumerate(episodes):
             tracker = make_tracker()
@@ -167,7 +206,8 @@ def main() -> None:
                                          "rotation_error_deg": _stats(np.concatenate(raw_rot)),
                                          "opening_error_mm": _stats(np.concatenate(raw_opn))},
             **({"self_calibration_s": round(calib_s, 1),
-                "self_calibration_moved_mm_deg": [[round(a, 2), round(b, 3)] for a, b in moved]} if selfcal else {}), "frames_per_s_per_core" if a.cores == 1 else "frames_per_s": round(frames / seconds, 2),
+                "self_calibration_moved_mm_deg": [[round(a, 2), round(b, 3)] for a, b in moved]} if selfcal else {}),
+            **({"world_anchor": anchor_record} if anchor_record is not None else {}), "frames_per_s_per_core" if a.cores == 1 else "frames_per_s": round(frames / seconds, 2),
         }
 
     os.sched_setaffinity(0, set(sorted(os.sched_getaffinity(0))[: a.cores]))
@@ -180,12 +220,15 @@ def main() -> None:
     calibration = CalibrationErrorConfig(translation_m=a.calibration_error_mm / 1000, rotation_deg=a.calibration_error_deg)
     def rig_row(name: str) -> dict:
         sensor, *extra = name.split("+")
-        unknown = set(extra) - {"calibration", "selfcal"}
+        unknown = set(extra) - {"calibration", "selfcal", "anchor"}
         if unknown:
-            raise SystemExit(f"--rigs {name!r}: unknown suffix {sorted(unknown)} (use +calibration, +selfcal)")
+            raise SystemExit(f"--rigs {name!r}: unknown suffix {sorted(unknown)} (use +calibration, +selfcal, +anchor)")
+        if "anchor" in extra and "selfcal" not in extra:
+            raise SystemExit(f"--rigs {name!r}: +anchor is a step of self-calibration: add +selfcal")
         rig = RigModelConfig(sensor=sensor, calibration_error=calibration if "calibration" in extra
                              else CalibrationErrorConfig())
-        return run(lambda: GripperTracker(model, cfg.tracker), rig, selfcal="selfcal" in extra)
+        return run(lambda: GripperTracker(model, cfg.tracker), rig, selfcal="selfcal" in extra,
+                   anchor="anchor" in extra)
 
     rigs = {name: rig_row(name) for name in a.rigs.split(",") if name}
     ratio = {k: round(ours[k]["median"] / max(reference[k]["median"], 1e-9), 4)

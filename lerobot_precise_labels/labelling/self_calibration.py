@@ -16,6 +16,14 @@ Both are fixed per recording, so they can be estimated from the recording itself
 Result: :class:`SelfCalibrationResult` (per camera: the correction, how far it moved the
 camera, the depth scale, and the residual before and after), stored in the labelled
 dataset's sidecar; :func:`apply_corrections` gives the views as the corrected rig sees them.
+
+The world anchor (``anchor_root``): step 3 leaves the world where the cameras' average
+calibration puts it, and the labels keep that average error as a constant offset (1.4-1.6 mm
+for 4 cameras at 1.5 mm / 0.15 deg, docs/real_rig.md). A short recording on the same rig with
+the robot holding the painted tool has what the tool alone lacks: the tool's pose from the
+robot's kinematics. :func:`world_anchor` tracks the tool in it with the refined cameras and
+finds the one rigid motion that takes the tracked poses onto the robot's
+(:func:`anchor_correction`); applied to every camera, it puts the rig in the robot's frame.
 """
 
 from __future__ import annotations
@@ -46,12 +54,33 @@ class SelfCalibrationConfig:
     huber_m: float = 0.001  # Huber scale of the residuals (the sensor noise is ~2 mm at 1 m)
     estimate_depth_scale: bool = True
     min_points_per_camera: int = 200  # a camera that saw less of the tool keeps its calibration
+    # A LeRobot dataset recorded on the same rig with the robot holding the painted tool (role
+    # td, observation.state = the tool pose from the robot's kinematics): fixes the world frame
+    # that the tool cannot see (module docstring). None: the cameras' average calibration.
+    anchor_root: str | None = None
+    anchor_max_frames: int = 120  # frames of the anchor dataset tracked (runs of consecutive frames)
+    # tool-frame points compared between tracked and robot poses: the tool origin and one point
+    # this far along each axis (the rotation weighs in at this lever arm)
+    anchor_lever_m: float = 0.05
+    # a frame whose points lie farther than this from the fitted motion is left out and the
+    # motion refitted (a wrong fit, or a frame where the robot's state and the image disagree)
+    anchor_outlier_mm: float = 3.0
 
     def __post_init__(self):
         if self.max_frames < 10:
             raise ValueError(f"self_calibration.max_frames must be >= 10, got {self.max_frames}")
         if self.iterations < 1:
             raise ValueError(f"self_calibration.iterations must be >= 1, got {self.iterations}")
+        if self.anchor_root is not None:
+            self.anchor_root = str(self.anchor_root)
+            if not self.enabled:
+                raise ValueError("self_calibration.anchor_root is set but self_calibration.enabled is false: "
+                                 "the anchor is a step of self-calibration (pass --labeller.self_calibration."
+                                 "enabled=true, or drop the anchor)")
+        if self.anchor_max_frames < 10 or self.anchor_lever_m <= 0 or self.anchor_outlier_mm <= 0:
+            raise ValueError(f"self_calibration.anchor_max_frames must be >= 10 and anchor_lever_m, "
+                             f"anchor_outlier_mm > 0, got {self.anchor_max_frames}, {self.anchor_lever_m}, "
+                             f"{self.anchor_outlier_mm}")
 
 
 @dataclass
@@ -81,22 +110,52 @@ class CameraCorrection:
 
 
 @dataclass
+class WorldAnchorResult:
+    """The rigid motion ``correction`` (world <- rig) that takes the tracked tool poses of an
+    anchor recording onto the robot's, and how well it does."""
+
+    correction: np.ndarray
+    frames_used: int
+    frames_rejected: int
+    # distance of the probe points (tool origin and lever points) to the robot's, in mm,
+    # before and after the correction, over the frames used
+    error_before_mm: dict
+    error_after_mm: dict
+
+    @property
+    def moved_mm_deg(self) -> tuple[float, float]:
+        """How far the correction moves the world: translation (mm) and rotation (deg)."""
+        C = self.correction
+        angle = np.degrees(np.arccos(np.clip((np.trace(C[:3, :3]) - 1) / 2, -1, 1)))
+        return float(np.linalg.norm(C[:3, 3]) * 1000), float(angle)
+
+    def to_record(self, root: str | None = None) -> dict:
+        moved, turned = self.moved_mm_deg
+        return {**({"root": str(root)} if root is not None else {}), "correction": self.correction.round(9).tolist(),
+                "moved_mm": round(moved, 3), "rotated_deg": round(turned, 4), "frames_used": self.frames_used,
+                "frames_rejected": self.frames_rejected, "error_before_mm": self.error_before_mm,
+                "error_after_mm": self.error_after_mm}
+
+
+@dataclass
 class SelfCalibrationResult:
     corrections: list[CameraCorrection]
     frames_used: int
     rounds: int
+    anchor: dict | None = None  # WorldAnchorResult.to_record, already included in the corrections
 
     def to_record(self, stored_camera_to_world: list[np.ndarray], names: list[str] | None = None) -> dict:
         names = names or [f"camera_{i}" for i in range(len(self.corrections))]
         return {"frames_used": self.frames_used, "rounds": self.rounds,
-                "cameras": {n: c.to_record(T) for n, c, T in zip(names, self.corrections, stored_camera_to_world, strict=False)}}
+                "cameras": {n: c.to_record(T) for n, c, T in zip(names, self.corrections, stored_camera_to_world, strict=False)},
+                **({"world_anchor": self.anchor} if self.anchor is not None else {})}
 
     @classmethod
     def from_record(cls, record: dict) -> SelfCalibrationResult:
         cams = [CameraCorrection(np.asarray(c["world_correction"], dtype=np.float64), float(c["depth_factor"]),
                                  int(c["points_used"]), float(c["rms_before_mm"]), float(c["rms_after_mm"]))
                 for c in record["cameras"].values()]
-        return cls(cams, int(record["frames_used"]), int(record["rounds"]))
+        return cls(cams, int(record["frames_used"]), int(record["rounds"]), record.get("world_anchor"))
 
 
 def apply_corrections(views: list[CameraFrame], corrections: list[CameraCorrection] | None) -> list[CameraFrame]:
@@ -185,6 +244,78 @@ def self_calibrate(frames: list[list[CameraFrame]], model: GripperModel, colour,
         corr[i].rms_after_mm = _rms(trk, per_cam[i], cfg)
     bar.close()
     return SelfCalibrationResult(corr, len(poses), cfg.iterations)
+
+
+def _probe_points(T: np.ndarray, lever_m: float) -> np.ndarray:
+    """[N, 4, 3]: per pose, the tool origin and one point ``lever_m`` along each tool axis."""
+    probes = np.vstack([np.zeros(3), lever_m * np.eye(3)])
+    return np.einsum("nij,kj->nki", T[:, :3, :3], probes) + T[:, None, :3, 3]
+
+
+def _stats_mm(d_m: np.ndarray) -> dict:
+    d = np.asarray(d_m) * 1000
+    return {"median": round(float(np.median(d)), 4), "p95": round(float(np.percentile(d, 95)), 4),
+            "max": round(float(np.max(d)), 4)}
+
+
+def anchor_correction(tracked: np.ndarray, robot: np.ndarray, cfg: SelfCalibrationConfig | None = None
+                      ) -> WorldAnchorResult:
+    """The rigid ``C`` minimising the squared distances between ``C @ tracked[n] @ p`` and
+    ``robot[n] @ p`` over every pose pair ``n`` ([N, 4, 4] each) and probe point ``p`` (Kabsch),
+    refitted without the frames farther than ``anchor_outlier_mm`` until none is left out."""
+    cfg = cfg or SelfCalibrationConfig()
+    tracked, robot = np.asarray(tracked, dtype=np.float64), np.asarray(robot, dtype=np.float64)
+    if tracked.shape != robot.shape or tracked.ndim != 3 or tracked.shape[1:] != (4, 4):
+        raise ValueError(f"anchor: tracked {tracked.shape} and robot {robot.shape} poses must both be [N, 4, 4]")
+    if len(tracked) < 3:
+        raise ValueError(f"anchor: {len(tracked)} pose pairs; at least 3 are needed")
+    a, b = _probe_points(tracked, cfg.anchor_lever_m), _probe_points(robot, cfg.anchor_lever_m)
+    keep = np.ones(len(a), dtype=bool)
+    for _ in range(10):
+        x, y = a[keep].reshape(-1, 3), b[keep].reshape(-1, 3)
+        mx, my = x.mean(axis=0), y.mean(axis=0)
+        U, _, Vt = np.linalg.svd((x - mx).T @ (y - my))
+        D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+        R = Vt.T @ D @ U.T
+        C = np.eye(4)
+        C[:3, :3], C[:3, 3] = R, my - R @ mx
+        after = np.linalg.norm(a @ R.T + C[:3, 3] - b, axis=2).max(axis=1)  # per frame, its worst probe
+        new_keep = after * 1000 <= cfg.anchor_outlier_mm
+        if new_keep.sum() < 3 or np.array_equal(new_keep, keep):
+            break
+        keep = new_keep
+    before = np.linalg.norm(a - b, axis=2).max(axis=1)
+    return WorldAnchorResult(C, int(keep.sum()), int((~keep).sum()), _stats_mm(before[keep]), _stats_mm(after[keep]))
+
+
+def world_anchor(frames: list[list[CameraFrame] | None], robot_poses: list[np.ndarray | None], model: GripperModel,
+                 colour, corrections: list[CameraCorrection], *, erode_px: int = 0,
+                 tracker: TrackerConfig | None = None, points: ToolPointsConfig | None = None,
+                 cfg: SelfCalibrationConfig | None = None) -> WorldAnchorResult:
+    """Track the tool in an anchor recording's ``frames`` (runs separated by ``None``) through the
+    refined cameras and fit :func:`anchor_correction` against the robot's tool poses (one
+    [4, 4] per frame, ``None`` at the breaks). Flagged frames are not used."""
+    trk = GripperTracker(model, tracker or TrackerConfig())
+    pts_cfg = points or ToolPointsConfig()
+    tracked, robot = [], []
+    for views, T_robot in zip(frames, robot_poses, strict=True):
+        if views is None:
+            trk.reset()
+            continue
+        est = trk.update(fuse_tool_points(apply_corrections(views, corrections), colour, erode_px=erode_px,
+                                          points=pts_cfg))
+        if not est.flagged and est.world_from_tool is not None:
+            tracked.append(est.world_from_tool)
+            robot.append(T_robot)
+    if len(tracked) < 3:
+        raise ValueError(f"anchor: the tool was tracked in {len(tracked)} of the anchor's frames; at least 3 "
+                         "are needed (is the painted tool in view, in the same colour?)")
+    return anchor_correction(np.stack(tracked), np.stack(robot), cfg)
+
+
+def anchored(corrections: list[CameraCorrection], anchor: WorldAnchorResult) -> list[CameraCorrection]:
+    """The corrections with the anchor's world motion applied to every camera."""
+    return [replace(c, world_correction=anchor.correction @ c.world_correction) for c in corrections]
 
 
 def _rms(trk: GripperTracker, samples, cfg: SelfCalibrationConfig) -> float:

@@ -49,7 +49,12 @@ from lerobot_precise_labels.labelling.episode import (
 )
 from lerobot_precise_labels.labelling.gripper_model import panda_gripper_model
 from lerobot_precise_labels.labelling.rig_model import RigDegrader
-from lerobot_precise_labels.labelling.self_calibration import SelfCalibrationResult, self_calibrate
+from lerobot_precise_labels.labelling.self_calibration import (
+    SelfCalibrationResult,
+    anchored,
+    self_calibrate,
+    world_anchor,
+)
 from lerobot_precise_labels.labelling.tracker import FrameEstimate
 from lerobot_precise_labels.scale.config import LocalScale, ScaleConfig
 from lerobot_precise_labels.scale.plan import EpisodePlan
@@ -295,6 +300,8 @@ def plan_labelling(cfg: LabelConfig) -> LabellingPlan:
             raise LabellingError(f"{cfg.input_root}: --oracle=true needs the ground truth column {AUDIT_TRUE_STATE}")
     elif cfg.poses_from is None:
         next(dataset_camera_frames(dataset, 0, [0]))  # fail fast: depth, calibration, units
+        if labeller.self_calibration.enabled and labeller.self_calibration.anchor_root is not None:
+            _anchor_dataset(dataset, labeller)  # and a wrong anchor before any output exists
     frames = [len(_episode_rows(dataset, e)) for e in range(dataset.meta.total_episodes)]
     reused = _check_poses_from(cfg, labeller, frames) if cfg.poses_from is not None else None
     job_record = {"input_root": str(cfg.input_root.resolve()), "labeller": labeller.to_record(), "oracle": cfg.oracle}
@@ -399,6 +406,7 @@ def calibrate_from_tool(dataset, labeller: LabellerConfig, episode_frames: list[
     from lerobot_precise_labels.labelling.rig_calibration import dataset_cameras
 
     cams = list(dataset_cameras(dataset.meta.features))
+    anchor_ds = None if labeller.self_calibration.anchor_root is None else _anchor_dataset(dataset, labeller)
     sample = self_calibration_sample(episode_frames, labeller.self_calibration.max_frames)
     frames, stored = [], None
     with tqdm(total=sum(len(r) for _, r in sample), desc="self-calibration: read frames", unit="frame",
@@ -411,11 +419,93 @@ def calibrate_from_tool(dataset, labeller: LabellerConfig, episode_frames: list[
                 frames.append(views)
                 bar.update()
             frames.append(None)  # a break between runs
-    result = self_calibrate(frames, panda_gripper_model(labeller.model_spacing_m), labeller.colour_range(),
+    model = panda_gripper_model(labeller.model_spacing_m)
+    result = self_calibrate(frames, model, labeller.colour_range(),
                             erode_px=labeller.erode_px, tracker=labeller.tracker, points=labeller.points,
                             cfg=labeller.self_calibration,
                             show_progress=show_progress)
+    if anchor_ds is not None:
+        anchor = _world_anchor(anchor_ds, labeller, model, result.corrections, show_progress)
+        result = replace(result, corrections=anchored(result.corrections, anchor),
+                         anchor=anchor.to_record(labeller.self_calibration.anchor_root))
     return result.to_record(stored, cams)
+
+
+# the anchor recording's per-frame sensor noise: streams of their own, apart from the labelled
+# dataset's episodes (RigDegrader's per-camera errors depend on the camera only: the same rig)
+ANCHOR_NOISE_STREAM = 1_000_000
+
+
+def _anchor_where(labeller: LabellerConfig) -> str:
+    return f"--labeller.self_calibration.anchor_root={labeller.self_calibration.anchor_root}"
+
+
+def _anchor_dataset(dataset, labeller: LabellerConfig):
+    """``self_calibration.anchor_root`` opened and checked before any tracking: a recording of the
+    robot holding the tool (its state is the robot's), on the same cameras and stored calibration."""
+    from lerobot_precise_labels.labelling.rig_calibration import dataset_cameras
+
+    root = Path(labeller.self_calibration.anchor_root)
+    where = _anchor_where(labeller)
+    if not (root / "meta" / "info.json").exists():
+        raise LabellingError(f"{where}: not a LeRobot dataset (no meta/info.json)")
+    try:
+        anchor, sidecar = _open(root)
+    except LabellingError as e:
+        raise LabellingError(f"{where}: {e}") from e
+    if sidecar.role == "hd" or sidecar.labelled:
+        raise LabellingError(f"{where}: its {STATE_KEY} is {'an estimate' if sidecar.labelled else 'not measured'} "
+                             f"(role {sidecar.role!r}{', labelled' if sidecar.labelled else ''}); the anchor needs a "
+                             "recording with the robot holding the tool, whose state is the robot's kinematics")
+    feature = anchor.meta.features.get(STATE_KEY) or {}
+    names = feature.get("names")
+    names = list(names.get("axes", names)) if isinstance(names, dict) else list(names or [])
+    if names != list(STATE_NAMES):
+        raise LabellingError(f"{where}: {STATE_KEY} is named {names}, expected the tool pose {STATE_NAMES} "
+                             "(position, 6D rotation, opening) in the rig's world frame")
+    ours, theirs = dataset_cameras(dataset.meta.features), dataset_cameras(anchor.meta.features)
+    if list(ours) != list(theirs):  # per-camera corrections go by position
+        raise LabellingError(f"{where}: cameras {list(theirs)}, the labelled dataset has {list(ours)}: "
+                             "the anchor must be recorded on the same rig (the same cameras, in the same order)")
+    for cam, (rgb, _) in ours.items():
+        mine, other = dataset.meta.features[rgb]["info"]["calibration"], anchor.meta.features[rgb]["info"]["calibration"]
+        for key in ("K", "camera_to_world"):
+            if not np.allclose(np.asarray(mine.get(key)), np.asarray(other.get(key)), atol=1e-9):
+                raise LabellingError(f"{where}: camera {cam!r} has another stored calibration ({key}) than the "
+                                     "labelled dataset's; the anchor must be recorded on the same calibrated rig")
+    return anchor
+
+
+def _world_anchor(anchor, labeller: LabellerConfig, model, corrections, show_progress: bool):
+    """Track the tool in the anchor dataset (:func:`_anchor_dataset`) through the refined cameras
+    and fit the world motion onto the robot's tool poses (self_calibration.world_anchor)."""
+    from tqdm import tqdm
+
+    from lerobot_precise_labels.geometry import matrix_from_rot6d
+
+    table = anchor.hf_dataset.with_format("numpy")
+    counts = [len(_episode_rows(anchor, e)) for e in range(anchor.meta.total_episodes)]
+    sample = self_calibration_sample(counts, labeller.self_calibration.anchor_max_frames)
+    frames, poses = [], []
+    with tqdm(total=sum(len(r) for _, r in sample), desc="self-calibration: anchor", unit="frame",
+              disable=not show_progress) as bar:
+        for e, rows in sample:
+            first = _episode_rows(anchor, e).start
+            state = np.asarray(table[first + rows.start:first + rows.stop][STATE_KEY], dtype=np.float64)
+            degrade = RigDegrader(labeller.rig, stream=ANCHOR_NOISE_STREAM + e)
+            for views, s in zip(dataset_camera_frames(anchor, e, rows), state, strict=True):
+                T = np.eye(4)
+                T[:3, :3], T[:3, 3] = matrix_from_rot6d(s[None, 3:9])[0], s[:3]
+                frames.append(degrade(views))
+                poses.append(T)
+                bar.update()
+            frames.append(None)
+            poses.append(None)
+    try:
+        return world_anchor(frames, poses, model, labeller.colour_range(), corrections, erode_px=labeller.erode_px,
+                            tracker=labeller.tracker, points=labeller.points, cfg=labeller.self_calibration)
+    except ValueError as e:
+        raise LabellingError(f"{_anchor_where(labeller)}: {e}") from e
 
 
 def label_dataset(cfg: LabelConfig, show_progress: bool = True) -> dict:
