@@ -77,8 +77,8 @@ def test_label_with_a_world_anchor_puts_the_labels_in_the_robots_frame(lift_td_h
                               labeller=labeller(anchor_root=str(lift_td_hd["td"]), anchor_max_frames=60)),
                   show_progress=False)
     before, after = np.median(_position_errors_mm(plain)), np.median(_position_errors_mm(anchored))
-    # measured: MEASURE -> MEASURE mm median position error
-    assert after < 0.5 * before and after < 0.5, (before, after)
+    # measured (clean depth, 128 px): 0.65 -> 0.066 mm median position error
+    assert after < 0.3 * before and after < 0.2, (before, after)
     record = json.loads((anchored / SIDECAR).read_text())["labelling"]["self_calibration"]["world_anchor"]
     assert record["root"] == str(lift_td_hd["td"]) and record["frames_used"] >= 40
     assert record["error_after_mm"]["median"] < record["error_before_mm"]["median"]
