@@ -58,11 +58,12 @@ ENV_PLUGIN = "lerobot_precise_labels.envs"
 # rollouts at horizon 500 takes 641-1,064 s) 6 / 16% at 10k / 20k. All of those saw the object
 # state un-normalised (LeRobot's default for ENV features); normalised (NORMALIZATION_MAPPING),
 # 50 demos / 32-64-128 reached 18% at 10k: still not sized; next, 20k, then 100-200 demos with
-# 64/128/256 (docs/actions.md). stack is NOT sized yet either: 50 demos (~189 frames each) / 32-64-128,
-# 8,000 steps, reached 6 / 38% at 4k / 8k (TD, normalised, 2026-12-17); 16,000 steps is the next try.
+# 64/128/256 (docs/actions.md). stack is NOT sized yet either: 50 demos (~189 frames each) / 32-64-128
+# (TD, normalised, 2026-12-17): 8,000 steps reached 6 / 38% at 4k / 8k, 16,000 steps 36 / 68% at 8k / 16k
+# (7,219 s with both evaluations, shared cores); 80% needs more steps still.
 TASK_DEFAULTS = {
     "lift": {"demos": 50, "steps": 4000, "down_dims": (64, 128, 256), "eval_every": 1000},
-    "stack": {"demos": 50, "steps": 8000, "down_dims": (32, 64, 128), "eval_every": 2000},
+    "stack": {"demos": 50, "steps": 16000, "down_dims": (32, 64, 128), "eval_every": 8000},
     "square": {"demos": 50, "steps": 20000, "down_dims": (32, 64, 128), "eval_every": 10000},
 }
 
