@@ -63,7 +63,7 @@ def main() -> None:
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from lerobot_precise_labels.conversion.convert import ConvertConfig, convert
-    from lerobot_precise_labels.geometry import matrix_from_rot6d, rotation_angle_deg
+    from lerobot_precise_labels.geometry import matrix_from_rot6d, pose_matrices, rotation_angle_deg
     from lerobot_precise_labels.labelling.actions import rule_gripper_lead
     from lerobot_precise_labels.labelling.episode import (
         LabellerConfig,
@@ -108,10 +108,8 @@ def main() -> None:
             state = np.asarray(ds.hf_dataset.with_format("numpy")["observation.state"], dtype=np.float64)
             for e in range(ds.meta.total_episodes):
                 lo, hi = int(ds.meta.episodes[e]["dataset_from_index"]), int(ds.meta.episodes[e]["dataset_to_index"])
-                T = np.tile(np.eye(4), (hi - lo, 1, 1))
-                T[:, :3, :3], T[:, :3, 3] = matrix_from_rot6d(state[lo:hi, 3:9]), state[lo:hi, :3]
                 anchor_views.append(list(dataset_camera_frames(ds, e)))
-                anchor_poses.append(T)
+                anchor_poses.append(pose_matrices(state[lo:hi]))
 
     from lerobot_precise_labels.labelling.rig_model import CalibrationErrorConfig, RigDegrader, RigModelConfig
     from lerobot_precise_labels.labelling.self_calibration import (

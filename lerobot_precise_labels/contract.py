@@ -85,6 +85,12 @@ class DatasetLayoutError(ValueError):
     """A dataset whose feature layout this version cannot use (it says how to fix it)."""
 
 
+def feature_names(feature: dict) -> list[str]:
+    """A feature's ``names`` as a flat list (LeRobot writes a list, or ``{"axes": [...]}``)."""
+    names = feature.get("names")
+    return list(names.get("axes", names)) if isinstance(names, dict) else list(names or [])
+
+
 def check_environment_state(features: dict, where: Path | str) -> None:
     """Refuse an ``observation.environment_state`` that is not :data:`OBJECT_POSE_NAMES` per object.
 
@@ -94,8 +100,7 @@ def check_environment_state(features: dict, where: Path | str) -> None:
     feature = features.get(ENVIRONMENT_STATE_KEY)
     if feature is None:
         return
-    names = feature.get("names")
-    names = list(names.get("axes", names)) if isinstance(names, dict) else list(names or [])
+    names = feature_names(feature)
     shape = tuple(feature.get("shape", ()))
     suffixes = [n.rsplit(".", 1)[-1] for n in names]
     if suffixes and len(suffixes) % len(_OLD_OBJECT_POSE_NAMES) == 0 and all(

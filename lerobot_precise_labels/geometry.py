@@ -46,3 +46,11 @@ def rotation_angle_deg(rot_a: np.ndarray, rot_b: np.ndarray) -> np.ndarray:
     rel = np.swapaxes(rot_a, -1, -2) @ rot_b
     cos = (np.trace(rel, axis1=-2, axis2=-1) - 1.0) / 2.0
     return np.rad2deg(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def pose_matrices(state: np.ndarray) -> np.ndarray:
+    """[N, 4, 4] world-from-tool poses from [N, >= 9] states (position, 6D rotation, ...)."""
+    state = np.asarray(state, dtype=np.float64)
+    T = np.tile(np.eye(4), (len(state), 1, 1))
+    T[:, :3, :3], T[:, :3, 3] = matrix_from_rot6d(state[:, 3:9]), state[:, :3]
+    return T

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from lerobot_precise_labels.geometry import rotation_angle_deg
 from lerobot_precise_labels.labelling.gripper_model import GripperModel
 from lerobot_precise_labels.labelling.observe import (
     CameraFrame,
@@ -99,8 +100,7 @@ class CameraCorrection:
         C = self.world_correction
         centre = camera_to_world[:3, 3]
         shift = np.linalg.norm(C[:3, :3] @ centre + C[:3, 3] - centre) * 1000
-        angle = np.degrees(np.arccos(np.clip((np.trace(C[:3, :3]) - 1) / 2, -1, 1)))
-        return float(shift), float(angle)
+        return float(shift), float(rotation_angle_deg(C[:3, :3], np.eye(3)))
 
     def to_record(self, camera_to_world: np.ndarray) -> dict:
         shift_mm, angle_deg = self.moved(camera_to_world)
@@ -126,8 +126,7 @@ class WorldAnchorResult:
     def moved_mm_deg(self) -> tuple[float, float]:
         """How far the correction moves the world: translation (mm) and rotation (deg)."""
         C = self.correction
-        angle = np.degrees(np.arccos(np.clip((np.trace(C[:3, :3]) - 1) / 2, -1, 1)))
-        return float(np.linalg.norm(C[:3, 3]) * 1000), float(angle)
+        return float(np.linalg.norm(C[:3, 3]) * 1000), float(rotation_angle_deg(C[:3, :3], np.eye(3)))
 
     def to_record(self, root: str | None = None) -> dict:
         moved, turned = self.moved_mm_deg

@@ -35,6 +35,7 @@ from lerobot_precise_labels.contract import (
     DatasetLayoutError,
     Sidecar,
     check_environment_state,
+    feature_names,
     read_sidecar,
     write_sidecar,
 )
@@ -284,6 +285,7 @@ def plan_labelling(cfg: LabelConfig) -> LabellingPlan:
         check_hub_access()
     dataset, sidecar = _open(cfg.input_root)
     labeller = cfg.labeller
+    anchor_ds = None
     recorded = sidecar.recorded_tool_rgba
     if labeller.tool_rgba is None:  # the colour the demonstration was painted with is the default
         labeller.tool_rgba = tuple(recorded) if recorded is not None else labeller.resolved_tool_rgba
@@ -301,7 +303,7 @@ def plan_labelling(cfg: LabelConfig) -> LabellingPlan:
     elif cfg.poses_from is None:
         next(dataset_camera_frames(dataset, 0, [0]))  # fail fast: depth, calibration, units
         if labeller.self_calibration.enabled and labeller.self_calibration.anchor_root is not None:
-            _anchor_dataset(dataset, labeller)  # and a wrong anchor before any output exists
+            anchor_ds = _anchor_dataset(dataset, labeller)  # a wrong anchor fails before any output exists
     frames = [len(_episode_rows(dataset, e)) for e in range(dataset.meta.total_episodes)]
     reused = _check_poses_from(cfg, labeller, frames) if cfg.poses_from is not None else None
     job_record = {"input_root": str(cfg.input_root.resolve()), "labeller": labeller.to_record(), "oracle": cfg.oracle}
@@ -318,7 +320,7 @@ def plan_labelling(cfg: LabelConfig) -> LabellingPlan:
         if saved.exists():
             calibration = json.loads(saved.read_text())
         else:
-            calibration = calibrate_from_tool(dataset, labeller, frames)
+            calibration = calibrate_from_tool(dataset, labeller, frames, anchor=anchor_ds)
             saved.write_text(json.dumps(calibration, indent=1))
     labelling = {"method": ("ground truth (oracle control: the simulator's tool states, same label "
                                             "construction)") if cfg.oracle else
@@ -399,14 +401,17 @@ def self_calibration_sample(episode_frames: list[int], max_frames: int) -> list[
 
 
 def calibrate_from_tool(dataset, labeller: LabellerConfig, episode_frames: list[int],
-                        show_progress: bool = True) -> dict:
-    """Self-calibration (labelling/self_calibration.py) on a sample of the dataset's frames."""
+                        show_progress: bool = True, anchor=None) -> dict:
+    """Self-calibration (labelling/self_calibration.py) on a sample of the dataset's frames;
+    ``anchor``: the checked ``self_calibration.anchor_root`` dataset (opened here when not given)."""
     from tqdm import tqdm
 
     from lerobot_precise_labels.labelling.rig_calibration import dataset_cameras
 
     cams = list(dataset_cameras(dataset.meta.features))
-    anchor_ds = None if labeller.self_calibration.anchor_root is None else _anchor_dataset(dataset, labeller)
+    anchor_ds = anchor
+    if anchor_ds is None and labeller.self_calibration.anchor_root is not None:
+        anchor_ds = _anchor_dataset(dataset, labeller)
     sample = self_calibration_sample(episode_frames, labeller.self_calibration.max_frames)
     frames, stored = [], None
     with tqdm(total=sum(len(r) for _, r in sample), desc="self-calibration: read frames", unit="frame",
@@ -457,9 +462,7 @@ def _anchor_dataset(dataset, labeller: LabellerConfig):
         raise LabellingError(f"{where}: its {STATE_KEY} is {'an estimate' if sidecar.labelled else 'not measured'} "
                              f"(role {sidecar.role!r}{', labelled' if sidecar.labelled else ''}); the anchor needs a "
                              "recording with the robot holding the tool, whose state is the robot's kinematics")
-    feature = anchor.meta.features.get(STATE_KEY) or {}
-    names = feature.get("names")
-    names = list(names.get("axes", names)) if isinstance(names, dict) else list(names or [])
+    names = feature_names(anchor.meta.features.get(STATE_KEY) or {})
     if names != list(STATE_NAMES):
         raise LabellingError(f"{where}: {STATE_KEY} is named {names}, expected the tool pose {STATE_NAMES} "
                              "(position, 6D rotation, opening) in the rig's world frame")
@@ -481,7 +484,7 @@ def _world_anchor(anchor, labeller: LabellerConfig, model, corrections, show_pro
     and fit the world motion onto the robot's tool poses (self_calibration.world_anchor)."""
     from tqdm import tqdm
 
-    from lerobot_precise_labels.geometry import matrix_from_rot6d
+    from lerobot_precise_labels.geometry import pose_matrices
 
     table = anchor.hf_dataset.with_format("numpy")
     counts = [len(_episode_rows(anchor, e)) for e in range(anchor.meta.total_episodes)]
@@ -493,9 +496,7 @@ def _world_anchor(anchor, labeller: LabellerConfig, model, corrections, show_pro
             first = _episode_rows(anchor, e).start
             state = np.asarray(table[first + rows.start:first + rows.stop][STATE_KEY], dtype=np.float64)
             degrade = RigDegrader(labeller.rig, stream=ANCHOR_NOISE_STREAM + e)
-            for views, s in zip(dataset_camera_frames(anchor, e, rows), state, strict=True):
-                T = np.eye(4)
-                T[:3, :3], T[:3, 3] = matrix_from_rot6d(s[None, 3:9])[0], s[:3]
+            for views, T in zip(dataset_camera_frames(anchor, e, rows), pose_matrices(state), strict=True):
                 frames.append(degrade(views))
                 poses.append(T)
                 bar.update()
