@@ -146,7 +146,8 @@ def fit_rule(task_files: dict, path: Path) -> dict:
            for i, d in enumerate(demos)]
     model = fit_model(eps, [], FitActionModelConfig(), {"source": str(task_files["fit"])})
     model.save(path)
-    return {"frames": model.fitted_on["frames"], "gripper_lead_frames": model.gripper_lead_frames}
+    return {"frames": model.fitted_on["frames"], "gripper_lead_frames": model.gripper_lead_frames,
+            "gripper_release_lead_frames": model.gripper_release_lead_frames}
 
 
 # -- rollouts on the Panda ----------------------------------------------------------------------

@@ -64,7 +64,7 @@ def main() -> None:
 
     from lerobot_precise_labels.conversion.convert import ConvertConfig, convert
     from lerobot_precise_labels.geometry import matrix_from_rot6d, pose_matrices, rotation_angle_deg
-    from lerobot_precise_labels.labelling.actions import rule_gripper_lead
+    from lerobot_precise_labels.labelling.actions import rule_gripper_leads
     from lerobot_precise_labels.labelling.episode import (
         LabellerConfig,
         dataset_camera_frames,
@@ -189,7 +189,7 @@ def main() -> None:
                 pos.append(raw_pos[-1])
                 rot.append(raw_rot[-1])
                 opn.append(raw_opn[-1])
-                grip = gripper_commands(o, rule_gripper_lead(cfg.action))
+                grip = gripper_commands(o, rule_gripper_leads(cfg.action))
             bad_unflagged += int(np.sum((pos[-1] > 5.0) & ~np.array([e.flagged for e in est])))
             agree.append(np.sign(grip) == np.sign(commanded))
         return {

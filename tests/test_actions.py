@@ -19,12 +19,15 @@ from lerobot_precise_labels.labelling.action_model import (
     read_td_episodes,
 )
 from lerobot_precise_labels.labelling.actions import (
+    MODEL_FORMAT,
     ActionRuleConfig,
     ControllerInverseConfig,
     FittedConfig,
+    GripperLeads,
     NextPoseConfig,
     WindowModel,
     rule_from_record,
+    rule_gripper_leads,
     setpoints,
 )
 from lerobot_precise_labels.labelling.episode import LabellerConfig, labels_from_ground_truth
@@ -99,6 +102,11 @@ def test_fitted_rule_on_held_out_td_episodes(panda_td, tmp_path):
     assert held["gripper_agreement"] >= 0.97, held
     model = WindowModel.load(out)
     assert model.held_out == held and set(model.fitted_on["episodes"]).isdisjoint(held["episodes"])
+    # the fingers start closing the frame after the command; lift has no release, so its lead stays
+    # the default (a tie over every release lead must not pick 0)
+    assert model.gripper_leads() == GripperLeads(1, GripperLeads.release_frames), model.fitted_on
+    by_release = model.fitted_on["gripper_agreement_by_release_lead"]
+    assert len({v for k, v in by_release.items() if k != "0"}) == 1 and by_release["5"] == 1.0, by_release
     # the model is a label rule: applied to the held-out episodes' states it gives those errors
     episodes = {ep.index: ep for ep in read_td_episodes(panda_td)}
     pos, _ = _errors([episodes[i] for i in held["episodes"]], FittedConfig(model=out))
@@ -126,7 +134,20 @@ def test_a_fitted_rule_needs_its_model(tmp_path):
         labels_from_ground_truth(still, LabellerConfig(action=FittedConfig(model=bad)))
 
 
-@pytest.mark.parametrize("rule", [NextPoseConfig(frames=3, gripper_lead_frames=1),
+def test_records_and_models_from_before_the_release_lead_keep_one_lead(tmp_path):
+    """Labels made when one lead served both directions are remade with that lead, not the new default."""
+    old = rule_from_record({"type": "next_pose", "frames": 1, "gripper_lead_frames": 2})
+    assert (old.gripper_lead_frames, old.gripper_release_lead_frames) == (2, 2)
+    assert rule_gripper_leads(old) == GripperLeads(2, 2)
+    model = {"format": MODEL_FORMAT, "offsets": [1], "position_weights": [1.0], "rotation_weights": [1.0],
+             "position_bias_m": [0.0, 0.0, 0.0], "gripper_lead_frames": 3}
+    (tmp_path / "old.json").write_text(json.dumps(model))
+    assert rule_gripper_leads(FittedConfig(model=tmp_path / "old.json")) == GripperLeads(3, 3)
+    with pytest.raises(ValueError, match="gripper_release_lead_frames must be >= 0"):
+        NextPoseConfig(gripper_release_lead_frames=-1).validate()
+
+
+@pytest.mark.parametrize("rule", [NextPoseConfig(frames=3, gripper_lead_frames=2, gripper_release_lead_frames=3),
                                   ControllerInverseConfig(smoothing_window_frames=10, kp=120.0)])
 def test_rule_parameters_round_trip_through_the_dataset_meta(lift_td_hd, tmp_path, rule):
     from lerobot_precise_labels.contract import SIDECAR

@@ -16,7 +16,7 @@ from test_convert import _shorten
 
 from lerobot_precise_labels.conversion.convert import ConvertConfig, convert
 from lerobot_precise_labels.geometry import matrix_from_rot6d, rotation_angle_deg
-from lerobot_precise_labels.labelling.actions import NextPoseConfig
+from lerobot_precise_labels.labelling.actions import GripperLeads, NextPoseConfig
 from lerobot_precise_labels.labelling.episode import (
     LabellerConfig,
     LabellingError,
@@ -151,31 +151,61 @@ def test_dataset_without_depth_or_millimetre_read_back_is_refused(episode):
         next(dataset_camera_frames(mm, 0))
 
 
+def _close_hold_release():
+    """Openings and commands shaped as robosuite's Panda gripper moves (measured, GripperLeads):
+    close commanded at frame 10, the fingers move from 11 at ~6 mm/frame onto a 40 mm object,
+    release commanded at 40, the grip creeps 0.2 mm/frame for 4 frames, then opens."""
+    o = np.concatenate([np.full(11, 0.080), np.linspace(0.080, 0.040, 8)[1:], np.full(23, 0.040),
+                        0.040 + 0.0002 * np.arange(1, 5), np.linspace(0.0408, 0.080, 8)[1:], np.full(9, 0.080)])
+    t = np.arange(len(o))
+    return o, np.where((t >= 10) & (t < 40), 1.0, -1.0)
+
+
 def test_gripper_command_rule():
-    # open (init 43 mm) -> fully open -> closing onto a 40 mm cube -> held -> released
-    o = np.array([43, 50, 60, 70, 78, 80, 80, 80, 70, 55, 42, 40, 40, 40, 40, 45, 55, 70, 80, 80]) / 1000
-    cmd = gripper_commands(o, lookahead=2)
-    assert list(cmd[:6]) == [-1] * 6  # opening / fully open
-    assert list(cmd[6:13]) == [1] * 7  # closing (seen 2 frames ahead) and holding
-    assert list(cmd[13:]) == [-1] * 7  # releasing: the command leads the fingers by the lookahead
+    o, commanded = _close_hold_release()
+    cmd = gripper_commands(o)  # default leads: 1 frame closing, 5 opening
+    np.testing.assert_array_equal(cmd, commanded)
+    # one lead for both directions (the former rule, 2 frames) is early on the close and late on the release
+    wrong = np.flatnonzero(gripper_commands(o, GripperLeads(2, 2)) != commanded)
+    assert list(wrong) == [9, 40, 41, 42]
+    # an episode that ends while the fingers open: the motion last seen goes on
+    np.testing.assert_array_equal(gripper_commands(o[:47]), commanded[:47])
+    # the command is a state: a grip released only to 60 mm, then still, stays open; an episode
+    # that starts short of fully open and still starts closed (holding)
+    part = np.concatenate([o[:47], np.full(20, o[46])])
+    assert o[46] < 0.06 and (gripper_commands(part)[40:] == -1).all()
+    assert (gripper_commands(np.concatenate([np.full(10, 0.04), o[40:]]))[:10] == 1).all()
 
 
 def test_gripper_command_rule_reads_fingers_not_depth_noise():
-    """Opening noise of a real rig (0.5 mm, heavy-tailed) must not read as finger motion."""
-    from lerobot_precise_labels.labelling.episode import opening_noise_m
+    """Opening noise of a real rig (0.5 mm, heavy-tailed; or wandering over several frames)
+    must not read as finger motion."""
+    from scipy.ndimage import uniform_filter1d
 
-    # fully open, close at 4 mm/frame onto a 40 mm object, hold, release at 4 mm/frame, open
-    o = np.concatenate([np.full(30, 0.080), np.linspace(0.080, 0.040, 11)[1:], np.full(50, 0.040),
-                        np.linspace(0.040, 0.080, 11)[1:], np.full(30, 0.080)])
-    truth = gripper_commands(o, lookahead=2)
-    rng = np.random.default_rng(0)
-    noisy = o + rng.standard_t(3, size=len(o)) * 0.0005
-    assert 0.0001 < opening_noise_m(noisy) < 0.0008 and opening_noise_m(o) == 0.0  # ~0.45x the std (median residual)
-    new = (gripper_commands(noisy, lookahead=2) == truth).mean()
-    old = (gripper_commands(noisy, lookahead=2, smoothing_frames=1, noise_multiple=0.0) == truth).mean()
-    assert new >= 0.97 and old < 0.9, (new, old)
+    from lerobot_precise_labels.labelling.episode import _window_change, motion_noise_m
+
+    o, commanded = _close_hold_release()
+    o, commanded = np.concatenate([o, np.full(40, 0.080)]), np.concatenate([commanded, np.full(40, -1.0)])
+    assert (gripper_commands(o) == commanded).all()
+    assert motion_noise_m(_window_change(o, 5)[0]) == 0.0
+    # white noise of 0.5 mm: a 5-frame change spreads by sqrt(2) x 0.5 mm
+    white = o + np.random.default_rng(0).normal(0, 5e-4, len(o))
+    assert 0.0005 < motion_noise_m(_window_change(white, 5)[0]) < 0.0009
+    new, unfiltered = {"white": [], "wandering": []}, {"white": [], "wandering": []}
+    for seed in range(5):
+        rng = np.random.default_rng(seed)
+        noisy = {"white": o + rng.standard_t(3, size=len(o)) * 0.0005,
+                 # correlated over ~6 frames, as a real sensor's depth noise is: ~0.9 mm std
+                 "wandering": o + uniform_filter1d(rng.normal(size=len(o)), 6) * 0.0025}
+        for kind, x in noisy.items():
+            new[kind].append((gripper_commands(x) == commanded).mean())
+            unfiltered[kind].append((gripper_commands(x, smoothing_frames=1, noise_multiple=0.0) == commanded).mean())
+    for kind in new:
+        assert np.mean(new[kind]) >= 0.985 and min(new[kind]) >= 0.97, (kind, new[kind])
+        assert np.mean(unfiltered[kind]) < 0.95, (kind, unfiltered[kind])
+    truth = commanded
     # on clean openings the filter changes nothing
-    np.testing.assert_array_equal(gripper_commands(o, lookahead=2, smoothing_frames=1, noise_multiple=0.0), truth)
+    np.testing.assert_array_equal(gripper_commands(o, smoothing_frames=1, noise_multiple=0.0), truth)
     with pytest.raises(ValueError, match="odd"):
         LabellerConfig(opening_smoothing_frames=4)
     assert LabellerConfig.from_record({**LabellerConfig().to_record(), "opening_smoothing_frames": 7}) \

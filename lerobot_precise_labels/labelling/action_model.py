@@ -3,7 +3,8 @@
 A TD dataset holds, per frame, the robot's realised tool pose (``observation.state``, from
 proprioception) and the setpoint it was commanded (``action``). The fit finds the linear
 window model ``setpoint - pose = f(poses around t)`` (:func:`~.actions.fit_window_model`) and
-the gripper's lead (the look-ahead at which the finger motion best predicts the commands). A
+the gripper's leads, closing and opening (the look-aheads at which the finger motion best
+predicts the commands). A
 few episodes are held out; the model saved is the one fitted without them, so the held-out
 errors in its file describe exactly what it does on TD episodes it has not seen.
 
@@ -22,6 +23,7 @@ import numpy as np
 from lerobot_precise_labels.geometry import matrix_from_rot6d, rotation_angle_deg
 from lerobot_precise_labels.labelling.actions import (
     ControllerInverseConfig,
+    GripperLeads,
     NextPoseConfig,
     WindowModel,
     apply_window_filter,
@@ -45,7 +47,8 @@ class FitActionModelConfig:
     position_noise_m: float = 0.0005
     rotation_noise_deg: float = 0.1
     held_out_fraction: float = 0.2  # of the episodes, at least one when there are two or more
-    max_gripper_lead_frames: int = 6
+    max_gripper_lead_frames: int = 6  # closing leads tried: 0 .. this
+    max_gripper_release_lead_frames: int = 10  # opening leads tried: 0 .. this
     seed: int = 0
 
     def __post_init__(self):
@@ -57,6 +60,8 @@ class FitActionModelConfig:
             raise ValueError(f"--held_out_fraction must be in [0, 1), got {self.held_out_fraction}")
         if self.position_noise_m < 0 or self.rotation_noise_deg < 0:
             raise ValueError("noise levels must be >= 0")
+        if self.max_gripper_lead_frames < 0 or self.max_gripper_release_lead_frames < 0:
+            raise ValueError("--max_gripper_lead_frames and --max_gripper_release_lead_frames must be >= 0")
         if self.output.suffix != ".json":
             raise ValueError(f"--output must end in .json, got {self.output}")
 
@@ -139,23 +144,28 @@ def setpoint_errors(episodes: list[TdEpisode], filt) -> dict:
             "frames": int(len(p))}
 
 
-def gripper_agreement(episodes: list[TdEpisode], lead_frames: int, open_margin_m: float = 0.004,
+def gripper_agreement(episodes: list[TdEpisode], leads: GripperLeads, open_margin_m: float = 0.004,
                       motion_m: float = 0.001) -> float:
     from lerobot_precise_labels.labelling.episode import gripper_commands
 
-    hits = [np.sign(gripper_commands(ep.opening_m, lead_frames, open_margin_m, motion_m)) == np.sign(ep.gripper)
+    hits = [np.sign(gripper_commands(ep.opening_m, leads, open_margin_m, motion_m)) == np.sign(ep.gripper)
             for ep in episodes]
     return float(np.mean(np.concatenate(hits)))
 
 
 def fit_model(train: list[TdEpisode], test: list[TdEpisode], cfg: FitActionModelConfig,
               provenance: dict | None = None) -> WindowModel:
-    """The window model and gripper lead fitted on ``train``, with its errors on ``test``."""
+    """The window model and gripper leads fitted on ``train``, with its errors on ``test``."""
     offsets = [o for o in range(cfg.window_first_frame, cfg.window_last_frame + 1) if o != 0]
     filt = fit_window_model([(ep.pos_m, ep.rot, ep.goal_pos_m, ep.goal_rot) for ep in train], offsets,
                             cfg.position_noise_m, np.deg2rad(cfg.rotation_noise_deg))
-    leads = {k: gripper_agreement(train, k) for k in range(cfg.max_gripper_lead_frames + 1)}
-    lead = max(leads, key=lambda k: (leads[k], -k))  # ties go to the shorter lead
+    grid = {(c, r): gripper_agreement(train, GripperLeads(c, r)) for c in range(cfg.max_gripper_lead_frames + 1)
+            for r in range(cfg.max_gripper_release_lead_frames + 1)}
+    # ties go to the leads nearest the defaults: TD data without a release (lift) says nothing of
+    # the release lead, and must not make it 0
+    d = GripperLeads()
+    best = max(grid, key=lambda k: (grid[k], -abs(k[0] - d.close_frames) - abs(k[1] - d.release_frames)))
+    lead = GripperLeads(*best)
     held_out: dict = {}
     if test:
         held_out = {"episodes": [ep.index for ep in test], "fitted": setpoint_errors(test, filt),
@@ -166,11 +176,15 @@ def fit_model(train: list[TdEpisode], test: list[TdEpisode], cfg: FitActionModel
     return WindowModel(
         offsets=[int(o) for o in filt.offsets], position_weights=filt.position_weights.round(6).tolist(),
         rotation_weights=filt.rotation_weights.round(6).tolist(), position_bias_m=filt.position_bias_m.round(7).tolist(),
-        gripper_lead_frames=int(lead),
+        gripper_lead_frames=lead.close_frames, gripper_release_lead_frames=lead.release_frames,
         fitted_on={**(provenance or {}), "episodes": [ep.index for ep in train],
                    "frames": int(sum(len(ep.pos_m) for ep in train)), "position_noise_m": cfg.position_noise_m,
                    "rotation_noise_deg": cfg.rotation_noise_deg,
-                   "gripper_agreement_by_lead": {str(k): round(v, 4) for k, v in leads.items()}},
+                   # each lead's profile with the other at its best
+                   "gripper_agreement_by_lead": {str(c): round(v, 4) for (c, r), v in grid.items()
+                                                 if r == lead.release_frames},
+                   "gripper_agreement_by_release_lead": {str(r): round(v, 4) for (c, r), v in grid.items()
+                                                         if c == lead.close_frames}},
         held_out=held_out)
 
 
@@ -184,4 +198,5 @@ def fit_action_model(cfg: FitActionModelConfig) -> dict:
     model = fit_model(train, test, cfg, {"td_root": str(cfg.td_root.resolve())})
     model.save(cfg.output)
     return {"output": str(cfg.output), "train_episodes": len(train), "held_out_episodes": len(test),
-            "gripper_lead_frames": model.gripper_lead_frames, "held_out": model.held_out}
+            "gripper_lead_frames": model.gripper_lead_frames,
+            "gripper_release_lead_frames": model.gripper_release_lead_frames, "held_out": model.held_out}

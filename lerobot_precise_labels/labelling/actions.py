@@ -20,7 +20,8 @@ or the simulator's truth with ``--oracle=true``) into action labels:
 All three are linear filters over a window of local coordinates (position offsets and
 rotation vectors relative to frame t), so one engine, :func:`apply_window_filter`, runs them;
 a rule is its filter weights. The gripper channel is read off the finger opening, leading it
-by ``gripper_lead_frames`` (the gripper's own lag; ``fitted`` measures it on the TD data).
+by the gripper's own lag, one per direction (``gripper_lead_frames`` for closing,
+``gripper_release_lead_frames`` for opening; ``fitted`` measures both on the TD data).
 """
 
 from __future__ import annotations
@@ -38,15 +39,29 @@ MODEL_FORMAT = "lerobot-precise-labels/linear-window-action-model/v1"
 DEFAULT_RULE = "controller_inverse"
 
 
+@dataclass(frozen=True)
+class GripperLeads:
+    """How many frames the gripper command leads the finger motion it causes, per direction."""
+
+    # The command at t reads the finger motion over the next this-many frames, one lead per
+    # direction, because the gripper lags differently each way. robosuite's Panda fingers move more
+    # than 1 mm the frame after a close command (64 of 64 commands, six tasks, Panda and iiwa),
+    # but a released grip creeps for a few frames first: 3-5 frames to 1 mm (32 releases of
+    # 31-41 mm wide objects). On those 48 episodes' true openings, leads 1 / 5 match the
+    # commands on 99.9% of 9,062 frames; one lead of 2 for both (the former rule) on 98.6%.
+    close_frames: int = 1
+    release_frames: int = 5
+
+
 # -- rule configs (a draccus choice: --labeller.action.type=...) --------------------------------
 @dataclass
 class ActionRuleConfig(draccus.ChoiceRegistry):
     """How ``action[t]`` is built from the realised trajectory (see the module docstring)."""
 
-    # the gripper command at t reads the finger motion over the next this-many frames; robosuite's
-    # Panda fingers start moving the frame after the command changes (measured on TD data:
-    # docs/actions.md), so 2 frames of lead match the commands 98-99 per cent of the time
-    gripper_lead_frames: int = 2
+    # the gripper command's lead over the finger motion, closing and opening (GripperLeads says
+    # why these defaults)
+    gripper_lead_frames: int = GripperLeads.close_frames
+    gripper_release_lead_frames: int = GripperLeads.release_frames
 
     @classmethod
     def default_choice_name(cls) -> str:
@@ -58,8 +73,9 @@ class ActionRuleConfig(draccus.ChoiceRegistry):
         return self.get_choice_name(self.__class__)
 
     def validate(self) -> None:
-        if self.gripper_lead_frames < 0:
-            raise ValueError(f"gripper_lead_frames must be >= 0, got {self.gripper_lead_frames}")
+        for name in ("gripper_lead_frames", "gripper_release_lead_frames"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"--labeller.action.{name} must be >= 0, got {getattr(self, name)}")
 
     def to_record(self) -> dict:
         """What the dataset's meta and card record: the rule's name and every parameter."""
@@ -117,7 +133,8 @@ class ControllerInverseConfig(ActionRuleConfig):
 
         gains = controller_gains(self.robot)
         return ControllerInverseConfig(
-            gripper_lead_frames=self.gripper_lead_frames, robot=self.robot,
+            gripper_lead_frames=self.gripper_lead_frames, gripper_release_lead_frames=self.gripper_release_lead_frames,
+            robot=self.robot,
             kp=self.kp if self.kp is not None else gains.kp,
             damping_ratio=self.damping_ratio if self.damping_ratio is not None else gains.damping_ratio,
             control_freq_hz=self.control_freq_hz if self.control_freq_hz is not None else gains.control_freq_hz,
@@ -130,7 +147,8 @@ class FittedConfig(ActionRuleConfig):
     """A linear window model fitted on TD data (``lerobot-precise-labels fit-action-model``)."""
 
     model: Path | None = None
-    # the model file's own gripper lead replaces gripper_lead_frames unless this is false
+    # the model file's own gripper leads replace gripper_lead_frames and gripper_release_lead_frames
+    # unless this is false
     use_model_gripper_lead: bool = True
 
     def validate(self) -> None:
@@ -154,6 +172,8 @@ def rule_from_record(record: dict) -> ActionRuleConfig:
     record = dict(record)
     cls = ActionRuleConfig.get_choice_class(record.pop("type"))
     record.pop("model_content", None)
+    # records from before the release lead: one lead served both directions
+    record.setdefault("gripper_release_lead_frames", record.get("gripper_lead_frames", 2))
     fields = cls.__dataclass_fields__
     return cls(**{k: v for k, v in record.items() if k in fields})
 
@@ -232,9 +252,15 @@ class WindowModel:
     position_weights: list[float]
     rotation_weights: list[float]
     position_bias_m: list[float]
-    gripper_lead_frames: int
+    gripper_lead_frames: int  # closing
     fitted_on: dict = field(default_factory=dict)  # provenance: dataset, episodes, frames
     held_out: dict = field(default_factory=dict)  # error on TD episodes the fit did not see
+    # opening; None in model files from before the release lead: the closing lead served both
+    gripper_release_lead_frames: int | None = None
+
+    def gripper_leads(self) -> GripperLeads:
+        release = self.gripper_lead_frames if self.gripper_release_lead_frames is None else self.gripper_release_lead_frames
+        return GripperLeads(int(self.gripper_lead_frames), int(release))
 
     def filter(self) -> WindowFilter:
         return WindowFilter(self.offsets, self.position_weights, self.rotation_weights, self.position_bias_m)
@@ -314,10 +340,11 @@ def rule_filter(rule: ActionRuleConfig) -> WindowFilter:
     raise TypeError(f"no filter for action rule {type(rule).__name__}")
 
 
-def rule_gripper_lead(rule: ActionRuleConfig) -> int:
+def rule_gripper_leads(rule: ActionRuleConfig) -> GripperLeads:
+    """The gripper leads a rule uses (``fitted``: its model's, unless told otherwise)."""
     if isinstance(rule, FittedConfig) and rule.use_model_gripper_lead:
-        return int(WindowModel.load(rule.model).gripper_lead_frames)
-    return int(rule.gripper_lead_frames)
+        return WindowModel.load(rule.model).gripper_leads()
+    return GripperLeads(int(rule.gripper_lead_frames), int(rule.gripper_release_lead_frames))
 
 
 def setpoints(pos_m: np.ndarray, rot: np.ndarray, rule: ActionRuleConfig) -> tuple[np.ndarray, np.ndarray]:

@@ -4,18 +4,21 @@
 action rule (``LabellerConfig.action``, :mod:`~lerobot_precise_labels.labelling.actions`)
 derives from the estimated trajectory + a gripper command derived from the estimated opening.
 
-Gripper command rule (the person's intent, read off the fingers): at frame t the command is
-*close* (+1) when the fingers close over the next ``lookahead`` frames, or when they are held
-short of fully open and are not opening; otherwise *open* (-1). A gripper that holds an
-object stays short of fully open, so holding reads as close; releasing reads as open as soon
-as the fingers start to part. The opening is first median-filtered over
-``opening_smoothing_frames`` (it removes single-frame noise and keeps the fingers' ramps and
-steps where they are), and "moving" means a change larger than ``gripper_noise_multiple``
-times the episode's own opening noise (robust spread of the residual to that filter), never
-less than ``gripper_motion_m``: on a noisy rig the 1 mm threshold alone read depth noise as
-finger motion (measured, lift/stack/square with ``structured_light`` + calibration error +
-self-calibration, 409 frames: agreement with the true commands 81.4% -> 98.0%, the same as
-the rule reaches on the true openings; clean depth unchanged).
+Gripper command rule (the person's intent, read off the fingers): the command is a state that
+turns *close* (+1) where the fingers start to close (seen ``gripper_lead_frames`` ahead) and
+*open* (-1) where they start to open (seen ``gripper_release_lead_frames`` ahead) or are fully
+open, and holds in between. A gripper that holds an object stays closed until the fingers part;
+releasing reads as open the release lead before they do (a released grip creeps before it
+opens: :class:`~lerobot_precise_labels.labelling.actions.GripperLeads`). An episode that starts
+with the fingers short of fully open and not opening starts closed (holding). Where the
+episode ends within a lead, the motion of its last frames is taken to go on. The opening is
+first median-filtered over ``opening_smoothing_frames`` (it removes single-frame noise and
+keeps the fingers' ramps and steps where they are), and "moving" means a change over the lead larger than ``gripper_noise_multiple`` times the episode's own noise on such changes
+(their robust spread, :func:`motion_noise_m`), never less than ``gripper_motion_m``: on a noisy
+rig the 1 mm threshold alone read depth noise as finger motion (measured, lift/stack/square
+with ``structured_light`` + calibration error + self-calibration, 409 frames: agreement with
+the true commands 81.4% -> 98.0% with one lead of 2 frames and a per-frame noise estimate;
+clean depth unchanged).
 """
 
 from __future__ import annotations
@@ -29,9 +32,10 @@ from scipy.ndimage import median_filter
 from lerobot_precise_labels.geometry import rot6d_from_matrix
 from lerobot_precise_labels.labelling.actions import (
     ActionRuleConfig,
+    GripperLeads,
     default_rule,
     rule_from_record,
-    rule_gripper_lead,
+    rule_gripper_leads,
     setpoints,
 )
 from lerobot_precise_labels.labelling.gripper_model import MAX_OPENING_M, panda_gripper_model
@@ -75,12 +79,13 @@ class LabellerConfig:
     # best on the Panda (docs/actions.md); next_pose with frames=1 is the paper's rule.
     action: ActionRuleConfig = field(default_factory=default_rule)
     gripper_open_margin_m: float = 0.004  # "fully open" = within this of the maximum opening
-    gripper_motion_m: float = 0.001  # smaller changes over the lookahead are "not moving"
+    gripper_motion_m: float = 0.001  # smaller changes over a gripper lead are "not moving"
     # median window over the estimated opening, for the state and the gripper rule (1: none).
     # Measured (structured_light + calibration error + self-calibration, 409 frames): opening
     # error p95 2.24 -> 1.29 mm; the true openings move by at most 0.26 mm under it
     opening_smoothing_frames: int = 5
-    gripper_noise_multiple: float = 5.0  # "moving" threshold in units of the opening noise (0: off)
+    # "moving" threshold in units of the noise on the opening's changes over a lead (0: off)
+    gripper_noise_multiple: float = 5.0
     # local-polynomial smoother over the estimated pose track (labelling/smoothing.py)
     pose_smoothing: PoseSmoothingConfig = field(default_factory=PoseSmoothingConfig)
 
@@ -139,28 +144,48 @@ class EpisodeLabels:
     raw_state: np.ndarray | None = None  # (T, 10) float32: the same before the temporal smoothers
 
 
-def opening_noise_m(opening_m: np.ndarray, smoothing_frames: int = 5) -> float:
-    """Robust spread (1.4826 x MAD) of an opening trajectory around its running median: the
-    rig's noise floor on the opening, without ground truth (clean simulated depth ~0.05 mm;
-    ``structured_light`` + calibration error + self-calibration 0.17-0.47 mm)."""
-    o = np.asarray(opening_m, dtype=np.float64)
-    if smoothing_frames <= 1 or len(o) < smoothing_frames:
-        return 0.0
-    r = o - median_filter(o, size=smoothing_frames, mode="nearest")
-    return float(1.4826 * np.median(np.abs(r - np.median(r))))
+def motion_noise_m(change_m: np.ndarray) -> float:
+    """Robust spread (1.4826 x MAD) of an opening's changes over one window length, frame by
+    frame: the rig's noise floor on finger motion at that time scale, without ground truth. Most
+    frames of an episode the fingers are still, so the spread is the noise's; unlike a spread
+    per frame it includes noise that is correlated over the window (measured, lift with
+    ``structured_light`` + calibration error + self-calibration + anchor: a held grip's estimate
+    wandered 1.8 mm over 5 frames against a per-frame spread of 0.28 mm)."""
+    d = np.asarray(change_m, dtype=np.float64)
+    return float(1.4826 * np.median(np.abs(d - np.median(d)))) if len(d) else 0.0
 
 
-def gripper_commands(opening_m: np.ndarray, lookahead: int = 2, open_margin_m: float = 0.004,
+def _window_change(o: np.ndarray, frames: int) -> tuple[np.ndarray, np.ndarray]:
+    """(change, end value) of ``o`` over the ``frames``-frame window starting at each t; where
+    the episode ends sooner, over its last ``frames`` frames (the motion last seen goes on)."""
+    n = len(o)
+    if frames == 0 or n < 2:
+        return np.zeros(n), o
+    t = np.arange(n)
+    end, start = np.minimum(t + frames, n - 1), np.maximum(np.minimum(t, n - 1 - frames), 0)
+    return o[end] - o[start], o[end]
+
+
+def gripper_commands(opening_m: np.ndarray, leads: GripperLeads | None = None, open_margin_m: float = 0.004,
                      motion_m: float = 0.001, smoothing_frames: int = 5, noise_multiple: float = 5.0) -> np.ndarray:
     """-1 (open) / +1 (close) per frame from an opening trajectory; see the module docstring."""
+    leads = leads or GripperLeads()
     raw = np.asarray(opening_m, dtype=np.float64)
     o = median_filter(raw, size=smoothing_frames, mode="nearest") if smoothing_frames > 1 else raw
-    motion_m = max(motion_m, noise_multiple * opening_noise_m(raw, smoothing_frames))
-    future = np.concatenate([o[lookahead:], np.repeat(o[-1:], lookahead)]) if lookahead else o
-    change = future - o
-    closing = change < -motion_m
-    held_short = (future < MAX_OPENING_M - open_margin_m) & ~(change > motion_m)
-    return np.where(closing | held_short, 1.0, -1.0)
+    close_change, close_future = _window_change(o, leads.close_frames)
+    release_change, _ = _window_change(o, leads.release_frames)
+    closing = close_change < -max(motion_m, noise_multiple * motion_noise_m(close_change))
+    opening = release_change > max(motion_m, noise_multiple * motion_noise_m(release_change))
+    fully_open = close_future >= MAX_OPENING_M - open_margin_m
+    # the command is a state: it changes where the fingers start closing (close) or start
+    # opening or are fully open (open), and holds between those events, so a still grip whose
+    # estimate wanders under the threshold keeps its command (measured: a per-frame rule read
+    # a slow final approach to fully open as a held grip on 3 of 409 noisy frames)
+    event = np.where(closing, 1.0, np.where(opening | fully_open, -1.0, 0.0))
+    if len(event) and event[0] == 0:  # an episode that starts holding something starts closed
+        event[0] = 1.0 if not opening[0] else -1.0
+    last = np.maximum.accumulate(np.where(event != 0, np.arange(len(event)), 0))
+    return event[last]
 
 
 def label_episode(frames: Iterable[list[CameraFrame]], config: LabellerConfig | None = None,
@@ -226,7 +251,7 @@ def labels_from_estimates(estimates: list[FrameEstimate], cfg: LabellerConfig) -
     opening = median_filter(raw_opening, size=w, mode="nearest") if w > 1 and len(raw_opening) >= w else raw_opening
     state = np.concatenate([pos, rot6d_from_matrix(rot), opening[:, None]], axis=1).astype(np.float32)
     goal_pos, goal_rot = setpoints(pos, rot, cfg.action)
-    grip = gripper_commands(raw_opening, rule_gripper_lead(cfg.action), cfg.gripper_open_margin_m, cfg.gripper_motion_m,
+    grip = gripper_commands(raw_opening, rule_gripper_leads(cfg.action), cfg.gripper_open_margin_m, cfg.gripper_motion_m,
                             cfg.opening_smoothing_frames, cfg.gripper_noise_multiple)
     action = np.concatenate([goal_pos, rot6d_from_matrix(goal_rot), grip[:, None]], axis=1).astype(np.float32)
     return EpisodeLabels(
