@@ -43,12 +43,13 @@ DEFAULT_RULE = "controller_inverse"
 class GripperLeads:
     """How many frames the gripper command leads the finger motion it causes, per direction."""
 
-    # The command at t reads the finger motion over the next this-many frames, one lead per
-    # direction, because the gripper lags differently each way. robosuite's Panda fingers move more
-    # than 1 mm the frame after a close command (64 of 64 commands, six tasks, Panda and iiwa),
-    # but a released grip creeps for a few frames first: 3-5 frames to 1 mm (32 releases of
-    # 31-41 mm wide objects). On those 48 episodes' true openings, leads 1 / 5 match the
-    # commands on 99.9% of 9,062 frames; one lead of 2 for both (the former rule) on 98.6%.
+    # The command reads the finger motion over the next this-many frames, one lead per direction,
+    # because the gripper lags differently each way. robosuite's Panda fingers move more than 1 mm
+    # the frame after a close command (64 of 64 commands), but a released grip creeps first: 3-6
+    # frames to 1 mm (40 releases of 31-49 mm wide objects). 48 episodes (six tasks, Panda and
+    # iiwa, seed 100; not the benchmarks' episodes), true openings: the rule with these leads
+    # matches the commands on 99.88% of 13,603 frames; the former rule (one lead of 2 frames,
+    # read frame by frame) on 98.40%.
     close_frames: int = 1
     release_frames: int = 5
 
