@@ -13,12 +13,13 @@ opens: :class:`~lerobot_precise_labels.labelling.actions.GripperLeads`). An epis
 with the fingers short of fully open and not opening starts closed (holding). Where the
 episode ends within a lead, the motion of its last frames is taken to go on. The opening is
 first median-filtered over ``opening_smoothing_frames`` (it removes single-frame noise and
-keeps the fingers' ramps and steps where they are), and "moving" means a change over the lead larger than ``gripper_noise_multiple`` times the episode's own noise on such changes
-(their robust spread, :func:`motion_noise_m`), never less than ``gripper_motion_m``: on a noisy
-rig the 1 mm threshold alone read depth noise as finger motion (measured, lift/stack/square
-with ``structured_light`` + calibration error + self-calibration, 409 frames: agreement with
-the true commands 81.4% -> 98.0% with one lead of 2 frames and a per-frame noise estimate;
-clean depth unchanged).
+keeps the fingers' ramps and steps where they are), and "moving" means a change over the lead
+larger than ``gripper_noise_multiple`` times the episode's own noise on such changes (their
+robust spread, :func:`motion_noise_m`), never less than ``gripper_motion_m``: on a noisy rig
+the 1 mm threshold alone read depth noise as finger motion. Measured on lift/stack/square,
+409 frames, ``structured_light`` + calibration error + self-calibration + world anchor
+(``benchmarks/labeling.py``): agreement with the true commands 97.8% with the former rule
+(one 2-frame lead, read frame by frame) -> 99.3%; clean depth 99.2% -> 99.8%.
 """
 
 from __future__ import annotations
