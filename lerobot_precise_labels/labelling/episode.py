@@ -183,8 +183,8 @@ def gripper_commands(opening_m: np.ndarray, leads: GripperLeads | None = None, o
     # estimate wanders under the threshold keeps its command (measured: a per-frame rule read
     # a slow final approach to fully open as a held grip on 3 of 409 noisy frames)
     event = np.where(closing, 1.0, np.where(opening | fully_open, -1.0, 0.0))
-    if len(event) and event[0] == 0:  # an episode that starts holding something starts closed
-        event[0] = 1.0 if not opening[0] else -1.0
+    if len(event) and event[0] == 0:  # short of fully open and still: it starts holding, closed
+        event[0] = 1.0
     last = np.maximum.accumulate(np.where(event != 0, np.arange(len(event)), 0))
     return event[last]
 
