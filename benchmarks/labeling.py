@@ -12,7 +12,9 @@ excluding video decoding: the timed loop runs pinned to one core with one OpenMP
 ``--cores=2`` lets it use two). Ratios are ours / reference. A third
 set of rows runs ours on the same frames seen through each rig model of ``--rigs``
 (labelling/rig_model.py: sensor presets, and the same with a calibration error per camera),
-degraded before the timed loop, with frames/s relative to the clean row.
+degraded outside the timed loop, with frames/s relative to the clean row. Our rows are timed
+frame by frame in turn (frame i of every row, then frame i + 1), so that their frames/s ratios
+are measured under the same load; the reference runs in a pass of its own.
 """
 
 from __future__ import annotations
@@ -132,45 +134,88 @@ def main() -> None:
         return world_anchor(frames_a, poses_a, model, colour, corrections, erode_px=cfg.erode_px,
                             tracker=cfg.tracker, points=cfg.points, cfg=sc)
 
-    def run(make_tracker, rig: RigModelConfig | None = None, selfcal: bool = False, as_labels: bool = True,
-            anchor: bool = False):
-        """``as_labels``: errors of the labels that `label` writes (labels_from_estimates: flagged
-        frames filled, temporal smoothers, gripper rule); off for the paper-literal reference,
-        whose raw per-frame estimates are its labels. Both report the raw tracker errors too."""
-        pos, rot, opn, agree, flagged, seconds, frames, iterations = [], [], [], [], 0, 0.0, 0, []
+    @dataclass
+    class Row:
+        """One row of the table: a tracker on the clean frames or on a rig model's. ``as_labels``:
+        errors of the labels that `label` writes (labels_from_estimates: flagged frames filled,
+        temporal smoothers, gripper rule); off for the paper-literal reference, whose raw
+        per-frame estimates are its labels. Both report the raw tracker errors too."""
+
+        make_tracker: object
+        rig: RigModelConfig | None = None
+        selfcal: bool = False
+        anchor: bool = False
+        as_labels: bool = True
+
+    def degraded_episode(row: Row, k: int):
+        """Episode k's frames as the row's rig sees them, one at a time: a real rig's errors come
+        with its frames, so they are drawn outside the timed loop. The same stream gives the same
+        frames on every pass (the draws are made in frame order)."""
+        if row.rig is None:
+            yield from episodes[k][1]
+            return
+        degrade = RigDegrader(row.rig, stream=k)
+        for v in episodes[k][1]:
+            yield degrade(v)
+
+    def calibrate(row: Row) -> dict:
+        """Self-calibration once per rig (all episodes), as `label` does once per dataset."""
+        out = {"corrections": None, "first_views": next(degraded_episode(row, 0))}
+        if not row.selfcal:
+            return out
+        sample = self_calibration_sample([len(e[1]) for e in episodes], SelfCalibrationConfig().max_frames)
+        wanted = {(e, i) for e, rows in sample for i in rows}
+        kept = {(e, i): v for e in sorted({e for e, _ in sample})
+                for i, v in enumerate(degraded_episode(row, e)) if (e, i) in wanted}
+        frames_cal = []
+        for e, rows in sample:  # runs in the sample's order, a None between runs (as `label`)
+            frames_cal += [kept[e, i] for i in rows] + [None]
+        t0 = time.perf_counter()
+        result = self_calibrate(frames_cal, model, colour, tracker=cfg.tracker, points=cfg.points,
+                                cfg=SelfCalibrationConfig(enabled=True))
+        corrections = result.corrections
+        if row.anchor:
+            fitted = fit_anchor(row.rig, corrections)
+            corrections = anchored(corrections, fitted)
+            out["anchor_record"] = fitted.to_record()
+        out.update(corrections=corrections, calib_s=time.perf_counter() - t0)
+        return out
+
+    def track(rows: dict[str, Row], calibrations: dict[str, dict]) -> dict[str, tuple[list, float]]:
+        """Every row's estimates per episode and its tracking seconds (segmentation + registration).
+
+        The rows are timed frame by frame in turn (frame i of every row, then frame i + 1): the
+        rows' frames/s are then measured under the same load of the machine, so that their ratio
+        is not at the mercy of what else the machine did while one row ran. Timed one row after
+        another, three quiet runs of the same code gave structured_light / clean 0.81, 0.93 and
+        0.74 (docs/real_rig.md)."""
+        estimates = {name: [] for name in rows}
+        seconds = dict.fromkeys(rows, 0.0)
+        for k in range(len(episodes)):
+            trackers = {name: row.make_tracker() for name, row in rows.items()}
+            streams = {name: degraded_episode(row, k) for name, row in rows.items()}
+            for name in rows:
+                estimates[name].append([])
+            names = list(rows)
+            for i in range(len(episodes[k][1])):
+                # every row's views of frame i drawn first, then the rows timed in an order that
+                # rotates frame by frame: no row is always the one after the draws (cold caches)
+                frame_views = {name: apply_corrections(next(streams[name]), calibrations[name]["corrections"])
+                               for name in names}
+                for name in names[i % len(names):] + names[:i % len(names)]:
+                    views = frame_views[name]
+                    t0 = time.perf_counter()
+                    points = fuse_tool_points(views, colour, erode_px=cfg.erode_px, points=cfg.points)
+                    estimates[name][k].append(trackers[name].update(points))
+                    seconds[name] += time.perf_counter() - t0
+        return {name: (estimates[name], seconds[name]) for name in rows}
+
+    def summarise(row: Row, estimates: list, seconds: float, calibration: dict) -> dict:
+        pos, rot, opn, agree, flagged, frames, iterations = [], [], [], [], 0, 0, []
         raw_pos, raw_rot, raw_opn = [], [], []
-        bad_unflagged, calib_s, moved, anchor_record = 0, 0.0, [], None
-        degraded = []
-        for k, (_, views, _truth, _commanded) in enumerate(episodes):
-            if rig is not None:  # a real rig's errors come with its frames: drawn outside the timed loop
-                degrade = RigDegrader(rig, stream=k)
-                views = [degrade(v) for v in views]
-            degraded.append(views)
-        corrections = None
-        if selfcal:  # once per rig (all episodes), as `label` does once per dataset
-            sample = self_calibration_sample([len(v) for v in degraded], SelfCalibrationConfig().max_frames)
-            frames_cal = []
-            for e, rows in sample:
-                frames_cal += [degraded[e][i] for i in rows] + [None]
-            t0 = time.perf_counter()
-            result = self_calibrate(frames_cal, model, colour, tracker=cfg.tracker, points=cfg.points,
-                                    cfg=SelfCalibrationConfig(enabled=True))
-            corrections = result.corrections
-            if anchor:
-                fitted = fit_anchor(rig, corrections)
-                corrections = anchored(corrections, fitted)
-                anchor_record = fitted.to_record()
-            calib_s = time.perf_counter() - t0
-            moved = [c.moved(v.camera_to_world) for c, v in zip(corrections, degraded[0][0], strict=False)]
-        for k, (_, _, truth, commanded) in enumerate(episodes):
-            tracker = make_tracker()
-            views = [apply_corrections(v, corrections) for v in degraded[k]]
-            est = []
-            t0 = time.perf_counter()
-            for v in views:
-                est.append(tracker.update(fuse_tool_points(v, colour, erode_px=cfg.erode_px, points=cfg.points)))
-            seconds += time.perf_counter() - t0
-            frames += len(views)
+        bad_unflagged = 0
+        for (_, _, truth, commanded), est in zip(episodes, estimates, strict=True):
+            frames += len(est)
             flagged += sum(e.flagged for e in est)
             iterations += [e.icp_iterations for e in est]
             T = np.stack([e.world_from_tool if e.world_from_tool is not None else np.eye(4) for e in est])
@@ -179,7 +224,7 @@ def main() -> None:
             raw_pos.append(np.linalg.norm(T[:, :3, 3] - truth[:, :3], axis=1) * 1000)
             raw_rot.append(rotation_angle_deg(T[:, :3, :3], true_rot))
             raw_opn.append(np.abs(o - truth[:, 9]) * 1000)
-            if as_labels:
+            if row.as_labels:
                 lab = labels_from_estimates(est, cfg)
                 pos.append(np.linalg.norm(lab.state[:, :3] - truth[:, :3], axis=1) * 1000)
                 rot.append(rotation_angle_deg(matrix_from_rot6d(lab.state[:, 3:9]), true_rot))
@@ -192,6 +237,10 @@ def main() -> None:
                 grip = gripper_commands(o, rule_gripper_leads(cfg.action))
             bad_unflagged += int(np.sum((pos[-1] > 5.0) & ~np.array([e.flagged for e in est])))
             agree.append(np.sign(grip) == np.sign(commanded))
+        corrections = calibration["corrections"]
+        moved = [c.moved(v.camera_to_world) for c, v in zip(corrections, calibration["first_views"], strict=False)
+                 ] if corrections is not None else []
+        anchor_record = calibration.get("anchor_record")
         return {
             "position_error_mm": _stats(np.concatenate(pos)), "rotation_error_deg": _stats(np.concatenate(rot)),
             "opening_error_mm": _stats(np.concatenate(opn)),
@@ -203,20 +252,25 @@ def main() -> None:
             "tracker_before_smoothing": {"position_error_mm": _stats(np.concatenate(raw_pos)),
                                          "rotation_error_deg": _stats(np.concatenate(raw_rot)),
                                          "opening_error_mm": _stats(np.concatenate(raw_opn))},
-            **({"self_calibration_s": round(calib_s, 1),
-                "self_calibration_moved_mm_deg": [[round(a, 2), round(b, 3)] for a, b in moved]} if selfcal else {}),
-            **({"world_anchor": anchor_record} if anchor_record is not None else {}), "frames_per_s_per_core" if a.cores == 1 else "frames_per_s": round(frames / seconds, 2),
+            **({"self_calibration_s": round(calibration["calib_s"], 1),
+                "self_calibration_moved_mm_deg": [[round(a, 2), round(b, 3)] for a, b in moved]} if row.selfcal else {}),
+            **({"world_anchor": anchor_record} if anchor_record is not None else {}),
+            "frames_per_s_per_core" if a.cores == 1 else "frames_per_s": round(frames / seconds, 2),
         }
+
+    def run(rows: dict[str, Row]) -> dict[str, dict]:
+        calibrations = {name: calibrate(row) for name, row in rows.items()}
+        tracked = track(rows, calibrations)
+        return {name: summarise(row, *tracked[name], calibrations[name]) for name, row in rows.items()}
 
     os.sched_setaffinity(0, set(sorted(os.sched_getaffinity(0))[: a.cores]))
     # outside the timed loops: the look-up tables (built once per process) and the compiled kernels
     # (numba compiles on a checkout's first call, seconds that would land in the first timed row)
     GripperTracker(model, cfg.tracker).update(fuse_tool_points(episodes[0][1][0], colour, erode_px=cfg.erode_px,
                                                                points=cfg.points))
-    reference = run(lambda: ReferenceTracker(model), as_labels=False)
-    ours = run(lambda: GripperTracker(model, cfg.tracker))
     calibration = CalibrationErrorConfig(translation_m=a.calibration_error_mm / 1000, rotation_deg=a.calibration_error_deg)
-    def rig_row(name: str) -> dict:
+
+    def rig_row(name: str) -> Row:
         sensor, *extra = name.split("+")
         unknown = set(extra) - {"calibration", "selfcal", "anchor"}
         if unknown:
@@ -225,10 +279,16 @@ def main() -> None:
             raise SystemExit(f"--rigs {name!r}: +anchor is a step of self-calibration: add +selfcal")
         rig = RigModelConfig(sensor=sensor, calibration_error=calibration if "calibration" in extra
                              else CalibrationErrorConfig())
-        return run(lambda: GripperTracker(model, cfg.tracker), rig, selfcal="selfcal" in extra,
-                   anchor="anchor" in extra)
+        return Row(lambda: GripperTracker(model, cfg.tracker), rig, selfcal="selfcal" in extra, anchor="anchor" in extra)
 
-    rigs = {name: rig_row(name) for name in a.rigs.split(",") if name}
+    rig_rows = {name: rig_row(name) for name in a.rigs.split(",") if name}  # flags checked before any tracking
+    # the reference in a pass of its own: its Open3D KD-trees, interleaved, would evict our
+    # look-up tables from the cache between our frames and slow our rows for its sake; its
+    # ratio to ours (~30x) is not one the machine's load could turn
+    reference = run({"reference": Row(lambda: ReferenceTracker(model), as_labels=False)})["reference"]
+    ours_and_rigs = run({"ours": Row(lambda: GripperTracker(model, cfg.tracker)), **rig_rows})
+    ours = ours_and_rigs.pop("ours")
+    rigs = ours_and_rigs
     ratio = {k: round(ours[k]["median"] / max(reference[k]["median"], 1e-9), 4)
              for k in ("position_error_mm", "rotation_error_deg", "opening_error_mm")}
     fps = "frames_per_s_per_core" if a.cores == 1 else "frames_per_s"
