@@ -23,6 +23,10 @@ per-part look-up is written out in both :func:`nearest_parts` and :func:`opening
 same points, both versions in one run on a loaded machine). Two more tries, 2026-12-17 (3,000
 and 800 model points, bit-identical results): a helper taking the arrays one by one and
 returning (sample, distance), 4x and 10x slower; one returning only the distance, 1.7x and 2.5x.
+A third, 2026-12-17 (bit-identical on 1,648 calls recorded from 60 square frames): one
+whole-array kernel for both (best sample, distance and part of every point; ``nearest_parts``
+gathers, ``opening_cost`` sums): ``nearest_parts`` as fast, ``opening_cost`` 1.2-2.4x slower
+(three arrays allocated per call and a second pass, for a few hundred finger points).
 """
 
 from __future__ import annotations
