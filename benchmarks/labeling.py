@@ -23,6 +23,7 @@ import json
 import os
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -141,7 +142,7 @@ def main() -> None:
         temporal smoothers, gripper rule); off for the paper-literal reference, whose raw
         per-frame estimates are its labels. Both report the raw tracker errors too."""
 
-        make_tracker: object
+        make_tracker: Callable[[], object]  # a fresh tracker per episode
         rig: RigModelConfig | None = None
         selfcal: bool = False
         anchor: bool = False
@@ -188,7 +189,8 @@ def main() -> None:
         rows' frames/s are then measured under the same load of the machine, so that their ratio
         is not at the mercy of what else the machine did while one row ran. Timed one row after
         another, three quiet runs of the same code gave structured_light / clean 0.81, 0.93 and
-        0.74 (docs/real_rig.md)."""
+        0.74; interleaved, three runs back to back gave 0.836, 0.834 and 0.830, with every error
+        the same to the last digit (docs/real_rig.md)."""
         estimates = {name: [] for name in rows}
         seconds = dict.fromkeys(rows, 0.0)
         for k in range(len(episodes)):
