@@ -16,7 +16,9 @@ first median-filtered over ``opening_smoothing_frames`` (it removes single-frame
 keeps the fingers' ramps and steps where they are), and "moving" means a change over the lead
 larger than ``gripper_noise_multiple`` times the episode's own noise on such changes (their
 robust spread, :func:`motion_noise_m`), never less than ``gripper_motion_m``: on a noisy rig
-the 1 mm threshold alone read depth noise as finger motion. Measured on lift/stack/square,
+the 1 mm threshold alone read depth noise as finger motion. An event counts only when the
+fingers then travel ``gripper_event_travel_m`` (10 mm) its way within a few frames: an
+estimate that creeps while the fingers hold still is not a release. Measured on lift/stack/square,
 409 frames, ``structured_light`` + calibration error + self-calibration + world anchor
 (``benchmarks/labeling.py``): agreement with the true commands 97.8% with the former rule
 (one 2-frame lead, read frame by frame) -> 99.3%; clean depth 99.2% -> 99.8%.
@@ -87,6 +89,15 @@ class LabellerConfig:
     opening_smoothing_frames: int = 5
     # "moving" threshold in units of the noise on the opening's changes over a lead (0: off)
     gripper_noise_multiple: float = 5.0
+    # a finger event counts only when the fingers then travel this far in its direction within
+    # GRIPPER_CONFIRM_FRAMES after its lead (0: off). Why: the estimated opening of a held needle
+    # (threading, clean depth) crept 12.5 -> 15.8 mm after the grasp; the rule read it as a
+    # release and held "open" to the episode's end, and the replay dropped the needle. On 127
+    # episodes of the six tasks (runs/executability: TD, fit and HD demonstrations, true
+    # openings) agreement with the true commands 99.47 -> 99.87%; on the 30 HD episodes'
+    # estimated openings 97.24 -> 99.55%; 5 mm left a true-opening creep in two stack episodes.
+    # Objects wider than the maximum opening less this cannot be seen grasped.
+    gripper_event_travel_m: float = 0.01
     # local-polynomial smoother over the estimated pose track (labelling/smoothing.py)
     pose_smoothing: PoseSmoothingConfig = field(default_factory=PoseSmoothingConfig)
 
@@ -97,6 +108,9 @@ class LabellerConfig:
                              f"got {self.opening_smoothing_frames}")
         if self.gripper_noise_multiple < 0:
             raise ValueError(f"--labeller.gripper_noise_multiple must be >= 0, got {self.gripper_noise_multiple}")
+        if not 0 <= self.gripper_event_travel_m < MAX_OPENING_M:
+            raise ValueError(f"--labeller.gripper_event_travel_m must be in [0, {MAX_OPENING_M}), "
+                             f"got {self.gripper_event_travel_m}")
 
     def to_record(self) -> dict:
         """JSON-ready parameters (the action rule with its ``type`` and, for ``fitted``, the model)."""
@@ -121,6 +135,7 @@ class LabellerConfig:
         # records from before the smoothers and the noise-aware gripper rule: what made their labels
         d.setdefault("opening_smoothing_frames", 1)
         d.setdefault("gripper_noise_multiple", 0.0)
+        d.setdefault("gripper_event_travel_m", 0.0)  # and before the travel test
         d["pose_smoothing"] = PoseSmoothingConfig(**d.get("pose_smoothing", {"window_frames": 1}))
         return cls(**d)
 
@@ -145,6 +160,12 @@ class EpisodeLabels:
     raw_state: np.ndarray | None = None  # (T, 10) float32: the same before the temporal smoothers
 
 
+# frames after a finger event's lead within which the fingers must travel
+# ``LabellerConfig.gripper_event_travel_m``: a grasp or release of these tasks' objects moves them
+# 10 mm within a few frames
+GRIPPER_CONFIRM_FRAMES = 10
+
+
 def motion_noise_m(change_m: np.ndarray) -> float:
     """Robust spread (1.4826 x MAD) of an opening's changes over one window length, frame by
     frame: the rig's noise floor on finger motion at that time scale, without ground truth. Most
@@ -167,8 +188,17 @@ def _window_change(o: np.ndarray, frames: int) -> tuple[np.ndarray, np.ndarray]:
     return o[end] - o[start], o[end]
 
 
+def _travel(o: np.ndarray, frames: int, sign: float) -> tuple[np.ndarray, np.ndarray]:
+    """(largest travel of ``o`` in the direction ``sign`` over the next ``frames`` frames from
+    each t, whether that window runs past the episode's end)."""
+    n = len(o)
+    ahead = np.minimum(np.arange(n)[:, None] + np.arange(frames + 1)[None], n - 1)
+    return np.max(sign * (o[ahead] - o[:, None]), axis=1), np.arange(n) + frames > n - 1
+
+
 def gripper_commands(opening_m: np.ndarray, leads: GripperLeads | None = None, open_margin_m: float = 0.004,
-                     motion_m: float = 0.001, smoothing_frames: int = 5, noise_multiple: float = 5.0) -> np.ndarray:
+                     motion_m: float = 0.001, smoothing_frames: int = 5, noise_multiple: float = 5.0,
+                     travel_m: float = 0.01) -> np.ndarray:
     """-1 (open) / +1 (close) per frame from an opening trajectory; see the module docstring."""
     leads = leads or GripperLeads()
     raw = np.asarray(opening_m, dtype=np.float64)
@@ -177,6 +207,10 @@ def gripper_commands(opening_m: np.ndarray, leads: GripperLeads | None = None, o
     release_change, _ = _window_change(o, leads.release_frames)
     closing = close_change < -max(motion_m, noise_multiple * motion_noise_m(close_change))
     opening = release_change > max(motion_m, noise_multiple * motion_noise_m(release_change))
+    if travel_m > 0:  # a real event goes on: the fingers travel, a creeping estimate does not
+        for moving, frames, sign in ((closing, leads.close_frames, -1.0), (opening, leads.release_frames, 1.0)):
+            travel, cut = _travel(o, frames + GRIPPER_CONFIRM_FRAMES, sign)
+            moving &= (travel >= travel_m) | cut  # cut by the episode's end: the motion is taken to go on
     fully_open = close_future >= MAX_OPENING_M - open_margin_m
     # the command is a state: it changes where the fingers start closing (close) or start
     # opening or are fully open (open), and holds between those events, so a still grip whose
@@ -253,7 +287,7 @@ def labels_from_estimates(estimates: list[FrameEstimate], cfg: LabellerConfig) -
     state = np.concatenate([pos, rot6d_from_matrix(rot), opening[:, None]], axis=1).astype(np.float32)
     goal_pos, goal_rot = setpoints(pos, rot, cfg.action)
     grip = gripper_commands(raw_opening, rule_gripper_leads(cfg.action), cfg.gripper_open_margin_m, cfg.gripper_motion_m,
-                            cfg.opening_smoothing_frames, cfg.gripper_noise_multiple)
+                            cfg.opening_smoothing_frames, cfg.gripper_noise_multiple, cfg.gripper_event_travel_m)
     action = np.concatenate([goal_pos, rot6d_from_matrix(goal_rot), grip[:, None]], axis=1).astype(np.float32)
     return EpisodeLabels(
         state=state, action=action,
