@@ -177,6 +177,31 @@ def test_gripper_command_rule():
     assert (gripper_commands(np.concatenate([np.full(10, 0.04), o[40:]]))[:10] == 1).all()
 
 
+def test_a_creeping_estimate_of_a_held_grip_is_not_a_release():
+    """Threading, clean depth: the estimated opening of a held needle crept 12.5 -> 15.8 mm over
+    ten frames after the grasp. Without the travel test the rule read that as a release and held
+    "open" to the end (the replay dropped the needle); with it the grip stays closed, and the
+    real release, later, still reads where it is commanded."""
+    # as _close_hold_release, with an 80-frame hold: close commanded at 10, release at 97
+    o = np.concatenate([np.full(11, 0.080), np.linspace(0.080, 0.040, 8)[1:], np.full(80, 0.040),
+                        0.040 + 0.0002 * np.arange(1, 5), np.linspace(0.0408, 0.080, 8)[1:], np.full(9, 0.080)])
+    t = np.arange(len(o))
+    commanded = np.where((t >= 10) & (t < 97), 1.0, -1.0)
+    np.testing.assert_array_equal(gripper_commands(o), commanded)
+    creep = o.copy()
+    creep[19:29] += np.linspace(0.0, 0.0033, 10)  # the estimate creeps up 3.3 mm while held
+    creep[29:101] += 0.0033
+    creep[101:] = np.maximum(creep[101:], creep[100])  # the release from there, as before
+    np.testing.assert_array_equal(gripper_commands(creep), commanded)
+    wrong = np.flatnonzero(gripper_commands(creep, travel_m=0.0) != commanded)
+    assert wrong[0] < 25 and list(wrong) == list(range(wrong[0], 97)), wrong  # "open" from the creep on
+    with pytest.raises(ValueError, match="gripper_event_travel_m"):
+        LabellerConfig(gripper_event_travel_m=-0.001)
+    # records from before the test keep what made their labels: no travel test
+    old = {k: v for k, v in LabellerConfig().to_record().items() if k != "gripper_event_travel_m"}
+    assert LabellerConfig.from_record(old).gripper_event_travel_m == 0.0
+
+
 def test_gripper_command_rule_reads_fingers_not_depth_noise():
     """Opening noise of a real rig (0.5 mm, heavy-tailed; or wandering over several frames)
     must not read as finger motion."""
