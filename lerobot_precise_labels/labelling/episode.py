@@ -94,8 +94,9 @@ class LabellerConfig:
     # (threading, clean depth) crept 12.5 -> 15.8 mm after the grasp; the rule read it as a
     # release and held "open" to the episode's end, and the replay dropped the needle. On 127
     # episodes of the six tasks (runs/executability: TD, fit and HD demonstrations, true
-    # openings) agreement with the true commands 99.47 -> 99.87%; on the 30 HD episodes'
-    # estimated openings 97.24 -> 99.55%; 5 mm left a true-opening creep in two stack episodes.
+    # openings) agreement with the true commands 99.47 -> 99.87 per cent; on the 30 HD
+    # episodes' estimated openings 97.24 -> 99.55 per cent (no percent sign here: argparse
+    # formats this help text); 5 mm left a true-opening creep in two stack episodes.
     # Objects wider than the maximum opening less this cannot be seen grasped.
     gripper_event_travel_m: float = 0.01
     # local-polynomial smoother over the estimated pose track (labelling/smoothing.py)
