@@ -16,17 +16,17 @@ cells_m[P], shapes[P, 3], table_offsets[P], tables, samples[N, 3], normals[N, 3]
 tables and samples concatenated (table entries index the concatenated samples). Why one tuple
 of flat arrays and a scalar cell helper: a look-up that unpacks a tuple of arrays per call
 costs numba a reference-count round trip per array, measured 50-100 ns per point against 14 ns
-for the same look-up with the arrays unpacked once (1,900 points, 8.7 MB hand table). Why the
-per-part look-up is written out in both :func:`nearest_parts` and :func:`opening_cost`: a shared
-``@njit(inline="always")`` helper returning (sample, distance) gave the same results but measured
-1.7x slower in ``nearest_parts`` and 7-9x slower in ``opening_cost`` (throwaway micro-benchmark,
-same points, both versions in one run on a loaded machine). Two more tries, 2026-12-17 (3,000
-and 800 model points, bit-identical results): a helper taking the arrays one by one and
-returning (sample, distance), 4x and 10x slower; one returning only the distance, 1.7x and 2.5x.
-A third, 2026-12-17 (bit-identical on 1,648 calls recorded from 60 square frames): one
-whole-array kernel for both (best sample, distance and part of every point; ``nearest_parts``
-gathers, ``opening_cost`` sums): ``nearest_parts`` as fast, ``opening_cost`` 1.2-2.4x slower
-(three arrays allocated per call and a second pass, for a few hundred finger points).
+for the same look-up with the arrays unpacked once (1,900 points, 8.7 MB hand table).
+
+:func:`nearest_parts` and :func:`opening_cost` share one loop (``_nearest_scan``) that is told
+which parts to scan and whether to write per-point results; the choice of the nearer part is a
+select, not a branch (which finger is nearer is a coin flip per point). Measured 2026-12-17
+against the former two written-out loops, same run, results bit-identical: ``nearest_parts``
+0.68-0.79x the time, ``opening_cost`` 1.22-1.30x (2,000 and 400 points, medians of 60
+interleaved blocks), whole tracking 1.09x the frames/s (throwaway A/B, old and new kernels
+frame by frame on 259 lift and square frames, identical poses; shared machine). Earlier tries
+at one helper (``inline="always"``, per-array arguments, a whole-array kernel) were 1.2-10x
+slower in one of the two.
 """
 
 from __future__ import annotations
@@ -67,19 +67,19 @@ def _cell_index(px, py, pz, o0, o1, o2, cell_m, n0, n1, n2):
 
 
 @njit(cache=True)
-def nearest_parts(points, shift, parts):
-    """Nearest sample over hand and both fingers (finger 1 at +shift, finger 2 at -shift):
-    (point, normal, distance, opening sign 0 / +1 / -1) per point. Outside a part's grid its
-    distance is inf and its sample is table entry 0; ties go to the earlier part."""
+def _nearest_scan(points, shift, parts, first_part, truncation_m, q, nrm, d, sign):
+    """The one look-up loop of :func:`nearest_parts` and :func:`opening_cost`: per point the
+    nearest sample over parts ``first_part``..2 (finger 1 at +shift, finger 2 at -shift).
+    With ``q`` of one row per point it writes (sample, normal, distance, opening sign) there;
+    with empty arrays it writes nothing. Returns the sum over points of the nearest distance
+    truncated at ``truncation_m``. Outside every part's grid a point is at distance inf and
+    takes entry 0 of the first part's table; ties go to the earlier part."""
     origins, cells, shapes, offsets, tables, samples, normals = parts
-    n = points.shape[0]
-    q = np.empty((n, 3))
-    nrm = np.empty((n, 3))
-    d = np.empty(n)
-    sign = np.empty(n)
-    for k in range(n):
-        best_i, best_d, best_p = 0, math.inf, 0
-        for p in range(3):
+    write = q.shape[0] > 0
+    total = 0.0
+    for k in range(points.shape[0]):
+        best_i, best_d, best_p = -1, math.inf, first_part
+        for p in range(first_part, 3):
             s = PART_SIGNS[p]
             px, py, pz = points[k, 0] - s * shift[0], points[k, 1] - s * shift[1], points[k, 2] - s * shift[2]
             c = _cell_index(px, py, pz, origins[p, 0], origins[p, 1], origins[p, 2], cells[p], shapes[p, 0],
@@ -88,16 +88,35 @@ def nearest_parts(points, shift, parts):
                 i = tables[offsets[p] + c]
                 dx, dy, dz = px - samples[i, 0], py - samples[i, 1], pz - samples[i, 2]
                 dist = math.sqrt(dx * dx + dy * dy + dz * dz)
-            else:
-                i, dist = tables[offsets[p]], math.inf
-            if p == 0 or dist < best_d:
-                best_i, best_d, best_p = i, dist, p
-        off = PART_SIGNS[best_p]
-        for c in range(3):
-            q[k, c] = samples[best_i, c] + off * shift[c]
-            nrm[k, c] = normals[best_i, c]
-        d[k] = best_d
-        sign[k] = off
+                if write:
+                    # selects, not a branch: which part is nearer is a coin flip per point
+                    better = dist < best_d
+                    best_i = i if better else best_i
+                    best_p = p if better else best_p
+                    best_d = dist if better else best_d
+                else:
+                    best_d = min(best_d, dist)
+        if write:
+            if best_i < 0:
+                best_i = tables[offsets[first_part]]
+            off = PART_SIGNS[best_p]
+            for c in range(3):
+                q[k, c] = samples[best_i, c] + off * shift[c]
+                nrm[k, c] = normals[best_i, c]
+            d[k] = best_d
+            sign[k] = off
+        total += min(best_d, truncation_m)
+    return total
+
+
+@njit(cache=True)
+def nearest_parts(points, shift, parts):
+    """Nearest sample over hand and both fingers (finger 1 at +shift, finger 2 at -shift):
+    (point, normal, distance, opening sign 0 / +1 / -1) per point. Outside a part's grid its
+    distance is inf and its sample is table entry 0; ties go to the earlier part."""
+    n = points.shape[0]
+    q, nrm, d, sign = np.empty((n, 3)), np.empty((n, 3)), np.empty(n), np.empty(n)
+    _nearest_scan(points, shift, parts, 0, math.inf, q, nrm, d, sign)
     return q, nrm, d, sign
 
 
@@ -136,23 +155,10 @@ def normal_equations(x, q, nrm, d, sign, axis, max_correspondence_m, huber_m):
 def opening_cost(points, shift, parts, truncation_m):
     """Mean over points of the distance to the nearer finger (finger 1 at +shift, 2 at -shift),
     each distance truncated at ``truncation_m`` (nan for no points, as numpy's mean)."""
-    origins, cells, shapes, offsets, tables, samples, _ = parts
     if points.shape[0] == 0:
         return np.nan
-    total = 0.0
-    for k in range(points.shape[0]):
-        nearest = truncation_m
-        for p in range(1, 3):
-            s = PART_SIGNS[p]
-            px, py, pz = points[k, 0] - s * shift[0], points[k, 1] - s * shift[1], points[k, 2] - s * shift[2]
-            c = _cell_index(px, py, pz, origins[p, 0], origins[p, 1], origins[p, 2], cells[p], shapes[p, 0],
-                            shapes[p, 1], shapes[p, 2])
-            if c >= 0:
-                i = tables[offsets[p] + c]
-                dx, dy, dz = px - samples[i, 0], py - samples[i, 1], pz - samples[i, 2]
-                nearest = min(nearest, math.sqrt(dx * dx + dy * dy + dz * dz))
-        total += nearest
-    return total / points.shape[0]
+    none3, none1 = np.empty((0, 3)), np.empty(0)
+    return _nearest_scan(points, shift, parts, 1, truncation_m, none3, none3, none1, none1) / points.shape[0]
 
 
 @njit(cache=True)
