@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_precise_labels.checks import require_at_least
 from lerobot_precise_labels.contract import ROLE_CODES, Sidecar, calibration_entry, write_sidecar
 from lerobot_precise_labels.conversion.render_episode import EpisodeJob, close_scenes, convert_episode
 from lerobot_precise_labels.conversion.schema import build_features
@@ -69,8 +70,7 @@ class ConvertConfig:
             raise ValueError(f"--role must be one of {sorted(ROLE_CODES)}, got {self.role!r}")
         if self.depth_codec not in ("lossless", "lossy"):
             raise ValueError(f"--depth_codec must be 'lossless' or 'lossy', got {self.depth_codec!r}")
-        if self.workers < 1:
-            raise ValueError(f"--workers must be >= 1, got {self.workers}")
+        require_at_least("--workers", self.workers, 1)
         if not 0 < self.depth_min_m < self.depth_max_m:
             raise ValueError(f"need 0 < depth_min_m < depth_max_m, got {self.depth_min_m}, {self.depth_max_m}")
         from lerobot.configs.video import DepthEncoderConfig, RGBEncoderConfig
@@ -147,22 +147,10 @@ class ConversionPlan(EpisodePlan):
 
     def __init__(self, cfg: ConvertConfig, out: Path, partial: Path, run_id: str, jobs: list[EpisodeJob],
                  sidecar: Sidecar, summary: dict):
-        self.cfg, self.out, self.partial, self.run_id = cfg, out, partial, run_id
+        self.cfg, self.out, self.partial, self.run_id, self.source = cfg, out, partial, run_id, cfg.input
         self.jobs, self.sidecar, self.summary = jobs, sidecar, summary
-
-    @property
-    def source(self) -> Path:
-        return self.cfg.input
-
-    @property
-    def num_episodes(self) -> int:
-        return len(self.jobs)
-
-    def episode_frames(self, episode: int) -> int:
-        return self.jobs[episode].demo.num_samples
-
-    def episode_output(self, episode: int) -> Path:
-        return Path(self.jobs[episode].shard_dir)
+        self.episode_lengths = [job.demo.num_samples for job in jobs]
+        self.outputs = [Path(job.shard_dir) for job in jobs]
 
     def run_episode(self, episode: int) -> None:
         convert_episode(self.jobs[episode])

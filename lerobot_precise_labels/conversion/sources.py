@@ -4,7 +4,7 @@ Everything is validated before anything is written, and every problem is reporte
 :class:`ConversionInputError` that names the file, the demo and the mismatch.
 
 How a file maps to our scene
-- ``env_name`` is looked up in the task registry (``TaskSpec.source_env_names``: ``Lift``,
+- ``env_name`` is looked up in the task registry (``TaskSpec.env_names``: ``Lift``,
   ``Stack``/``Stack_D0``, ``NutAssemblySquare``/``Square_D0``, and our ``Precise*``).
 - The arm comes from ``env_kwargs["robots"]`` (``Panda`` or ``IIWA``).
 - Files we wrote carry their own rig in ``env_kwargs``; other files get the default rig.
@@ -110,7 +110,7 @@ def open_source(path: Path, scene_state_dim: Callable[[dict], int] | None = None
         if task is None:
             raise ConversionInputError(
                 f"{path}: unknown env name {env_name!r}; supported tasks {available_tasks()} accept "
-                + ", ".join(sorted(n for t in available_tasks() for n in get_task(t).source_env_names))
+                + ", ".join(sorted(n for t in available_tasks() for n in get_task(t).env_names))
             )
         robot = _robot_of(path, env_kwargs)
         try:

@@ -34,6 +34,8 @@ import draccus
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from lerobot_precise_labels.checks import require_at_least
+
 MODEL_FORMAT = "lerobot-precise-labels/linear-window-action-model/v1"
 # The rule a flag-less `label` uses, chosen by benchmarks/executability.py (docs/actions.md).
 DEFAULT_RULE = "controller_inverse"
@@ -75,8 +77,7 @@ class ActionRuleConfig(draccus.ChoiceRegistry):
 
     def validate(self) -> None:
         for name in ("gripper_lead_frames", "gripper_release_lead_frames"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"--labeller.action.{name} must be >= 0, got {getattr(self, name)}")
+            require_at_least(f"--labeller.action.{name}", getattr(self, name), 0)
 
     def to_record(self) -> dict:
         """What the dataset's meta and card record: the rule's name and every parameter."""
@@ -92,8 +93,7 @@ class NextPoseConfig(ActionRuleConfig):
 
     def validate(self) -> None:
         super().validate()
-        if self.frames < 1:
-            raise ValueError(f"--labeller.action.frames must be >= 1, got {self.frames}")
+        require_at_least("--labeller.action.frames", self.frames, 1)
 
 
 @ActionRuleConfig.register_subclass("controller_inverse")

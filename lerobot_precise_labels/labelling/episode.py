@@ -32,6 +32,7 @@ from dataclasses import asdict, dataclass, field, fields, is_dataclass
 import numpy as np
 from scipy.ndimage import median_filter
 
+from lerobot_precise_labels.checks import require_at_least
 from lerobot_precise_labels.geometry import rot6d_from_matrix
 from lerobot_precise_labels.labelling.actions import (
     ActionRuleConfig,
@@ -107,8 +108,7 @@ class LabellerConfig:
         if self.opening_smoothing_frames < 1 or self.opening_smoothing_frames % 2 == 0:
             raise ValueError(f"--labeller.opening_smoothing_frames must be odd and >= 1, "
                              f"got {self.opening_smoothing_frames}")
-        if self.gripper_noise_multiple < 0:
-            raise ValueError(f"--labeller.gripper_noise_multiple must be >= 0, got {self.gripper_noise_multiple}")
+        require_at_least("--labeller.gripper_noise_multiple", self.gripper_noise_multiple, 0)
         if not 0 <= self.gripper_event_travel_m < MAX_OPENING_M:
             raise ValueError(f"--labeller.gripper_event_travel_m must be in [0, {MAX_OPENING_M}), "
                              f"got {self.gripper_event_travel_m}")

@@ -37,6 +37,8 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 from scipy.ndimage import gaussian_filter, map_coordinates, maximum_filter, minimum_filter
 
+from lerobot_precise_labels.checks import require_at_least
+
 
 @dataclass(frozen=True)
 class DepthSensorModel:
@@ -60,8 +62,7 @@ class DepthSensorModel:
     def __post_init__(self):
         for name in ("sigma_const_m", "sigma_linear", "sigma_quadratic_per_m", "scale_bias_std",
                      "quantisation_at_1m_m", "edge_jump_m"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"DepthSensorModel.{name} must be >= 0, got {getattr(self, name)}")
+            require_at_least(f"DepthSensorModel.{name}", getattr(self, name), 0)
         for name in ("correlated_share", "dropout_probability", "edge_dropout_probability", "flying_probability"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"DepthSensorModel.{name} must be in [0, 1], got {getattr(self, name)}")
@@ -109,8 +110,7 @@ class CalibrationErrorConfig:
 
     def __post_init__(self):
         for name, v in asdict(self).items():
-            if v < 0:
-                raise ValueError(f"CalibrationErrorConfig.{name} must be >= 0, got {v}")
+            require_at_least(f"CalibrationErrorConfig.{name}", v, 0)
 
     @property
     def any(self) -> bool:

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from lerobot_precise_labels.checks import require_at_least
 from lerobot_precise_labels.geometry import rotation_angle_deg
 from lerobot_precise_labels.labelling.gripper_model import GripperModel
 from lerobot_precise_labels.labelling.observe import (
@@ -68,10 +69,8 @@ class SelfCalibrationConfig:
     anchor_outlier_mm: float = 3.0
 
     def __post_init__(self):
-        if self.max_frames < 10:
-            raise ValueError(f"self_calibration.max_frames must be >= 10, got {self.max_frames}")
-        if self.iterations < 1:
-            raise ValueError(f"self_calibration.iterations must be >= 1, got {self.iterations}")
+        require_at_least("self_calibration.max_frames", self.max_frames, 10)
+        require_at_least("self_calibration.iterations", self.iterations, 1)
         if self.anchor_root is not None:
             self.anchor_root = str(self.anchor_root)
             if not self.enabled:

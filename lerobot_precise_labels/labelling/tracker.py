@@ -111,15 +111,49 @@ class OpeningSearch:
         _require(0 <= self.start_m <= MAX_OPENING_M, f"opening.start_m must be in [0, {MAX_OPENING_M}], got {self.start_m}")
 
 
+@dataclass(frozen=True)
+class NeighbourSearch:
+    """A hybrid radius / k-nearest neighbourhood (Open3D's ``KDTreeSearchParamHybrid``), its
+    radius in voxels of the downsampled cloud."""
+
+    radius_voxels: float
+    max_nn: int
+
+    def __post_init__(self):
+        _require(self.radius_voxels > 0 and self.max_nn >= 1,
+                 f"neighbourhood radius_voxels must be > 0 and max_nn >= 1, got {self.radius_voxels}, {self.max_nn}")
+
+    def open3d(self, voxel_m: float):
+        import open3d as o3d
+
+        return o3d.geometry.KDTreeSearchParamHybrid(radius=self.radius_voxels * voxel_m, max_nn=self.max_nn)
+
+
+# each with its own defaults, so that a flag can set one field (draccus decodes nested configs
+# from the flags alone, not over the parent's default)
+@dataclass(frozen=True)
+class NormalsSearch(NeighbourSearch):
+    """Where the downsampled cloud's normals are estimated."""
+
+    radius_voxels: float = 2.0
+    max_nn: int = 30
+
+
+@dataclass(frozen=True)
+class FeatureSearch(NeighbourSearch):
+    """Where the FPFH features are computed."""
+
+    radius_voxels: float = 5.0
+    max_nn: int = 100
+
+
 @dataclass
 class GlobalRegistration:
     """FPFH + RANSAC (Open3D) when there is no usable previous pose, then a coarse ICP."""
 
     voxel_m: float = 0.005
-    normal_radius_voxels: float = 2.0
-    normal_max_nn: int = 30
-    feature_radius_voxels: float = 5.0
-    feature_max_nn: int = 100
+    normals: NormalsSearch = field(default_factory=NormalsSearch)
+    features: FeatureSearch = field(default_factory=FeatureSearch)
     ransac_n: int = 3
     max_correspondence_voxels: float = 1.5  # RANSAC inlier distance and distance checker
     edge_length_similarity: float = 0.9
@@ -222,6 +256,13 @@ class TrackerConfig:
         opening = dict(d.pop("opening"))
         opening["refine_steps_m"] = tuple(opening.get("refine_steps_m", OpeningSearch.refine_steps_m))
         glob = dict(d.pop("global_registration"))
+        for part in ("normal", "feature"):  # records before the neighbourhoods were objects: flat fields
+            if f"{part}_radius_voxels" in glob:
+                glob[f"{part}s"] = {"radius_voxels": glob.pop(f"{part}_radius_voxels"),
+                                    "max_nn": glob.pop(f"{part}_max_nn")}
+        for part, kind in (("normals", NormalsSearch), ("features", FeatureSearch)):
+            if part in glob:
+                glob[part] = kind(**glob[part])
         if "coarse_icp_correspondences_m" in glob:
             glob["coarse_icp_correspondences_m"] = tuple(glob["coarse_icp_correspondences_m"])
         axes = dict(d.pop("axes", {}))
@@ -298,10 +339,8 @@ def _fpfh(points: np.ndarray, g: GlobalRegistration):
 
     v = g.voxel_m
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points)).voxel_down_sample(v)
-    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=g.normal_radius_voxels * v,
-                                                              max_nn=g.normal_max_nn))
-    feature = o3d.pipelines.registration.compute_fpfh_feature(pcd, o3d.geometry.KDTreeSearchParamHybrid(
-        radius=g.feature_radius_voxels * v, max_nn=g.feature_max_nn))
+    pcd.estimate_normals(g.normals.open3d(v))
+    feature = o3d.pipelines.registration.compute_fpfh_feature(pcd, g.features.open3d(v))
     return pcd, feature
 
 
@@ -438,8 +477,7 @@ class GripperTracker:
         src, src_f = _fpfh(points_world, g) if observed_features is None else observed_features
         # the model's side depends only on the opening: computed once per process (a third of
         # a re-initialisation's FPFH time), the same objects Open3D would compute again
-        key = (id(self.model), float(opening_m), g.voxel_m, g.normal_radius_voxels, g.normal_max_nn,
-               g.feature_radius_voxels, g.feature_max_nn)
+        key = (id(self.model), float(opening_m), g.voxel_m, g.normals, g.features)
         if key not in _MODEL_FEATURES:
             _MODEL_FEATURES[key] = (self.model, *_fpfh(self.model.points(opening_m)[0], g))
         _, tgt, tgt_f = _MODEL_FEATURES[key]

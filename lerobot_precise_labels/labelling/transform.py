@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_precise_labels.checks import require_at_least
 from lerobot_precise_labels.contract import (
     ACTION_DIM,
     ACTION_KEY,
@@ -102,8 +103,7 @@ class LabelConfig:
         self.poses_from = None if self.poses_from is None else Path(self.poses_from)
         if self.oracle and self.poses_from is not None:
             raise ValueError("--oracle=true and --poses_from are exclusive: the oracle's poses are the ground truth")
-        if self.workers < 1:
-            raise ValueError(f"--workers must be >= 1, got {self.workers}")
+        require_at_least("--workers", self.workers, 1)
         if self.push_to_hub and not self.repo_id:
             raise ValueError("--push_to_hub=true needs --repo_id=user_or_org/name")
 
@@ -195,28 +195,14 @@ class LabellingPlan(EpisodePlan):
     def __init__(self, cfg: LabelConfig, out: Path, partial: Path, run_id: str, labeller: LabellerConfig,
                  episode_frames: list[int], repo_id: str, sidecar: Sidecar, calibration: dict | None = None):
         self.cfg, self.out, self.partial, self.run_id, self.labeller = cfg, out, partial, run_id, labeller
-        self.calibration = calibration  # SelfCalibrationResult record, or None
-        self.frames, self.repo_id, self.sidecar = episode_frames, repo_id, sidecar
-        self.files = [partial / "labels" / f"episode_{e:06d}.npz" for e in range(len(episode_frames))]
+        self.calibration, self.source = calibration, cfg.input_root  # calibration: SelfCalibrationResult record, or None
+        self.episode_lengths, self.repo_id, self.sidecar = list(episode_frames), repo_id, sidecar
+        self.outputs = [partial / "labels" / f"episode_{e:06d}.npz" for e in range(len(episode_frames))]
         self.same_smoothing = False  # --poses_from with the source's smoothers: its state is reused as it is
-
-    @property
-    def source(self) -> Path:
-        return self.cfg.input_root
-
-    @property
-    def num_episodes(self) -> int:
-        return len(self.files)
-
-    def episode_frames(self, episode: int) -> int:
-        return self.frames[episode]
-
-    def episode_output(self, episode: int) -> Path:
-        return self.files[episode]
 
     def run_episode(self, episode: int) -> None:
         poses_from = None if self.cfg.poses_from is None else str(self.cfg.poses_from)
-        _label_one((str(self.cfg.input_root), episode, self.labeller.to_record(), str(self.files[episode]),
+        _label_one((str(self.cfg.input_root), episode, self.labeller.to_record(), str(self.outputs[episode]),
                     self.cfg.oracle, self.calibration, poses_from, self.same_smoothing))
 
     def release(self) -> None:
@@ -233,7 +219,7 @@ class LabellingPlan(EpisodePlan):
         for stale in ("stage", "dataset"):
             shutil.rmtree(partial / stale, ignore_errors=True)
         dataset, _ = _open(cfg.input_root)
-        per_episode = [dict(np.load(f)) for f in self.files]
+        per_episode = [dict(np.load(f)) for f in self.outputs]
         cat = {k: np.concatenate([p[k] for p in per_episode]) for k in per_episode[0]}
         n = len(cat["state"])
         if n != dataset.meta.total_frames:

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import draccus
 
+from lerobot_precise_labels.checks import require_at_least
+
 _TIME = re.compile(r"(\d+-)?\d{1,3}:\d{2}(:\d{2})?|\d+")
 
 
@@ -55,8 +57,7 @@ class LocalScale(ScaleConfig):
 
     def __post_init__(self):
         super().__post_init__()
-        if self.retries < 0:
-            raise ValueError(f"--scale.retries must be >= 0, got {self.retries}")
+        require_at_least("--scale.retries", self.retries, 0)
 
 
 @ScaleConfig.register_subclass("slurm")

@@ -3,8 +3,8 @@
 A plan (:class:`~lerobot_precise_labels.conversion.convert.ConversionPlan`,
 :class:`~lerobot_precise_labels.labelling.transform.LabellingPlan`) is everything decided
 before any episode is processed. A subclass says three things per episode: how many frames it
-has, where its finished output lies (a one-episode shard dataset, a label file), and how to make
-that output. What is done, what is missing, skipping finished episodes on a rerun and counting
+has and where its finished output lies (a one-episode shard dataset, a label file), as two
+lists, and how to make that output. What is done, what is missing, skipping finished episodes on a rerun and counting
 frames for the progress bar (``scale/progress.py``) are written once, here.
 """
 
@@ -22,18 +22,21 @@ class EpisodePlan:
     source: object  # what the plan reads, in its repr
     out: Path  # the published dataset
     partial: Path  # ``<out>.partial``, where every episode's output and progress count go
+    # per episode, set by the subclass: its number of frames, and the file or folder that exists
+    # once it is finished (written under a temporary name and renamed, so that its existence
+    # means it is complete)
+    episode_lengths: list[int]
+    outputs: list[Path]
 
     @property
     def num_episodes(self) -> int:
-        raise NotImplementedError
+        return len(self.outputs)
 
     def episode_frames(self, episode: int) -> int:
-        raise NotImplementedError
+        return self.episode_lengths[episode]
 
     def episode_output(self, episode: int) -> Path:
-        """The file or folder that exists once ``episode`` is finished (written under a temporary
-        name and renamed, so its existence means it is complete)."""
-        raise NotImplementedError
+        return Path(self.outputs[episode])
 
     def run_episode(self, episode: int) -> None:
         """Make :meth:`episode_output` for ``episode``."""

@@ -17,6 +17,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from lerobot_precise_labels.checks import require_at_least
 from lerobot_precise_labels.io.robomimic_hdf5 import DemoFileWriter
 from lerobot_precise_labels.sim.episode import run_attempt
 from lerobot_precise_labels.sim.factory import env_args as make_env_args
@@ -51,10 +52,8 @@ class GenerateConfig:
 
     def __post_init__(self):
         self.output = Path(self.output)
-        if self.episodes < 1:
-            raise ValueError(f"--episodes must be >= 1, got {self.episodes}")
-        if self.workers < 1:
-            raise ValueError(f"--workers must be >= 1, got {self.workers}")
+        require_at_least("--episodes", self.episodes, 1)
+        require_at_least("--workers", self.workers, 1)
         if self.max_attempts is not None and self.max_attempts < 1:
             raise ValueError(f"--max_attempts must be >= 1, got {self.max_attempts}")
         if self.start_at_home_of is not None:

@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from lerobot_precise_labels.checks import require_at_least
+
 
 @dataclass
 class FixedCameraSpec:
@@ -173,8 +175,7 @@ def rig_with_size(rig: RigConfig, size_px: int | None, rig_file=None) -> RigConf
     contradicts a rig file's own is refused: the explicit values disagree."""
     if size_px is None:
         return rig
-    if size_px < 16:
-        raise ValueError(f"--reconstruction_size_px must be >= 16, got {size_px}")
+    require_at_least("--reconstruction_size_px", size_px, 16)
     own = (rig.reconstruction_height_px, rig.reconstruction_width_px)
     if rig_file is not None and own != (size_px, size_px):
         raise ValueError(f"--reconstruction_size_px={size_px} contradicts --rig={rig_file} "

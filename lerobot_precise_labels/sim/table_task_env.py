@@ -86,8 +86,20 @@ class TableTaskEnv(ManipulationEnv):
                 observables[s.__name__] = Observable(name=s.__name__, sensor=s, sampling_rate=self.control_freq)
         return observables
 
-    def _place_sampled(self, samplers, joint_of=lambda obj: obj.joints[0]) -> None:
-        """Set each sampled object's free joint to its sampled pose."""
-        for sampler in samplers:
-            for obj_pos, obj_quat, obj in sampler.sample().values():
-                self.sim.data.set_joint_qpos(joint_of(obj), np.concatenate([np.array(obj_pos), np.array(obj_quat)]))
+    def placement_samplers(self) -> list:
+        """The samplers whose objects are placed at each (non-deterministic) reset: robosuite's one
+        ``placement_initializer`` unless a task keeps several."""
+        return [self.placement_initializer]
+
+    @staticmethod
+    def placement_joint(obj) -> str:
+        """The free joint a sampled pose is written to."""
+        return obj.joints[0]
+
+    def _reset_internal(self):
+        super()._reset_internal()
+        if not self.deterministic_reset:
+            for sampler in self.placement_samplers():
+                for obj_pos, obj_quat, obj in sampler.sample().values():
+                    self.sim.data.set_joint_qpos(self.placement_joint(obj),
+                                                 np.concatenate([np.array(obj_pos), np.array(obj_quat)]))

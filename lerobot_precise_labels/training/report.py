@@ -45,6 +45,8 @@ import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from lerobot_precise_labels.checks import require_at_least
+
 EVAL_INFO = "eval_info.json"
 TRAIN_CONFIG = "train_config.json"
 MIX_RE = re.compile(r"^(?P<task>.+)_(?P<td>\d+)td_(?P<hd>\d+)hd$")
@@ -92,8 +94,7 @@ class ReportConfig:
             raise ValueError(f"--source must be auto, eval_info or log, got {self.source!r}")
         if self.plot_x not in ("epoch", "step"):
             raise ValueError(f"--plot_x must be epoch or step, got {self.plot_x!r}")
-        if self.window < 1:
-            raise ValueError(f"--window must be >= 1, got {self.window}")
+        require_at_least("--window", self.window, 1)
         for opt in ("logs", "names"):
             v = getattr(self, opt)
             if v is not None and len(v) != len(self.runs):

@@ -230,10 +230,11 @@ class CoffeePodMachine(TableTaskEnv):
                 self._body_quat_sensor("machine_quat", self.machine_body_id, modality),
                 lid_angle]
 
+    placement_joint = staticmethod(free_joint)
+
     def _reset_internal(self):
-        super()._reset_internal()
+        super()._reset_internal()  # places the machine and the pod
         if not self.deterministic_reset:
-            self._place_sampled([self.placement_initializer], joint_of=free_joint)
             self.sim.data.set_joint_qpos(self.lid_joint_name, LID_OPEN_RAD)
             self.sim.forward()
 
@@ -365,20 +366,10 @@ class CoffeeDemonstrator(WaypointDemonstrator):
 
 # the machine moves between episodes (D1) and the lid's pose carries its hinge angle
 _COFFEE_OBJECTS = ("pod_main", "coffee_machine_main", "coffee_machine_lid")
-SPEC = register_task(
-    TaskSpec(
-        task_id="coffee_d1",
-        env_name="PreciseCoffee",
-        instruction="Put the coffee pod into the coffee machine and close the lid.",
-        horizon_steps=400,
-        demonstrator=CoffeeDemonstrator,
-        object_bodies=_COFFEE_OBJECTS,
-        aliases=("coffee",),
-        source_env_names=("Coffee_D1", "Coffee", "PreciseCoffee", "CoffeePodMachine"),
-    )
-)
+SPEC = register_task(TaskSpec(
+    "coffee_d1", PreciseCoffee, CoffeeDemonstrator, horizon_steps=400,
+    instruction="Put the coffee pod into the coffee machine and close the lid.", object_bodies=_COFFEE_OBJECTS,
+    aliases=("coffee",), source_env_names=("Coffee_D1", "Coffee", "CoffeePodMachine")))
 # D0: the same task with MimicGen D0 reset ranges
-SPEC_D0 = register_task(
-    replace(SPEC, task_id="coffee_d0", env_name="PreciseCoffeeD0", aliases=(),
-            source_env_names=("Coffee_D0", "PreciseCoffeeD0", "CoffeePodMachineD0"))
-)
+SPEC_D0 = register_task(replace(SPEC, task_id="coffee_d0", scene=PreciseCoffeeD0, aliases=(),
+                                source_env_names=("Coffee_D0", "CoffeePodMachineD0")))

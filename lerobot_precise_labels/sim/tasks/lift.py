@@ -25,14 +25,6 @@ class LiftDemonstrator(WaypointDemonstrator):
         yield from self.hold(0.4)
 
 
-SPEC = register_task(
-    TaskSpec(
-        task_id="lift",
-        env_name="PreciseLift",
-        instruction="Lift the red cube off the table.",
-        horizon_steps=300,
-        demonstrator=LiftDemonstrator,
-        object_bodies=("cube_main",),
-        source_env_names=("Lift", "PreciseLift"),
-    )
-)
+SPEC = register_task(TaskSpec(
+    "lift", PreciseLift, LiftDemonstrator, horizon_steps=300, instruction="Lift the red cube off the table.",
+    object_bodies=("cube_main",), source_env_names=("Lift",)))

@@ -15,16 +15,28 @@ from dataclasses import dataclass, field
 @dataclass(frozen=True)
 class TaskSpec:
     task_id: str
-    env_name: str  # robosuite-registered class name, used in robomimic env_args
-    instruction: str
-    horizon_steps: int  # attempt budget for scripted demonstrations and rollouts, 20 Hz steps
+    # the robosuite environment class; defining it registered it with robosuite by its name
+    scene: type
     demonstrator: Callable  # factory: (env, rng) -> Demonstrator
+    horizon_steps: int  # attempt budget for scripted demonstrations and rollouts, 20 Hz steps
+    instruction: str
     # moving objects (robosuite body names) whose poses make observation.environment_state
     object_bodies: tuple[str, ...] = ()
     aliases: tuple[str, ...] = ()
-    # robomimic / MimicGen env names that mean this task (used by the converter)
+    # other robomimic / MimicGen env names that mean this task (the converter's look-up; the
+    # scene's own name always does)
     source_env_names: tuple[str, ...] = ()
     extra_env_kwargs: dict = field(default_factory=dict)
+
+    @property
+    def env_name(self) -> str:
+        """The robosuite-registered name of the scene, as robomimic's ``env_args`` store it."""
+        return self.scene.__name__
+
+    @property
+    def env_names(self) -> tuple[str, ...]:
+        """Every env name a source file may give for this task: the scene's, then the others."""
+        return (self.env_name, *self.source_env_names)
 
 
 _TASKS: dict[str, TaskSpec] = {}
@@ -56,6 +68,6 @@ def available_tasks() -> list[str]:
 def task_for_source_env(env_name: str) -> TaskSpec | None:
     """The task whose robosuite/robomimic/MimicGen env names include ``env_name`` (or None)."""
     for spec in _TASKS.values():
-        if env_name in spec.source_env_names:
+        if env_name in spec.env_names:
             return spec
     return None

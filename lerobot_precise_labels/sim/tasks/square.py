@@ -86,16 +86,8 @@ class SquareDemonstrator(WaypointDemonstrator):
         yield from self.hold(0.3)
 
 
-SPEC = register_task(
-    TaskSpec(
-        task_id="square",
-        env_name="PreciseNutAssemblySquare",
-        instruction="Pick up the square nut and place it onto the square peg.",
-        horizon_steps=500,
-        demonstrator=SquareDemonstrator,
-        # fixed fixtures (the pegs) are left out of observation.environment_state
-        object_bodies=("SquareNut_main",),
-        aliases=("square_d0",),
-        source_env_names=("NutAssemblySquare", "Square_D0", "PreciseNutAssemblySquare"),
-    )
-)
+# the pegs are fixed fixtures, left out of observation.environment_state
+SPEC = register_task(TaskSpec(
+    "square", PreciseNutAssemblySquare, SquareDemonstrator, horizon_steps=500,
+    instruction="Pick up the square nut and place it onto the square peg.", object_bodies=("SquareNut_main",),
+    aliases=("square_d0",), source_env_names=("NutAssemblySquare", "Square_D0")))

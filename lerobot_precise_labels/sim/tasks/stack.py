@@ -41,15 +41,7 @@ class StackDemonstrator(WaypointDemonstrator):
         yield from self.hold(0.3)
 
 
-SPEC = register_task(
-    TaskSpec(
-        task_id="stack",
-        env_name="PreciseStack",
-        instruction="Pick up the red cube and stack it on the green cube.",
-        horizon_steps=400,
-        demonstrator=StackDemonstrator,
-        object_bodies=("cubeA_main", "cubeB_main"),
-        aliases=("stack_d0",),
-        source_env_names=("Stack", "Stack_D0", "PreciseStack"),
-    )
-)
+SPEC = register_task(TaskSpec(
+    "stack", PreciseStack, StackDemonstrator, horizon_steps=400,
+    instruction="Pick up the red cube and stack it on the green cube.", object_bodies=("cubeA_main", "cubeB_main"),
+    aliases=("stack_d0",), source_env_names=("Stack", "Stack_D0")))

@@ -213,11 +213,6 @@ class ThreadingNeedleRing(TableTaskEnv):
                 self._site_pos_sensor("needle_tip_pos", self.needle_tip_site_id, modality),
                 self._site_pos_sensor("ring_pos", self.ring_centre_site_id, modality)]
 
-    def _reset_internal(self):
-        super()._reset_internal()
-        if not self.deterministic_reset:
-            self._place_sampled([self.placement_initializer])
-
     # -- success ----------------------------------------------------------------------------------
     def ring_frame(self) -> tuple[np.ndarray, np.ndarray]:
         """(ring centre, unit threading axis) in the world, read from the sim."""
@@ -310,15 +305,8 @@ class ThreadingDemonstrator(WaypointDemonstrator):
         yield from self.hold(0.4)
 
 
-SPEC = register_task(
-    TaskSpec(
-        task_id="threading_d0",
-        env_name="PreciseThreading",
-        instruction="Thread the needle through the ring.",
-        horizon_steps=400,
-        demonstrator=ThreadingDemonstrator,
-        object_bodies=("needle_root",),  # the tripod never moves
-        aliases=("threading",),
-        source_env_names=("Threading_D0", "Threading", "PreciseThreading", "ThreadingNeedleRing"),
-    )
-)
+# the tripod never moves
+SPEC = register_task(TaskSpec(
+    "threading_d0", PreciseThreading, ThreadingDemonstrator, horizon_steps=400,
+    instruction="Thread the needle through the ring.", object_bodies=("needle_root",), aliases=("threading",),
+    source_env_names=("Threading_D0", "Threading", "ThreadingNeedleRing")))

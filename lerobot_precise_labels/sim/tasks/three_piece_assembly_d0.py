@@ -209,10 +209,8 @@ class ThreePieceAssemblyBoxes(TableTaskEnv):
                 self._body_quat_sensor("piece2_quat", self.piece2_body_id, modality),
                 self._body_pos_sensor("base_pos", self.base_body_id, modality)]
 
-    def _reset_internal(self):
-        super()._reset_internal()
-        if not self.deterministic_reset:
-            self._place_sampled(self._samplers)
+    def placement_samplers(self) -> list:
+        return self._samplers
 
     # -- success ----------------------------------------------------------------------------------
     def _site_frame(self, site_id):
@@ -332,16 +330,9 @@ class ThreePieceAssemblyDemonstrator(WaypointDemonstrator):
         yield from self.hold(0.3)
 
 
-SPEC = register_task(
-    TaskSpec(
-        task_id="three_piece_assembly_d0",
-        env_name="PreciseThreePieceAssembly",
-        instruction="Insert the first piece into the base, then the second piece into the first.",
-        horizon_steps=500,
-        demonstrator=ThreePieceAssemblyDemonstrator,
-        object_bodies=("piece1_root", "piece2_root"),  # the base is fixed
-        aliases=("three_piece_assembly",),
-        source_env_names=("ThreePieceAssembly_D0", "ThreePieceAssembly", "PreciseThreePieceAssembly",
-                          "ThreePieceAssemblyBoxes"),
-    )
-)
+# the base is fixed
+SPEC = register_task(TaskSpec(
+    "three_piece_assembly_d0", PreciseThreePieceAssembly, ThreePieceAssemblyDemonstrator, horizon_steps=500,
+    instruction="Insert the first piece into the base, then the second piece into the first.",
+    object_bodies=("piece1_root", "piece2_root"), aliases=("three_piece_assembly",),
+    source_env_names=("ThreePieceAssembly_D0", "ThreePieceAssembly", "ThreePieceAssemblyBoxes")))
