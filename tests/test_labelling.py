@@ -321,6 +321,7 @@ def test_tracker_settings_are_nested_records_and_validated():
         FitResult,
         GlobalRegistration,
         IcpCriteria,
+        NormalsSearch,
         TrackerConfig,
     )
 
@@ -338,6 +339,15 @@ def test_tracker_settings_are_nested_records_and_validated():
     assert TrackerConfig.from_record(flat) == TrackerConfig(
         global_registration=GlobalRegistration(ransac_iterations=100000))
     assert TrackerConfig.from_record({**flat, "icp_max_iterations": 12}).icp.max_iterations == 12
+    # records before the neighbourhoods were objects state them as four flat fields
+    glob = {k: v for k, v in record["global_registration"].items() if k not in ("normals", "features")}
+    older = {**record, "global_registration": {**glob, "normal_radius_voxels": 3.0, "normal_max_nn": 20,
+                                               "feature_radius_voxels": 6.0, "feature_max_nn": 80}}
+    g = TrackerConfig.from_record(older).global_registration
+    assert (g.normals.radius_voxels, g.normals.max_nn, g.features.radius_voxels, g.features.max_nn) == (3.0, 20, 6.0, 80)
+    assert record["global_registration"]["normals"] == {"radius_voxels": 2.0, "max_nn": 30}
+    with pytest.raises(ValueError, match=r"radius_voxels must be > 0 and max_nn >= 1, got 2.0, 0"):
+        NormalsSearch(max_nn=0)
     with pytest.raises(ValueError, match=r"--labeller\.tracker\.fitness_min must be in \(0, 1\], got 1.5"):
         TrackerConfig(fitness_min=1.5)
     with pytest.raises(ValueError, match=r"icp\.max_points"):
