@@ -9,13 +9,13 @@ seconds with a message naming the cause (``HF_ENDPOINT`` and ``HF_TOKEN`` are ho
 
 from __future__ import annotations
 
-import contextlib
 import json
 import urllib.error
 import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
 
+from lerobot_precise_labels.compat.hf_card_validation import card_validated_at_endpoint
 from lerobot_precise_labels.contract import ACCURACY_FILE, read_sidecar
 
 
@@ -130,34 +130,6 @@ def card_description(root: Path) -> str:
     return "\n".join(lines)
 
 
-@contextlib.contextmanager
-def _card_validated_at_endpoint():
-    """Keep the dataset card's validation on ``HF_ENDPOINT``.
-
-    ``DatasetCard.push_to_hub`` (called by LeRobot's ``push_to_hub``) first runs ``RepoCard.validate``, which
-    posts to ``https://huggingface.co/api/validate-yaml`` whatever ``HF_ENDPOINT`` says (huggingface_hub 1.33):
-    behind another endpoint (a mirror, a self-hosted hub, the tests' loopback hub) that request leaves for
-    huggingface.co, or fails where it cannot. The card is validated at the endpoint anyway: ``create_commit``
-    posts README.md to ``{HF_ENDPOINT}/api/validate-yaml`` before committing it. So, with a non-default
-    endpoint only, the hard-coded check is skipped for the duration of the push.
-    """
-    from huggingface_hub import DatasetCard, constants
-
-    default = getattr(constants, "_HF_DEFAULT_ENDPOINT", "https://huggingface.co")
-    if constants.ENDPOINT.rstrip("/") == default:
-        yield
-        return
-    own = DatasetCard.__dict__.get("validate")
-    DatasetCard.validate = lambda self, repo_type=None: None
-    try:
-        yield
-    finally:
-        if own is None:
-            del DatasetCard.validate
-        else:
-            DatasetCard.validate = own
-
-
 def push_dataset(cfg: PushConfig) -> dict:
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
@@ -169,7 +141,7 @@ def push_dataset(cfg: PushConfig) -> dict:
         tags.append("estimated-actions")
     dataset = LeRobotDataset(cfg.repo_id, root=cfg.root)
     try:
-        with _card_validated_at_endpoint():
+        with card_validated_at_endpoint():
             dataset.push_to_hub(tags=tags, private=cfg.private, dataset_description=card_description(cfg.root))
     except Exception as e:  # noqa: BLE001 - re-raised with what is left where
         raise HubPushError(f"pushing {cfg.root} to {cfg.repo_id} failed ({type(e).__name__}: {e}); "

@@ -206,3 +206,67 @@ def test_lerobot_bars_stay_under_verbose(monkeypatch):
     finally:
         monkeypatch.delenv(VERBOSE_ENV)
         fix.install()
+
+
+def test_robosuite_render_hooks_the_internals_it_was_written_for():
+    import robosuite
+    from robosuite.utils import binding_utils
+
+    from lerobot_precise_labels.compat import robosuite_render as fix
+
+    assert robosuite.__version__ in fix.CHECKED_ROBOSUITE_VERSIONS, (
+        f"robosuite {robosuite.__version__}: re-check compat/robosuite_render.py and add the version")
+    assert f"self.{fix.CONTEXT_ATTRIBUTE}" in inspect.getsource(binding_utils.MjSim), "MjSim's offscreen context moved"
+    context = inspect.getsource(binding_utils.MjRenderContext)
+    assert "self.gl_ctx" in context and "self.scn" in context, "MjRenderContext's GL context or scene moved"
+    # the bug the binding exists for: robosuite's render does not make its own context current
+    assert "make_current" not in inspect.getsource(binding_utils.MjRenderContext.render)
+
+
+def test_remove_feature_still_keeps_the_removed_stats_and_the_fix_drops_them(lift_td_hd, tmp_path):
+    """On a real dataset: LeRobot's remove_feature leaves the removed feature's per-episode
+    statistics (the bug; this fails once LeRobot fixes it, and the workaround can go), and
+    drop_stale_episode_stats leaves none and the rest as it was."""
+    import lerobot
+    from lerobot.datasets.dataset_tools import remove_feature
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_precise_labels.compat import lerobot_remove_feature as fix
+
+    assert lerobot.__version__ in fix.CHECKED_LEROBOT_VERSIONS, (
+        f"LeRobot {lerobot.__version__}: re-check compat/lerobot_remove_feature.py and add the version")
+    assert tuple(inspect.signature(remove_feature).parameters) == fix.REMOVE_FEATURE_PARAMETERS
+    source = LeRobotDataset("local/lift_td", root=lift_td_hd["td"])
+    removed = ["audit.true_state"]
+    assert removed[0] in source.meta.features
+    slim = remove_feature(source, removed, output_dir=tmp_path / "slim", repo_id="local/slim")
+    stale = fix.stale_stats_columns(slim, removed)
+    assert stale and all(c.startswith("stats/audit.true_state/") for c in stale), stale
+    kept = [c for c in fix.stale_stats_columns(slim, ["observation.state"])]
+    fixed = fix.drop_stale_episode_stats(slim, removed)
+    assert fix.stale_stats_columns(fixed, removed) == []
+    assert fix.stale_stats_columns(fixed, ["observation.state"]) == kept and kept
+    assert fixed.meta.total_episodes == source.meta.total_episodes == 3
+
+
+def test_card_validation_hook_is_what_huggingface_hub_still_needs(monkeypatch):
+    import huggingface_hub
+    from huggingface_hub import DatasetCard, RepoCard, constants
+
+    from lerobot_precise_labels.compat import hf_card_validation as fix
+
+    assert huggingface_hub.__version__ in fix.CHECKED_HUGGINGFACE_HUB_VERSIONS, (
+        f"huggingface_hub {huggingface_hub.__version__}: re-check compat/hf_card_validation.py and add the version")
+    assert fix.HARD_CODED_URL in inspect.getsource(RepoCard.validate), "RepoCard.validate no longer hard-codes its URL"
+    card = DatasetCard("---\nlicense: apache-2.0\n---\n")
+    monkeypatch.setattr(constants, "ENDPOINT", "http://127.0.0.1:9")  # nothing listens there
+    with fix.card_validated_at_endpoint():
+        assert card.validate() is None  # no request leaves
+    assert "validate" not in DatasetCard.__dict__  # restored: RepoCard's own again
+
+    def no_network():
+        raise OSError("validate() asked for a session: it would post to huggingface.co")
+
+    monkeypatch.setattr(huggingface_hub.repocard, "get_session", no_network)
+    with pytest.raises(OSError, match="would post"):  # what the hook spares a push behind another endpoint
+        card.validate()

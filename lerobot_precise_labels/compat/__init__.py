@@ -14,7 +14,16 @@ checked against and a test that fails when the hooked internals change (tests/te
 - :mod:`.ffmpeg_quiet`: LeRobot 0.6.1 returns FFmpeg's logging to FFmpeg's INFO printer
   after each video; libav's threshold is raised to ERROR.
 
-All four step aside when ``LEROBOT_PRECISE_LABELS_VERBOSE=1`` (``--verbose=true``).
+- :mod:`.robosuite_render`: robosuite 1.5.2's offscreen renderer does not bind its GL context
+  before drawing, and a dropped context's ``free()`` can unbind ours mid-render; one render
+  binds and pauses the garbage collector (and turns mirror reflections off).
+- :mod:`.lerobot_remove_feature`: LeRobot 0.6.1's ``remove_feature`` keeps the removed
+  features' per-episode statistics, which a later ``delete_episodes`` refuses; they are dropped.
+- :mod:`.hf_card_validation`: huggingface_hub 1.33's ``RepoCard.validate`` posts to
+  huggingface.co whatever ``HF_ENDPOINT`` says; behind another endpoint it is skipped for the
+  push (the endpoint validates the card at commit).
+
+The five console filters step aside when ``LEROBOT_PRECISE_LABELS_VERBOSE=1`` (``--verbose=true``).
 """
 
 import os

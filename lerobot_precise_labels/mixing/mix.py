@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_precise_labels.compat.lerobot_remove_feature import drop_stale_episode_stats
 from lerobot_precise_labels.contract import (
     ACTION_KEY,
     ENVIRONMENT_STATE_KEY,
@@ -139,27 +140,6 @@ def _check_compatible(parts: list[tuple[str, Path, object]], images: bool) -> No
             raise MixError(f"{root} holds task {sidecars[1].task!r}, {root0} holds {sidecars[0].task!r}")
 
 
-def _drop_stale_episode_stats(dataset, removed: list[str]):
-    """Remove the per-episode statistics of removed features from ``meta/episodes``.
-
-    LeRobot 0.6.1's ``remove_feature`` copies the episode metadata as it is, statistics of the
-    removed features included; a later ``delete_episodes`` then fails validating them
-    ("Shape of quantile 'min' must be (3,1,1)"), because it reshapes only the statistics of
-    features that still exist. Dropping those columns makes the metadata what a dataset
-    created without the features would hold.
-    """
-    import pandas as pd
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-    prefixes = tuple(f"stats/{k}/" for k in removed)
-    for path in sorted((dataset.root / "meta" / "episodes").rglob("*.parquet")):
-        table = pd.read_parquet(path)
-        stale = [c for c in table.columns if c.startswith(prefixes)]
-        if stale:
-            table.drop(columns=stale).to_parquet(path, index=False)
-    return LeRobotDataset(dataset.repo_id, root=dataset.root)
-
-
 def mix(cfg: MixConfig, show_progress: bool = True) -> dict:
     from lerobot.datasets.dataset_tools import (
         delete_episodes,
@@ -191,7 +171,7 @@ def mix(cfg: MixConfig, show_progress: bool = True) -> dict:
         drop = [k for k in dataset.meta.features if k not in _policy_keys(dataset.meta.features, cfg.images)
                 and k not in ("timestamp", "frame_index", "episode_index", "index", "task_index")]
         slim = remove_feature(dataset, drop, output_dir=partial / f"{role}_slim", repo_id=f"mix/{role}_slim")
-        slim = _drop_stale_episode_stats(slim, drop)
+        slim = drop_stale_episode_stats(slim, drop)  # compat: LeRobot 0.6.1 keeps their stats
         unpicked = [e for e in range(dataset.meta.total_episodes) if e not in set(picked)]
         part = (delete_episodes(slim, unpicked, output_dir=partial / f"{role}_picked", repo_id=f"mix/{role}_picked")
                 if unpicked else slim)

@@ -8,11 +8,11 @@ extrinsic off MuJoCo's cameras and renders RGB-D in those conventions.
 
 from __future__ import annotations
 
-import gc
-from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
+
+from lerobot_precise_labels.compat.robosuite_render import bound_render_context
 
 # MuJoCo camera axes (x right, y up, -z forward) -> OpenCV camera axes (x right, y down, z forward)
 _MUJOCO_TO_OPENCV = np.diag([1.0, -1.0, -1.0])
@@ -45,37 +45,6 @@ def metric_depth_m(sim, zbuffer: np.ndarray) -> np.ndarray:
     return (near / (1.0 - zbuffer * (1.0 - near / far))).astype(np.float32)
 
 
-@contextmanager
-def _bound_render_context(sim):
-    """Bind this sim's GL context, with the rig's render options, for one render.
-
-    - robosuite's offscreen renderer does not re-bind its GL context before drawing; with two
-      scenes alive in one process the second would draw with the first one's context.
-    - A render context dropped by a hard reset is freed by the garbage collector whenever it
-      runs, and its ``free()`` calls ``eglReleaseThread``, which unbinds whatever context is
-      current: if that happens between binding and reading pixels the image is garbage.
-      The collector is therefore paused for the duration of the render.
-    - Mirror reflections (the arena's glossy table and floor) are switched off: a real RGB-D
-      camera does not see the tool mirrored in a matte table, a reflection would put
-      tool-coloured pixels where there is no tool, and the extra pass costs about a quarter
-      of the render time on CPU.
-    """
-    import mujoco
-
-    ctx = sim._render_context_offscreen
-    if ctx is None:
-        raise RuntimeError("this scene was built without an offscreen renderer (make_env(..., render=True))")
-    was_enabled = gc.isenabled()
-    gc.disable()
-    try:
-        ctx.gl_ctx.make_current()
-        ctx.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
-        yield
-    finally:
-        if was_enabled:
-            gc.enable()
-
-
 @dataclass
 class RgbdFrame:
     rgb: np.ndarray  # (H, W, 3) uint8, row 0 at the top
@@ -86,7 +55,7 @@ class RgbdFrame:
 
 def render_rgbd(sim, camera_name: str, height_px: int, width_px: int) -> RgbdFrame:
     """One RGB + metric depth render (a single pass: colour and depth come from the same draw)."""
-    with _bound_render_context(sim):
+    with bound_render_context(sim):
         rgb, zbuf = sim.render(camera_name=camera_name, height=height_px, width=width_px, depth=True)
     return RgbdFrame(
         rgb=np.ascontiguousarray(rgb[::-1]),
@@ -97,7 +66,7 @@ def render_rgbd(sim, camera_name: str, height_px: int, width_px: int) -> RgbdFra
 
 
 def render_rgb(sim, camera_name: str, height_px: int, width_px: int) -> np.ndarray:
-    with _bound_render_context(sim):
+    with bound_render_context(sim):
         rgb = sim.render(camera_name=camera_name, height=height_px, width=width_px, depth=False)
     return np.ascontiguousarray(rgb[::-1])
 
@@ -106,7 +75,7 @@ def render_geom_segmentation(sim, camera_name: str, height_px: int, width_px: in
     """(H, W) int geom id per pixel (-1 where no geom), row 0 at the top."""
     import mujoco
 
-    with _bound_render_context(sim):
+    with bound_render_context(sim):
         seg = sim.render(camera_name=camera_name, height=height_px, width=width_px, segmentation=True)
     seg = seg[::-1]
     geom_ids = np.where(seg[..., 0] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 1], -1)

@@ -1,0 +1,43 @@
+"""LeRobot 0.6.1's ``dataset_tools.remove_feature`` leaves the removed features' statistics in
+the episode metadata.
+
+It copies ``meta/episodes`` as it is, the ``stats/<feature>/...`` columns of the removed
+features included; a later ``delete_episodes`` on the result then fails validating them
+("Shape of quantile 'min' must be (3,1,1)"), because it reshapes only the statistics of
+features that still exist. :func:`drop_stale_episode_stats` removes those columns, which makes
+the metadata what a dataset created without the features would hold.
+
+Checked against (tests/test_compat.py): ``remove_feature(dataset, feature_names, output_dir,
+repo_id)`` and the bug itself, on a real dataset.
+"""
+
+from __future__ import annotations
+
+CHECKED_LEROBOT_VERSIONS = ("0.6.1",)
+REMOVE_FEATURE_PARAMETERS = ("dataset", "feature_names", "output_dir", "repo_id")
+
+
+def stale_stats_columns(dataset, removed: list[str]) -> list[str]:
+    """The episode-metadata columns of ``dataset`` that still hold statistics of ``removed``."""
+    import pandas as pd
+
+    prefixes = tuple(f"stats/{k}/" for k in removed)
+    columns = set()
+    for path in sorted((dataset.root / "meta" / "episodes").rglob("*.parquet")):
+        columns.update(c for c in pd.read_parquet(path).columns if c.startswith(prefixes))
+    return sorted(columns)
+
+
+def drop_stale_episode_stats(dataset, removed: list[str]):
+    """``dataset`` (the output of ``remove_feature(..., removed)``) reopened without the removed
+    features' per-episode statistics."""
+    import pandas as pd
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    prefixes = tuple(f"stats/{k}/" for k in removed)
+    for path in sorted((dataset.root / "meta" / "episodes").rglob("*.parquet")):
+        table = pd.read_parquet(path)
+        stale = [c for c in table.columns if c.startswith(prefixes)]
+        if stale:
+            table.drop(columns=stale).to_parquet(path, index=False)
+    return LeRobotDataset(dataset.repo_id, root=dataset.root)
