@@ -23,7 +23,8 @@ checked against and a test that fails when the hooked internals change (tests/te
   huggingface.co whatever ``HF_ENDPOINT`` says; behind another endpoint it is skipped for the
   push (the endpoint validates the card at commit).
 
-The four console filters (all but the column cache) step aside when ``LEROBOT_PRECISE_LABELS_VERBOSE=1`` (``--verbose=true``).
+The four console filters (all but the column cache) step aside when
+``LEROBOT_PRECISE_LABELS_VERBOSE=1`` (``--verbose=true``).
 """
 
 import os
