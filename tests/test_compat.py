@@ -242,7 +242,7 @@ def test_remove_feature_still_keeps_the_removed_stats_and_the_fix_drops_them(lif
     slim = remove_feature(source, removed, output_dir=tmp_path / "slim", repo_id="local/slim")
     stale = fix.stale_stats_columns(slim, removed)
     assert stale and all(c.startswith("stats/audit.true_state/") for c in stale), stale
-    kept = [c for c in fix.stale_stats_columns(slim, ["observation.state"])]
+    kept = fix.stale_stats_columns(slim, ["observation.state"])
     fixed = fix.drop_stale_episode_stats(slim, removed)
     assert fix.stale_stats_columns(fixed, removed) == []
     assert fix.stale_stats_columns(fixed, ["observation.state"]) == kept and kept

@@ -17,27 +17,29 @@ CHECKED_LEROBOT_VERSIONS = ("0.6.1",)
 REMOVE_FEATURE_PARAMETERS = ("dataset", "feature_names", "output_dir", "repo_id")
 
 
-def stale_stats_columns(dataset, removed: list[str]) -> list[str]:
-    """The episode-metadata columns of ``dataset`` that still hold statistics of ``removed``."""
+def _episode_tables(dataset):
     import pandas as pd
 
-    prefixes = tuple(f"stats/{k}/" for k in removed)
-    columns = set()
     for path in sorted((dataset.root / "meta" / "episodes").rglob("*.parquet")):
-        columns.update(c for c in pd.read_parquet(path).columns if c.startswith(prefixes))
-    return sorted(columns)
+        yield path, pd.read_parquet(path)
+
+
+def _stale(columns, removed: list[str]) -> list[str]:
+    prefixes = tuple(f"stats/{k}/" for k in removed)
+    return [c for c in columns if c.startswith(prefixes)]
+
+
+def stale_stats_columns(dataset, removed: list[str]) -> list[str]:
+    """The episode-metadata columns of ``dataset`` that still hold statistics of ``removed``."""
+    return sorted({c for _, table in _episode_tables(dataset) for c in _stale(table.columns, removed)})
 
 
 def drop_stale_episode_stats(dataset, removed: list[str]):
     """``dataset`` (the output of ``remove_feature(..., removed)``) reopened without the removed
     features' per-episode statistics."""
-    import pandas as pd
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    prefixes = tuple(f"stats/{k}/" for k in removed)
-    for path in sorted((dataset.root / "meta" / "episodes").rglob("*.parquet")):
-        table = pd.read_parquet(path)
-        stale = [c for c in table.columns if c.startswith(prefixes)]
-        if stale:
+    for path, table in _episode_tables(dataset):
+        if stale := _stale(table.columns, removed):
             table.drop(columns=stale).to_parquet(path, index=False)
     return LeRobotDataset(dataset.repo_id, root=dataset.root)
