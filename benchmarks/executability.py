@@ -29,8 +29,9 @@ the demonstration's own scene (a seeded hard reset; the scene is identical for b
   A policy that imitates its labels faces what this faces: a state off the demonstration, and
   actions that must bring it back.
 
-Columns: success rate, steps to success / demonstration length (median over successes),
-tracking error (open loop: tool vs demonstration at the same step; closed loop: tool vs the
+Columns: success rate (with its Wilson 95% interval; also per demonstration with its scene
+seed, so the verdict counts scene by scene too), steps to success / demonstration length
+(median over successes), tracking error (open loop: tool vs demonstration at the same step; closed loop: tool vs the
 matched frame; median / p95 mm) and setpoint error against the demonstrator's own commanded
 setpoints (median / p95 mm; HD: the iiwa's commands, the same OSC law). Stages are cached in
 ``--workdir`` (default ``runs/executability``), so an interrupted run resumes per task.
@@ -48,6 +49,7 @@ from pathlib import Path
 
 import numpy as np
 from flags import parse
+from intervals import wilson
 
 RULES = ("next_pose_1", "next_pose_4", "controller_inverse", "fitted")
 ROWS_EXPECTED = ("td_setpoints", "hd_commanded", *(f"{p}/{r}" for p in ("td", "hd", "hd_oracle") for r in RULES))
@@ -206,7 +208,7 @@ def rollout(job: dict) -> dict:
         if env._check_success():
             success, steps = True, t + 1
             break
-    return {"key": job["key"], "success": success, "steps_over_demo": (steps / T) if success else None,
+    return {"key": job["key"], "scene_seed": job["scene_seed"], "success": success, "steps_over_demo": (steps / T) if success else None,
             "tracking_mm": (np.asarray(tracking) * 1000).tolist()}
 
 
@@ -253,10 +255,13 @@ def run_task(task: str, work: Path, a, cached: dict | None = None) -> dict:
     for row in rows:
         table[row] = {"setpoint_error_mm": setpoint_err[row]}
         for mode in ("open", "closed"):
-            rs = [r for r in results if r["key"][0] == row and r["key"][1] == mode]
+            rs = sorted((r for r in results if r["key"][0] == row and r["key"][1] == mode), key=lambda r: r["key"][2])
             ok = [r for r in rs if r["success"]]
             table[row][mode] = {
-                "success": round(len(ok) / len(rs), 3), "n": len(rs),
+                "success": round(len(ok) / len(rs), 3), "n": len(rs), "wilson95": wilson(len(ok), len(rs)),
+                # per demonstration, in demo order, with its scene seed: HD demo i and TD demo i
+                # share a scene, so rows can be compared scene by scene (the verdict's "paired")
+                "outcomes": [int(r["success"]) for r in rs], "scene_seeds": [r["scene_seed"] for r in rs],
                 "steps_over_demo": _stats([r["steps_over_demo"] for r in ok])["median"],
                 "tracking_mm": _stats(np.concatenate([r["tracking_mm"] for r in rs]) if rs else []),
             }
@@ -291,6 +296,21 @@ def noise_sensitivity(task: str, work: Path, levels_mm=(0.0, 0.1, 0.5, 1.0, 2.0)
     return out
 
 
+def _overlap(x: dict, y: dict) -> bool | None:
+    if "wilson95" not in x or "wilson95" not in y:  # a cache written before intervals were recorded
+        return None
+    return bool(x["wilson95"][0] <= y["wilson95"][1] and y["wilson95"][0] <= x["wilson95"][1])
+
+
+def _paired(x: dict, ref: dict) -> dict | None:
+    if "outcomes" not in x or "outcomes" not in ref:
+        return None
+    by_seed = dict(zip(ref["scene_seeds"], ref["outcomes"], strict=True))
+    pairs = [(a, by_seed[seed]) for a, seed in zip(x["outcomes"], x["scene_seeds"], strict=True) if seed in by_seed]
+    return {"scenes": len(pairs), "only_reference": sum(1 for a, b in pairs if b and not a),
+            "only_this_row": sum(1 for a, b in pairs if a and not b)}
+
+
 def verdict(result: dict) -> dict:
     """Per HD rule and loop mode: the success gap (points) and the steps ratio to the TD
     reference, and whether the issue's target holds (success within 5 points, steps within
@@ -311,6 +331,10 @@ def verdict(result: dict) -> dict:
                 "steps_ratio_to_td": None if ratio is None else round(ratio, 3),
                 "meets_target": bool(r["success"] >= ref[mode]["success"] - 0.05 and ratio is not None
                                      and ratio <= 1.10),
+                # the two rates' Wilson intervals overlap: the gap is inside the noise at this n
+                "gap_inside_noise": _overlap(r, ref[mode]),
+                # scene by scene (same seeds): how many only the reference / only this row succeeds on
+                "paired": _paired(r, ref[mode]),
                 # against perfect HD labels (the iiwa's own setpoints): the labels' share of the gap
                 "success_gap_to_hd_commanded_points": None if perfect is None else
                 round(100 * (r["success"] - perfect[mode]["success"]), 1)}
@@ -319,13 +343,18 @@ def verdict(result: dict) -> dict:
     return {"best_hd_rule": best, "rules_meeting_target": passing, "per_rule": per_rule}
 
 
+def _rate(r: dict) -> str:
+    lo, hi = r.get("wilson95") or wilson(round(r["success"] * r["n"]), r["n"])
+    return f"{r['success']:.2f} [{lo:.2f}, {hi:.2f}]"
+
+
 def markdown(results: list[dict]) -> str:
     lines = ["| task | row | open success | open steps/demo | closed success | closed steps/demo | "
              "closed tracking median / p95 mm | setpoint error median / p95 mm |", "|---|---|---|---|---|---|---|---|"]
     for res in results:
         for row, r in res["rows"].items():
             o, c, s = r["open"], r["closed"], r["setpoint_error_mm"]
-            lines.append(f"| {res['task']} | {row} | {o['success']:.2f} | {o['steps_over_demo']} | {c['success']:.2f} | "
+            lines.append(f"| {res['task']} | {row} | {_rate(o)} | {o['steps_over_demo']} | {_rate(c)} | "
                          f"{c['steps_over_demo']} | {c['tracking_mm']['median']} / {c['tracking_mm']['p95']} | "
                          f"{s['median']} / {s['p95']} |")
     return "\n".join(lines)

@@ -32,7 +32,6 @@ seconds per stage, and the data-loading share of a training step (medians of LeR
 from __future__ import annotations
 
 import json
-import math
 import os
 import re
 import shutil
@@ -45,6 +44,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from flags import parse
+from intervals import wilson
 
 from lerobot_precise_labels.training import NORMALIZATION_MAPPING
 
@@ -70,16 +70,6 @@ TASK_DEFAULTS = {
 
 def _bin(name: str) -> str:
     return str(Path(sys.executable).with_name(name))
-
-
-def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """Wilson score 95% interval of a success rate."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return (round(max(0.0, centre - half), 4), round(min(1.0, centre + half), 4))
 
 
 def _run(cmd: list[str], log: Path, threads: int | None = None) -> float:
