@@ -14,9 +14,11 @@ their *estimated* tool trajectories. Every action rule turns a trajectory into a
 - ``hd/<rule>``: the rule applied to the HD demonstrations' estimated poses;
 - ``hd_oracle/<rule>``: the rule applied to the HD demonstrations' true poses.
 
-Rules: ``next_pose_1`` (the paper's), ``next_pose_4`` (lag-matched), ``controller_inverse``
-and ``fitted`` (fitted on ``--fit_episodes`` *other* TD demonstrations of the task, seed + 1,
-so no row is scored on the data it was fitted on). Each action sequence runs on the Panda from
+Rules: ``next_pose_1`` (the paper's), ``next_pose_4`` (lag-matched), ``controller_inverse``,
+``fitted`` (fitted on ``--fit_episodes`` *other* TD demonstrations of the task, seed + 1,
+so no row is scored on the data it was fitted on) and ``ilc`` (``controller_inverse`` refined
+on the Panda's simulated arm with nothing on the table, so it never sees the scene it is
+scored in). Each action sequence runs on the Panda from
 the demonstration's own scene (a seeded hard reset; the scene is identical for both arms):
 
 - open loop: the actions in order, then the last one held, until success or the horizon;
@@ -51,7 +53,7 @@ import numpy as np
 from flags import parse
 from intervals import wilson
 
-RULES = ("next_pose_1", "next_pose_4", "controller_inverse", "fitted")
+RULES = ("next_pose_1", "next_pose_4", "controller_inverse", "fitted", "ilc")
 ROWS_EXPECTED = ("td_setpoints", "hd_commanded", *(f"{p}/{r}" for p in ("td", "hd", "hd_oracle") for r in RULES))
 TASKS = ("lift", "stack", "square", "coffee_d1", "threading_d0", "three_piece_assembly_d0")
 ROTATION_WEIGHT_M_PER_RAD = 0.05
@@ -125,10 +127,16 @@ def ensure_task_data(task: str, work: Path, episodes: int, fit_episodes: int, se
 
 # -- rules --------------------------------------------------------------------------------------
 def rule_configs(model_path: Path) -> dict:
-    from lerobot_precise_labels.labelling.actions import ControllerInverseConfig, FittedConfig, NextPoseConfig
+    from lerobot_precise_labels.labelling.actions import (
+        ControllerInverseConfig,
+        FittedConfig,
+        IlcConfig,
+        NextPoseConfig,
+    )
 
     return {"next_pose_1": NextPoseConfig(frames=1), "next_pose_4": NextPoseConfig(frames=4),
-            "controller_inverse": ControllerInverseConfig(), "fitted": FittedConfig(model=model_path)}
+            "controller_inverse": ControllerInverseConfig(), "fitted": FittedConfig(model=model_path),
+            "ilc": IlcConfig()}
 
 
 def actions_for(state: np.ndarray, rule) -> np.ndarray:
@@ -136,6 +144,10 @@ def actions_for(state: np.ndarray, rule) -> np.ndarray:
     from lerobot_precise_labels.labelling.episode import LabellerConfig, labels_from_ground_truth
 
     return labels_from_ground_truth(state, LabellerConfig(action=rule)).action.astype(np.float64)
+
+
+def _actions_job(job: tuple) -> np.ndarray:
+    return actions_for(*job)
 
 
 def fit_rule(task_files: dict, path: Path) -> dict:
@@ -231,13 +243,18 @@ def run_task(task: str, work: Path, a, cached: dict | None = None) -> dict:
     # rows: name -> list of (demo, actions)
     rows: dict[str, list] = {"td_setpoints": [(d, d["commanded"]) for d in td],
                              "hd_commanded": [(d, d["commanded"]) for d in hd]}
-    for name, rule in rules.items():
-        rows[f"td/{name}"] = [(d, actions_for(d["state"], rule)) for d in td]
-        rows[f"hd/{name}"] = [({**d, "state": est[d["name"]]}, actions_for(est[d["name"]], rule)) for d in hd
-                              if d["name"] in est]
-        rows[f"hd_oracle/{name}"] = [(d, actions_for(d["state"], rule)) for d in hd]
+    for name in rules:
+        rows[f"td/{name}"] = [(d, d["state"]) for d in td]
+        rows[f"hd/{name}"] = [({**d, "state": est[d["name"]]}, est[d["name"]]) for d in hd if d["name"] in est]
+        rows[f"hd_oracle/{name}"] = [(d, d["state"]) for d in hd]
     done = (cached or {}).get("rows", {})
     rows = {k: v for k, v in rows.items() if k not in done}  # a cached result gains only its missing rows
+    # the rules' actions, from each row's state track (in the pool: ilc simulates the arm, seconds an episode)
+    todo = [(row, i) for row in rows if "/" in row for i in range(len(rows[row]))]
+    with mp.get_context("spawn").Pool(a.workers, _init_worker) as pool:
+        made = pool.map(_actions_job, [(rows[row][i][1], rules[row.split("/")[1]]) for row, i in todo], chunksize=1)
+    for (row, i), acts in zip(todo, made, strict=True):
+        rows[row][i] = (rows[row][i][0], acts)
     jobs, setpoint_err = [], {}
     for row, items in rows.items():
         errs = []
@@ -285,6 +302,8 @@ def noise_sensitivity(task: str, work: Path, levels_mm=(0.0, 0.1, 0.5, 1.0, 2.0)
     rules = rule_configs(work / task / "action_model.json")
     out: dict = {}
     for name, rule in rules.items():
+        if name == "ilc":  # not a window filter: it simulates the arm (its start is controller_inverse's row)
+            continue
         filt, out[name] = rule_filter(rule), {}
         for level in levels_mm:
             rng, errs = np.random.default_rng(seed), []

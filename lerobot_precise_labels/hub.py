@@ -75,6 +75,10 @@ def action_rule_sentence(rule: dict) -> str:
         return (f"the setpoint that the {rule.get('robot', 'robot')}'s PD pose controller (kp {rule.get('kp')}, "
                 f"damping ratio {rule.get('damping_ratio')}, {rule.get('control_freq_hz')} Hz) needs to follow the "
                 "estimated trajectory")
+    if kind == "ilc":
+        return (f"the setpoint that the {rule.get('robot', 'robot')}'s PD pose controller needs to follow the estimated "
+                f"trajectory, refined by {rule.get('iterations')} passes of iterative learning control on the simulated "
+                "arm")
     if kind == "fitted":
         return "the setpoint predicted from a window of estimated poses by a linear model fitted on TD data"
     return "the estimated pose at t+1"

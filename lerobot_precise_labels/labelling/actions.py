@@ -16,6 +16,11 @@ or the simulator's truth with ``--oracle=true``) into action labels:
 - ``fitted``: a linear model of ``setpoint - pose`` from a window of realised poses, fitted on
   a TD dataset's own (realised pose, commanded setpoint) pairs (``fit-action-model``): for a
   robot whose controller is a black box, a few TD demonstrations calibrate it.
+- ``ilc``: ``controller_inverse`` refined by iterative learning control on the test robot's
+  simulated arm (sim/free_space.py): the setpoints are played on the arm with nothing on the
+  table, and each pass moves every setpoint by ``gain`` times the tracking error
+  ``lead_frames`` later. It corrects what the ideal PD law leaves out (the arm's own dynamics
+  in fast moves); it needs a model of the robot, and it learns nothing about contact.
 
 All three are linear filters over a window of local coordinates (position offsets and
 rotation vectors relative to frame t), so one engine, :func:`apply_window_filter`, runs them;
@@ -35,6 +40,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from lerobot_precise_labels.checks import require_at_least
+from lerobot_precise_labels.geometry import matrix_from_rot6d, rot6d_from_matrix
 
 MODEL_FORMAT = "lerobot-precise-labels/linear-window-action-model/v1"
 # The rule a flag-less `label` uses, chosen by benchmarks/executability.py (docs/actions.md).
@@ -140,6 +146,29 @@ class ControllerInverseConfig(ActionRuleConfig):
             damping_ratio=self.damping_ratio if self.damping_ratio is not None else gains.damping_ratio,
             control_freq_hz=self.control_freq_hz if self.control_freq_hz is not None else gains.control_freq_hz,
             smoothing_window_frames=self.smoothing_window_frames, smoothing_polyorder=self.smoothing_polyorder)
+
+
+@ActionRuleConfig.register_subclass("ilc")
+@dataclass
+class IlcConfig(ControllerInverseConfig):
+    """``controller_inverse``, then ``iterations`` passes of iterative learning control on the
+    simulated arm of ``robot`` in free space (the module docstring)."""
+
+    # Measured on three-piece assembly TD demonstration 2 (seed 0, 423 frames): free-space
+    # tracking p95 18.8 / 9.0 / 5.4 / 3.6 / 2.4 mm after 0-4 passes, 4-5 s a pass on one core.
+    iterations: int = 4
+    # a setpoint's effect on the pose peaks a few frames later (the PD lag): each setpoint is
+    # moved by the error this many frames after it
+    lead_frames: int = 2
+    # below 1 so a pass does not overshoot its correction (0.7 converged in every episode tried)
+    gain: float = 0.7
+
+    def validate(self) -> None:
+        super().validate()
+        require_at_least("--labeller.action.iterations", self.iterations, 1)
+        require_at_least("--labeller.action.lead_frames", self.lead_frames, 0)
+        if not 0.0 < self.gain <= 1.0:
+            raise ValueError(f"--labeller.action.gain must be in (0, 1], got {self.gain}")
 
 
 @ActionRuleConfig.register_subclass("fitted")
@@ -349,9 +378,49 @@ def rule_gripper_leads(rule: ActionRuleConfig) -> GripperLeads:
 
 
 def setpoints(pos_m: np.ndarray, rot: np.ndarray, rule: ActionRuleConfig) -> tuple[np.ndarray, np.ndarray]:
-    """(T, 3) positions and (T, 3, 3) rotations of the action labels of a trajectory."""
+    """(T, 3) positions and (T, 3, 3) rotations of the action labels of a trajectory (for
+    ``ilc``, its starting point: :func:`refine_by_ilc` needs the gripper channel too)."""
     rule.validate()
     return apply_window_filter(np.asarray(pos_m, np.float64), np.asarray(rot, np.float64), rule_filter(rule))
+
+
+@dataclass
+class IlcPass:
+    """One pass of :func:`refine_by_ilc`: the simulated arm's tracking error, before the update."""
+
+    position_mm_median: float
+    position_mm_p95: float
+    rotation_deg_median: float
+
+
+def refine_by_ilc(action: np.ndarray, pos_m: np.ndarray, rot: np.ndarray, rule: IlcConfig
+                  ) -> tuple[np.ndarray, list[IlcPass]]:
+    """Actions (T, 10) whose setpoints make ``rule.robot``'s simulated arm follow the trajectory
+    ``pos_m`` / ``rot`` (T frames; action t should bring the tool to frame t+1), and the
+    tracking error of each pass (the last entry: after the final update)."""
+    from lerobot_precise_labels.sim.free_space import track_in_free_space  # the simulator, only for this rule
+
+    rule.validate()
+    action = np.asarray(action, dtype=np.float64).copy()
+    T = len(action)
+    target = np.minimum(np.arange(T) + 1, T - 1)  # the frame action t leads to
+    later = np.minimum(np.arange(T) + rule.lead_frames, T - 1)
+    goal_rot = matrix_from_rot6d(action[:, 3:9])
+    passes = []
+    for k in range(rule.iterations + 1):
+        reached = track_in_free_space(action, rule.robot)
+        pos_err = pos_m[target] - reached[:, :3]
+        rot_err = Rotation.from_matrix(np.einsum("tab,tcb->tac", rot[target], matrix_from_rot6d(reached[:, 3:9])))
+        rot_err = rot_err.as_rotvec()  # world frame: R_target R_reached^T
+        dist_mm = np.linalg.norm(pos_err, axis=1) * 1000
+        passes.append(IlcPass(round(float(np.median(dist_mm)), 3), round(float(np.percentile(dist_mm, 95)), 3),
+                              round(float(np.degrees(np.median(np.linalg.norm(rot_err, axis=1)))), 3)))
+        if k == rule.iterations:
+            break
+        action[:, :3] += rule.gain * pos_err[later]
+        goal_rot = Rotation.from_rotvec(rule.gain * rot_err[later]).as_matrix() @ goal_rot
+        action[:, 3:9] = rot6d_from_matrix(goal_rot)
+    return action, passes
 
 
 def default_rule() -> ActionRuleConfig:

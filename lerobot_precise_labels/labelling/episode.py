@@ -37,7 +37,9 @@ from lerobot_precise_labels.geometry import rot6d_from_matrix
 from lerobot_precise_labels.labelling.actions import (
     ActionRuleConfig,
     GripperLeads,
+    IlcConfig,
     default_rule,
+    refine_by_ilc,
     rule_from_record,
     rule_gripper_leads,
     setpoints,
@@ -79,7 +81,7 @@ class LabellerConfig:
     # (labelling/self_calibration.py; `label` runs it once per dataset and stores the result)
     self_calibration: SelfCalibrationConfig = field(default_factory=SelfCalibrationConfig)
     # How action[t] is built from the estimated trajectory (--labeller.action.type=next_pose |
-    # controller_inverse | fitted). The default is the rule benchmarks/executability.py found
+    # controller_inverse | fitted | ilc). The default is the rule benchmarks/executability.py found
     # best on the Panda (docs/actions.md); next_pose with frames=1 is the paper's rule.
     action: ActionRuleConfig = field(default_factory=default_rule)
     gripper_open_margin_m: float = 0.004  # "fully open" = within this of the maximum opening
@@ -289,7 +291,10 @@ def labels_from_estimates(estimates: list[FrameEstimate], cfg: LabellerConfig) -
     goal_pos, goal_rot = setpoints(pos, rot, cfg.action)
     grip = gripper_commands(raw_opening, rule_gripper_leads(cfg.action), cfg.gripper_open_margin_m, cfg.gripper_motion_m,
                             cfg.opening_smoothing_frames, cfg.gripper_noise_multiple, cfg.gripper_event_travel_m)
-    action = np.concatenate([goal_pos, rot6d_from_matrix(goal_rot), grip[:, None]], axis=1).astype(np.float32)
+    action = np.concatenate([goal_pos, rot6d_from_matrix(goal_rot), grip[:, None]], axis=1)
+    if isinstance(cfg.action, IlcConfig):
+        action, _ = refine_by_ilc(action, pos, rot, cfg.action)
+    action = action.astype(np.float32)
     return EpisodeLabels(
         state=state, action=action,
         fitness=np.array([e.fitness for e in estimates], dtype=np.float32),
