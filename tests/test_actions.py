@@ -2,7 +2,8 @@
 
 The thresholds were measured first (docs/actions.md) and are set a little above: on full
 Lift Panda episodes controller_inverse lands ~1.0 mm (median) from the commanded setpoints,
-the fitted rule ~1.1-1.2 mm on held-out episodes, and the paper's next pose ~5.7 mm.
+the fitted rule ~1.1-1.2 mm on held-out episodes, ilc 0.58-1.08 mm per episode (from
+0.78-1.55 for its start, controller_inverse), and the paper's next pose ~5.7 mm.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import json
 import numpy as np
 import pytest
 
-from lerobot_precise_labels.geometry import matrix_from_rot6d, rotation_angle_deg
+from lerobot_precise_labels.geometry import matrix_from_rot6d, rot6d_from_matrix, rotation_angle_deg
 from lerobot_precise_labels.labelling.action_model import (
     FitActionModelConfig,
     fit_action_model,
@@ -24,8 +25,10 @@ from lerobot_precise_labels.labelling.actions import (
     ControllerInverseConfig,
     FittedConfig,
     GripperLeads,
+    IlcConfig,
     NextPoseConfig,
     WindowModel,
+    refine_by_ilc,
     rule_from_record,
     rule_gripper_leads,
     setpoints,
@@ -91,6 +94,30 @@ def test_rules_against_the_pandas_commanded_setpoints(panda_td):
     assert np.median(pos_next) > 3 * np.median(pos_inv), (np.median(pos_next), np.median(pos_inv))
 
 
+def test_ilc_brings_the_simulated_arm_onto_the_trajectory_and_nearer_the_commands(panda_td):
+    """On the Panda's own Lift episodes (real simulator): each episode's free-space tracking p95
+    falls to under half its start (measured 0.26-0.37x over 4 passes), and the refined setpoints
+    land nearer the commanded ones than controller_inverse's (measured 0.6x the median)."""
+    from lerobot_precise_labels.sim.free_space import close_arms
+
+    rule = IlcConfig()
+    ilc_err, start_err = [], []
+    try:
+        for ep in read_td_episodes(panda_td):
+            state = np.concatenate([ep.pos_m, rot6d_from_matrix(ep.rot), np.full((len(ep.pos_m), 1), 0.08)], axis=1)
+            start = labels_from_ground_truth(state, LabellerConfig(action=ControllerInverseConfig())).action
+            refined, passes = refine_by_ilc(start.astype(np.float64), ep.pos_m, ep.rot, rule)
+            assert len(passes) == rule.iterations + 1
+            assert passes[-1].position_mm_p95 < 0.5 * passes[0].position_mm_p95, passes
+            assert passes[-1].rotation_deg_median < passes[0].rotation_deg_median, passes
+            ilc_err.append(np.linalg.norm(refined[:, :3] - ep.goal_pos_m, axis=1) * 1000)
+            start_err.append(np.linalg.norm(start[:, :3] - ep.goal_pos_m, axis=1) * 1000)
+    finally:
+        close_arms()
+    ilc_med, start_med = np.median(np.concatenate(ilc_err)), np.median(np.concatenate(start_err))
+    assert ilc_med < 0.8 * start_med, (ilc_med, start_med)
+
+
 def test_fitted_rule_on_held_out_td_episodes(panda_td, tmp_path):
     out = tmp_path / "model.json"
     result = fit_action_model(FitActionModelConfig(td_root=panda_td, output=out, held_out_fraction=0.4))
@@ -148,7 +175,8 @@ def test_records_and_models_from_before_the_release_lead_keep_one_lead(tmp_path)
 
 
 @pytest.mark.parametrize("rule", [NextPoseConfig(frames=3, gripper_lead_frames=2, gripper_release_lead_frames=3),
-                                  ControllerInverseConfig(smoothing_window_frames=10, kp=120.0)])
+                                  ControllerInverseConfig(smoothing_window_frames=10, kp=120.0),
+                                  IlcConfig(iterations=2, gain=0.5)])
 def test_rule_parameters_round_trip_through_the_dataset_meta(lift_td_hd, tmp_path, rule):
     from lerobot_precise_labels.contract import SIDECAR
     from lerobot_precise_labels.hub import card_description
@@ -162,7 +190,9 @@ def test_rule_parameters_round_trip_through_the_dataset_meta(lift_td_hd, tmp_pat
     assert rule_from_record(meta["action_rule"]) == rule
     assert LabellerConfig.from_record(meta["labeller"]).action == rule
     card = card_description(out)
-    assert ("pose at t+3" in card) if rule.type == "next_pose" else ("kp 120.0" in card), card
+    expected = {"next_pose": "pose at t+3", "controller_inverse": "kp 120.0",
+                "ilc": "2 passes of iterative learning control"}[rule.type]
+    assert expected in card, card
 
 
 def test_rules_are_draccus_choices():
@@ -174,9 +204,15 @@ def test_rules_are_draccus_choices():
     assert cfg.labeller.action == NextPoseConfig(frames=4)
     cfg = draccus.parse(LabelConfig, args=["--labeller.action.smoothing_window_frames=12"])  # refines the default
     assert cfg.labeller.action == ControllerInverseConfig(smoothing_window_frames=12)
-    assert set(ActionRuleConfig.get_known_choices()) == {"next_pose", "controller_inverse", "fitted"}
+    assert set(ActionRuleConfig.get_known_choices()) == {"next_pose", "controller_inverse", "fitted", "ilc"}
+    cfg = draccus.parse(LabelConfig, args=["--labeller.action.type=ilc", "--labeller.action.iterations=2"])
+    assert cfg.labeller.action == IlcConfig(iterations=2)
     with pytest.raises(ValueError, match="even"):
         ControllerInverseConfig(smoothing_window_frames=7).validate()
+    with pytest.raises(ValueError, match="gain must be in"):
+        IlcConfig(gain=1.5).validate()
+    with pytest.raises(ValueError, match="iterations must be >= 1"):
+        IlcConfig(iterations=0).validate()
 
 
 def test_the_last_frames_repeat_the_final_pose():
