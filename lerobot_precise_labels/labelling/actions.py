@@ -160,8 +160,16 @@ class IlcConfig(ControllerInverseConfig):
     # a setpoint's effect on the pose peaks a few frames later (the PD lag): each setpoint is
     # moved by the error this many frames after it
     lead_frames: int = 2
-    # below 1 so a pass does not overshoot its correction (0.7 converged in every episode tried)
+    # below 1 so a pass does not overshoot its correction (0.7 converged in every episode tried;
+    # the first value tried, not tuned)
     gain: float = 0.7
+    # The most a setpoint may move from controller_inverse's, so a frame the arm cannot reach
+    # (an HD demonstration's start, 10-20 mm from the Panda's; a push the iiwa made into the
+    # coffee machine) does not wind the correction up: unclipped, coffee D1's HD labels moved
+    # by up to 128 mm and their p95 error to the iiwa's commands rose from 28 to 73 mm. The
+    # fast transfers that need the rule call for about 20 mm (three-piece assembly).
+    max_correction_m: float = 0.03
+    max_correction_deg: float = 10.0
 
     def validate(self) -> None:
         super().validate()
@@ -169,6 +177,9 @@ class IlcConfig(ControllerInverseConfig):
         require_at_least("--labeller.action.lead_frames", self.lead_frames, 0)
         if not 0.0 < self.gain <= 1.0:
             raise ValueError(f"--labeller.action.gain must be in (0, 1], got {self.gain}")
+        for name in ("max_correction_m", "max_correction_deg"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"--labeller.action.{name} must be > 0, got {getattr(self, name)}")
 
 
 @ActionRuleConfig.register_subclass("fitted")
@@ -405,7 +416,8 @@ def refine_by_ilc(action: np.ndarray, pos_m: np.ndarray, rot: np.ndarray, rule: 
     T = len(action)
     target = np.minimum(np.arange(T) + 1, T - 1)  # the frame action t leads to
     later = np.minimum(np.arange(T) + rule.lead_frames, T - 1)
-    goal_rot = matrix_from_rot6d(action[:, 3:9])
+    start_pos, start_rot = action[:, :3].copy(), matrix_from_rot6d(action[:, 3:9])
+    goal_rot = start_rot.copy()
     passes = []
     for k in range(rule.iterations + 1):
         reached = track_in_free_space(action, rule.robot)
@@ -417,10 +429,19 @@ def refine_by_ilc(action: np.ndarray, pos_m: np.ndarray, rot: np.ndarray, rule: 
                               round(float(np.degrees(np.median(np.linalg.norm(rot_err, axis=1)))), 3)))
         if k == rule.iterations:
             break
-        action[:, :3] += rule.gain * pos_err[later]
+        action[:, :3] = start_pos + _clip_norm(action[:, :3] + rule.gain * pos_err[later] - start_pos,
+                                               rule.max_correction_m)
         goal_rot = Rotation.from_rotvec(rule.gain * rot_err[later]).as_matrix() @ goal_rot
+        turn = Rotation.from_matrix(np.einsum("tab,tcb->tac", goal_rot, start_rot)).as_rotvec()  # goal vs start
+        goal_rot = Rotation.from_rotvec(_clip_norm(turn, np.radians(rule.max_correction_deg))).as_matrix() @ start_rot
         action[:, 3:9] = rot6d_from_matrix(goal_rot)
     return action, passes
+
+
+def _clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
+    """Rows of ``v`` (T, 3) scaled down to at most ``limit`` long."""
+    n = np.linalg.norm(v, axis=1, keepdims=True)
+    return v * np.minimum(1.0, limit / np.maximum(n, 1e-12))
 
 
 def default_rule() -> ActionRuleConfig:
