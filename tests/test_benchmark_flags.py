@@ -14,7 +14,8 @@ from pathlib import Path
 import pytest
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
-SCRIPTS = sorted(p for p in BENCHMARKS.glob("*.py") if p.name != "flags.py")
+HELPERS = {"flags.py", "intervals.py"}  # modules the benchmarks import, not benchmarks
+SCRIPTS = sorted(p for p in BENCHMARKS.glob("*.py") if p.name not in HELPERS)
 
 
 @pytest.fixture(autouse=True)
