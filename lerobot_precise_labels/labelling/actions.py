@@ -170,6 +170,11 @@ class IlcConfig(ControllerInverseConfig):
     # fast transfers that need the rule call for about 20 mm (three-piece assembly).
     max_correction_m: float = 0.03
     max_correction_deg: float = 10.0
+    # While the gripper is commanded closed the fingers may hold an object in contact, which the
+    # free-space arm cannot know: on square, where the nut meets the peg, the iiwa's realised
+    # path is pushed back 19 mm; refined there, the labels command that push-back (-20 mm) on top
+    # of the peg's own. So those frames keep controller_inverse's setpoints unless this is true.
+    refine_while_closed: bool = False
 
     def validate(self) -> None:
         super().validate()
@@ -418,6 +423,7 @@ def refine_by_ilc(action: np.ndarray, pos_m: np.ndarray, rot: np.ndarray, rule: 
     later = np.minimum(np.arange(T) + rule.lead_frames, T - 1)
     start_pos, start_rot = action[:, :3].copy(), matrix_from_rot6d(action[:, 3:9])
     goal_rot = start_rot.copy()
+    free = np.ones(T) if rule.refine_while_closed else (action[:, 9] <= 0).astype(np.float64)  # command: +1 close
     passes = []
     for k in range(rule.iterations + 1):
         reached = track_in_free_space(action, rule.robot)
@@ -429,9 +435,9 @@ def refine_by_ilc(action: np.ndarray, pos_m: np.ndarray, rot: np.ndarray, rule: 
                               round(float(np.degrees(np.median(np.linalg.norm(rot_err, axis=1)))), 3)))
         if k == rule.iterations:
             break
-        action[:, :3] = start_pos + _clip_norm(action[:, :3] + rule.gain * pos_err[later] - start_pos,
-                                               rule.max_correction_m)
-        goal_rot = Rotation.from_rotvec(rule.gain * rot_err[later]).as_matrix() @ goal_rot
+        step = rule.gain * free[:, None]
+        action[:, :3] = start_pos + _clip_norm(action[:, :3] + step * pos_err[later] - start_pos, rule.max_correction_m)
+        goal_rot = Rotation.from_rotvec(step * rot_err[later]).as_matrix() @ goal_rot
         turn = Rotation.from_matrix(np.einsum("tab,tcb->tac", goal_rot, start_rot)).as_rotvec()  # goal vs start
         goal_rot = Rotation.from_rotvec(_clip_norm(turn, np.radians(rule.max_correction_deg))).as_matrix() @ start_rot
         action[:, 3:9] = rot6d_from_matrix(goal_rot)
