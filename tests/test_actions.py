@@ -118,6 +118,24 @@ def test_ilc_brings_the_simulated_arm_onto_the_trajectory_and_nearer_the_command
     assert ilc_med < 0.8 * start_med, (ilc_med, start_med)
 
 
+def test_ilc_leaves_the_frames_with_the_gripper_closed_alone(panda_td):
+    """A held object may be in contact, which free space cannot know: those setpoints stay
+    controller_inverse's, bit for bit, while the others move."""
+    from lerobot_precise_labels.sim.free_space import close_arms
+
+    ep = read_td_episodes(panda_td)[0]
+    pos, rot = ep.pos_m[:60], ep.rot[:60]
+    state = np.concatenate([pos, rot6d_from_matrix(rot), np.full((60, 1), 0.08)], axis=1)
+    start = labels_from_ground_truth(state, LabellerConfig(action=ControllerInverseConfig())).action.astype(np.float64)
+    start[:, 9] = np.where(np.arange(60) < 30, -1.0, 1.0)  # open, then closed
+    try:
+        refined, _ = refine_by_ilc(start, pos, rot, IlcConfig(iterations=2))
+    finally:
+        close_arms()
+    np.testing.assert_array_equal(refined[30:], start[30:])
+    assert np.abs(refined[:30, :3] - start[:30, :3]).max() > 1e-4
+
+
 def test_fitted_rule_on_held_out_td_episodes(panda_td, tmp_path):
     out = tmp_path / "model.json"
     result = fit_action_model(FitActionModelConfig(td_root=panda_td, output=out, held_out_fraction=0.4))

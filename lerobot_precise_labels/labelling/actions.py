@@ -421,7 +421,7 @@ def refine_by_ilc(action: np.ndarray, pos_m: np.ndarray, rot: np.ndarray, rule: 
     T = len(action)
     target = np.minimum(np.arange(T) + 1, T - 1)  # the frame action t leads to
     later = np.minimum(np.arange(T) + rule.lead_frames, T - 1)
-    start_pos, start_rot = action[:, :3].copy(), matrix_from_rot6d(action[:, 3:9])
+    start_pos, start_6d, start_rot = action[:, :3].copy(), action[:, 3:9].copy(), matrix_from_rot6d(action[:, 3:9])
     goal_rot = start_rot.copy()
     free = np.ones(T) if rule.refine_while_closed else (action[:, 9] <= 0).astype(np.float64)  # command: +1 close
     passes = []
@@ -440,7 +440,8 @@ def refine_by_ilc(action: np.ndarray, pos_m: np.ndarray, rot: np.ndarray, rule: 
         goal_rot = Rotation.from_rotvec(step * rot_err[later]).as_matrix() @ goal_rot
         turn = Rotation.from_matrix(np.einsum("tab,tcb->tac", goal_rot, start_rot)).as_rotvec()  # goal vs start
         goal_rot = Rotation.from_rotvec(_clip_norm(turn, np.radians(rule.max_correction_deg))).as_matrix() @ start_rot
-        action[:, 3:9] = rot6d_from_matrix(goal_rot)
+        # frames left alone keep their 6D columns as given (a round trip would move them ~1e-8)
+        action[:, 3:9] = np.where(free[:, None] > 0, rot6d_from_matrix(goal_rot), start_6d)
     return action, passes
 
 
