@@ -96,8 +96,9 @@ def test_rules_against_the_pandas_commanded_setpoints(panda_td):
 
 def test_ilc_brings_the_simulated_arm_onto_the_trajectory_and_nearer_the_commands(panda_td):
     """On the Panda's own Lift episodes (real simulator): each episode's free-space tracking p95
-    falls to under half its start (measured 0.26-0.37x over 4 passes), and the refined setpoints
-    land nearer the commanded ones than controller_inverse's (measured 0.6x the median)."""
+    falls to under half its start (measured 0.26-0.35x over 4 passes), and the refined setpoints
+    land nearer the commanded ones than controller_inverse's (per episode, medians 0.58-1.08 mm
+    against 0.78-1.55 mm)."""
     from lerobot_precise_labels.sim.free_space import close_arms
 
     rule = IlcConfig()

@@ -154,8 +154,9 @@ class IlcConfig(ControllerInverseConfig):
     """``controller_inverse``, then ``iterations`` passes of iterative learning control on the
     simulated arm of ``robot`` in free space (the module docstring)."""
 
-    # Measured on three-piece assembly TD demonstration 2 (seed 0, 423 frames): free-space
-    # tracking p95 18.8 / 9.0 / 5.4 / 3.6 / 2.4 mm after 0-4 passes, 4-5 s a pass on one core.
+    # Measured on Lift TD episodes (tests/test_actions.py, seed 3): free-space tracking p95
+    # 4.46 / 2.24 / 1.24 / 1.29 / 1.23 mm after 0-4 passes in the first episode; each pass takes
+    # about 1.4 s for those 120 frames (shared cores).
     iterations: int = 4
     # a setpoint's effect on the pose peaks a few frames later (the PD lag): each setpoint is
     # moved by the error this many frames after it
