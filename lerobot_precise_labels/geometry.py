@@ -41,6 +41,12 @@ def rotvec_from_rot6d(r6: np.ndarray) -> np.ndarray:
     return Rotation.from_matrix(matrix_from_rot6d(r6)).as_rotvec()
 
 
+def world_rotvec_between(rot_a: np.ndarray, rot_b: np.ndarray) -> np.ndarray:
+    """(T, 3) world-frame rotation vectors of ``R_a R_b^T`` for (T, 3, 3) rotations: the turn
+    that takes ``rot_b`` to ``rot_a``."""
+    return Rotation.from_matrix(np.einsum("tab,tcb->tac", rot_a, rot_b)).as_rotvec()
+
+
 def rotation_angle_deg(rot_a: np.ndarray, rot_b: np.ndarray) -> np.ndarray:
     """Angle of the relative rotation between two (..., 3, 3) rotations, in degrees."""
     rel = np.swapaxes(rot_a, -1, -2) @ rot_b

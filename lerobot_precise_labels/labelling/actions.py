@@ -40,7 +40,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from lerobot_precise_labels.checks import require_at_least
-from lerobot_precise_labels.geometry import matrix_from_rot6d, rot6d_from_matrix
+from lerobot_precise_labels.geometry import matrix_from_rot6d, rot6d_from_matrix, world_rotvec_between
 
 MODEL_FORMAT = "lerobot-precise-labels/linear-window-action-model/v1"
 # The rule a flag-less `label` uses, chosen by benchmarks/executability.py (docs/actions.md).
@@ -358,7 +358,7 @@ def fit_window_model(episodes: list[tuple[np.ndarray, np.ndarray, np.ndarray, np
         rows_p.append(dpos.transpose(0, 2, 1).reshape(-1, J))  # (T*3, J): one row per frame and axis
         y_p.append((gpos - pos).reshape(-1))
         rows_r.append(drot.transpose(0, 2, 1).reshape(-1, J))
-        y_r.append(Rotation.from_matrix(np.einsum("tab,tcb->tac", grot, rot)).as_rotvec().reshape(-1))
+        y_r.append(world_rotvec_between(grot, rot).reshape(-1))
     Xp, yp, Xr, yr = map(np.concatenate, (rows_p, y_p, rows_r, y_r))
 
     def noise_terms(sigma: float, n_rows: int, size: int) -> tuple[np.ndarray, np.ndarray]:
@@ -429,8 +429,7 @@ def refine_by_ilc(action: np.ndarray, pos_m: np.ndarray, rot: np.ndarray, rule: 
     for k in range(rule.iterations + 1):
         reached = track_in_free_space(action, rule.robot)
         pos_err = pos_m[target] - reached[:, :3]
-        rot_err = Rotation.from_matrix(np.einsum("tab,tcb->tac", rot[target], matrix_from_rot6d(reached[:, 3:9])))
-        rot_err = rot_err.as_rotvec()  # world frame: R_target R_reached^T
+        rot_err = world_rotvec_between(rot[target], matrix_from_rot6d(reached[:, 3:9]))
         dist_mm = np.linalg.norm(pos_err, axis=1) * 1000
         passes.append(IlcPass(round(float(np.median(dist_mm)), 3), round(float(np.percentile(dist_mm, 95)), 3),
                               round(float(np.degrees(np.median(np.linalg.norm(rot_err, axis=1)))), 3)))
@@ -439,7 +438,7 @@ def refine_by_ilc(action: np.ndarray, pos_m: np.ndarray, rot: np.ndarray, rule: 
         step = rule.gain * free[:, None]
         action[:, :3] = start_pos + _clip_norm(action[:, :3] + step * pos_err[later] - start_pos, rule.max_correction_m)
         goal_rot = Rotation.from_rotvec(step * rot_err[later]).as_matrix() @ goal_rot
-        turn = Rotation.from_matrix(np.einsum("tab,tcb->tac", goal_rot, start_rot)).as_rotvec()  # goal vs start
+        turn = world_rotvec_between(goal_rot, start_rot)
         goal_rot = Rotation.from_rotvec(_clip_norm(turn, np.radians(rule.max_correction_deg))).as_matrix() @ start_rot
         # frames left alone keep their 6D columns as given (a round trip would move them ~1e-8)
         action[:, 3:9] = np.where(free[:, None] > 0, rot6d_from_matrix(goal_rot), start_6d)
