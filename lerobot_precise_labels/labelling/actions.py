@@ -89,6 +89,11 @@ class ActionRuleConfig(draccus.ChoiceRegistry):
         """What the dataset's meta and card record: the rule's name and every parameter."""
         return {"type": self.type, **asdict(self)}
 
+    def refine(self, action: np.ndarray, pos_m: np.ndarray, rot: np.ndarray) -> np.ndarray:
+        """The (T, 10) actions after the rule's refinement of its filter's setpoints (and the
+        gripper commands) for the trajectory ``pos_m`` / ``rot``; the window filters have none."""
+        return action
+
 
 @ActionRuleConfig.register_subclass("next_pose")
 @dataclass
@@ -186,6 +191,9 @@ class IlcConfig(ControllerInverseConfig):
         for name in ("max_correction_m", "max_correction_deg"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"--labeller.action.{name} must be > 0, got {getattr(self, name)}")
+
+    def refine(self, action: np.ndarray, pos_m: np.ndarray, rot: np.ndarray) -> np.ndarray:
+        return refine_by_ilc(action, pos_m, rot, self)[0]
 
 
 @ActionRuleConfig.register_subclass("fitted")

@@ -37,9 +37,7 @@ from lerobot_precise_labels.geometry import rot6d_from_matrix
 from lerobot_precise_labels.labelling.actions import (
     ActionRuleConfig,
     GripperLeads,
-    IlcConfig,
     default_rule,
-    refine_by_ilc,
     rule_from_record,
     rule_gripper_leads,
     setpoints,
@@ -292,9 +290,7 @@ def labels_from_estimates(estimates: list[FrameEstimate], cfg: LabellerConfig) -
     grip = gripper_commands(raw_opening, rule_gripper_leads(cfg.action), cfg.gripper_open_margin_m, cfg.gripper_motion_m,
                             cfg.opening_smoothing_frames, cfg.gripper_noise_multiple, cfg.gripper_event_travel_m)
     action = np.concatenate([goal_pos, rot6d_from_matrix(goal_rot), grip[:, None]], axis=1)
-    if isinstance(cfg.action, IlcConfig):
-        action, _ = refine_by_ilc(action, pos, rot, cfg.action)
-    action = action.astype(np.float32)
+    action = cfg.action.refine(action, pos, rot).astype(np.float32)
     return EpisodeLabels(
         state=state, action=action,
         fitness=np.array([e.fitness for e in estimates], dtype=np.float32),
