@@ -1,6 +1,7 @@
 """Can the Panda execute the labels? No policy: demonstrations replayed on the Panda, as JSON.
 
     uv run python benchmarks/executability.py [--tasks=lift,stack,...] [--episodes=5] [--workdir=DIR]
+        [--rows=td_setpoints,hd_commanded,hd/]
 
 For each task, ``--episodes`` TD demonstrations (Panda) and HD demonstrations (iiwa, same
 scene seeds) are generated; the HD ones are converted and labelled with the real chain
@@ -37,6 +38,8 @@ seed, so the verdict counts scene by scene too), steps to success / demonstratio
 matched frame; median / p95 mm) and setpoint error against the demonstrator's own commanded
 setpoints (median / p95 mm; HD: the iiwa's commands, the same OSC law). Stages are cached in
 ``--workdir`` (default ``runs/executability``), so an interrupted run resumes per task.
+``--rows`` runs a subset (the verdict then covers the HD rules it ran, and lists the others
+under ``rules_not_run``); a later run with more rows adds only the missing ones.
 """
 
 from __future__ import annotations
@@ -228,7 +231,7 @@ def _init_worker():
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
-def run_task(task: str, work: Path, a, cached: dict | None = None) -> dict:
+def run_task(task: str, work: Path, a, cached: dict | None = None, wanted: tuple[str, ...] = ROWS_EXPECTED) -> dict:
     from lerobot_precise_labels.sim.tasks import get_task
 
     t0 = time.perf_counter()
@@ -248,7 +251,8 @@ def run_task(task: str, work: Path, a, cached: dict | None = None) -> dict:
         rows[f"hd/{name}"] = [({**d, "state": est[d["name"]]}, est[d["name"]]) for d in hd if d["name"] in est]
         rows[f"hd_oracle/{name}"] = [(d, d["state"]) for d in hd]
     done = (cached or {}).get("rows", {})
-    rows = {k: v for k, v in rows.items() if k not in done}  # a cached result gains only its missing rows
+    # a cached result gains only its missing rows, and only those asked for
+    rows = {k: v for k, v in rows.items() if k not in done and k in wanted}
     # the rules' actions, from each row's state track (in the pool: ilc simulates the arm, seconds an episode)
     todo = [(row, i) for row in rows if "/" in row for i in range(len(rows[row]))]
     with mp.get_context("spawn").Pool(a.workers, _init_worker) as pool:
@@ -338,7 +342,8 @@ def verdict(result: dict) -> dict:
     ref = result["rows"]["td_setpoints"]
     perfect = result["rows"].get("hd_commanded")
     per_rule = {}
-    for rule in RULES:
+    run = [rule for rule in RULES if f"hd/{rule}" in result["rows"]]  # --rows may have left some out
+    for rule in run:
         row = result["rows"][f"hd/{rule}"]
         per_rule[rule] = {}
         for mode in ("open", "closed"):
@@ -357,9 +362,10 @@ def verdict(result: dict) -> dict:
                 # against perfect HD labels (the iiwa's own setpoints): the labels' share of the gap
                 "success_gap_to_hd_commanded_points": None if perfect is None else
                 round(100 * (r["success"] - perfect[mode]["success"]), 1)}
-    passing = [rule for rule in RULES if all(per_rule[rule][m]["meets_target"] for m in ("open", "closed"))]
+    passing = [rule for rule in run if all(per_rule[rule][m]["meets_target"] for m in ("open", "closed"))]
     best = min(passing, key=lambda rule: result["rows"][f"hd/{rule}"]["setpoint_error_mm"]["median"], default=None)
-    return {"best_hd_rule": best, "rules_meeting_target": passing, "per_rule": per_rule}
+    return {"best_hd_rule": best, "rules_meeting_target": passing, "per_rule": per_rule,
+            "rules_not_run": [rule for rule in RULES if rule not in run]}
 
 
 def _rate(r: dict) -> str:
@@ -391,17 +397,35 @@ class ExecutabilityConfig:
     workers: int = 2  # rollout processes
     workdir: Path = Path("runs/executability")  # cached data and results, per task
     markdown: bool = False  # also print the markdown table (stderr)
+    # comma-separated rows to run, each a name or a prefix ending in a slash (e.g. "td_setpoints,hd/");
+    # empty: every row. A later run with more rows adds only the missing ones to the cache.
+    rows: str = ""
+
+
+def requested_rows(spec: str) -> tuple[str, ...]:
+    """The rows that ``--rows`` names, in ``ROWS_EXPECTED``'s order; an unknown name is an error."""
+    if not spec.strip():
+        return ROWS_EXPECTED
+    wanted = [w.strip() for w in spec.split(",") if w.strip()]
+    unknown = [w for w in wanted if not any(r == w or (w.endswith("/") and r.startswith(w)) for r in ROWS_EXPECTED)]
+    if unknown:
+        raise SystemExit(f"--rows: unknown row(s) {unknown}; rows are {list(ROWS_EXPECTED)} "
+                         "(or a prefix ending in a slash: td/, hd/, hd_oracle/)")
+    if "td_setpoints" not in wanted:
+        raise SystemExit("--rows: td_setpoints is the reference every verdict is measured against; include it")
+    return tuple(r for r in ROWS_EXPECTED if any(r == w or (w.endswith("/") and r.startswith(w)) for w in wanted))
 
 
 def main() -> None:
     a = parse(ExecutabilityConfig)
     a.workdir.mkdir(parents=True, exist_ok=True)
+    wanted = requested_rows(a.rows)
     results = []
     for task in a.tasks.split(","):
         cache = a.workdir / task / f"result_chunk{a.chunk}_imitator{IMITATOR_VERSION}.json"
         res = json.loads(cache.read_text()) if cache.exists() else None
-        if res is None or set(ROWS_EXPECTED) - set(res["rows"]):
-            res = run_task(task, a.workdir, a, cached=res)
+        if res is None or set(wanted) - set(res["rows"]):
+            res = run_task(task, a.workdir, a, cached=res, wanted=wanted)
             res.pop("verdict", None)
             cache.write_text(json.dumps(res, indent=1))
         res["verdict"] = verdict(res)

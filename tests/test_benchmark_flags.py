@@ -79,6 +79,37 @@ def test_booleans_and_validation(monkeypatch):
         flags.parse(policy, ["--task=bogus"])
 
 
+def test_executability_rows_subset_and_its_verdict():
+    """``--rows`` picks rows by name or prefix, refuses unknown ones and a run without the
+    reference; the verdict covers only the HD rules that ran and names the others."""
+    _load(BENCHMARKS / "executability.py")
+    ex = sys.modules["bench_executability"]
+    assert ex.requested_rows("") == ex.ROWS_EXPECTED
+    picked = ex.requested_rows("hd/,td_setpoints")
+    assert picked == ("td_setpoints", *(f"hd/{r}" for r in ex.RULES))
+    with pytest.raises(SystemExit, match=r"unknown row\(s\) \['hd/bogus'\]"):
+        ex.requested_rows("td_setpoints,hd/bogus")
+    with pytest.raises(SystemExit, match="td_setpoints is the reference"):
+        ex.requested_rows("hd/")
+
+    def row(outcomes, steps):
+        k = sum(outcomes)
+        return {"success": k / len(outcomes), "n": len(outcomes), "wilson95": ex.wilson(k, len(outcomes)),
+                "outcomes": outcomes, "scene_seeds": list(range(len(outcomes))), "steps_over_demo": steps}
+
+    def both(outcomes, steps, err_mm=0.0):
+        return {"open": row(outcomes, steps), "closed": row(outcomes, steps), "setpoint_error_mm": {"median": err_mm}}
+
+    result = {"rows": {"td_setpoints": both([1, 1, 1, 1], 1.0), "hd/next_pose_4": both([1, 1, 1, 1], 1.05, 3.0),
+                       "hd/ilc": both([1, 1, 1, 0], 1.0, 1.0)}}
+    v = ex.verdict(result)
+    assert v["rules_not_run"] == ["next_pose_1", "controller_inverse", "fitted"]
+    assert v["rules_meeting_target"] == ["next_pose_4"] and v["best_hd_rule"] == "next_pose_4"
+    ilc = v["per_rule"]["ilc"]["closed"]
+    assert ilc["success_gap_points"] == -25.0 and ilc["gap_inside_noise"] is True
+    assert ilc["paired"] == {"scenes": 4, "only_reference": 1, "only_this_row": 0}
+
+
 def test_help_lists_every_flag_with_its_comment():
     out = subprocess.run([sys.executable, str(BENCHMARKS / "labeling.py"), "--help"], capture_output=True, text=True,
                          timeout=120)
