@@ -183,8 +183,7 @@ def _env(task: str):
 
 def rollout(job: dict) -> dict:
     """One action sequence on the Panda from a scene (open or closed loop); see the docstring."""
-    from lerobot_precise_labels.conversion.schema import state_vector
-    from lerobot_precise_labels.envs.gym_env import robosuite_action
+    from lerobot_precise_labels.conversion.schema import robosuite_action, state_vector
     from lerobot_precise_labels.geometry import matrix_from_rot6d, rotation_angle_deg
     from lerobot_precise_labels.sim.episode import reset_to_scene_seed
     from lerobot_precise_labels.sim.ground_truth import tool_state
@@ -306,7 +305,7 @@ def noise_sensitivity(task: str, work: Path, levels_mm=(0.0, 0.1, 0.5, 1.0, 2.0)
     rules = rule_configs(work / task / "action_model.json")
     out: dict = {}
     for name, rule in rules.items():
-        if name == "ilc":  # not a window filter: it simulates the arm (its start is controller_inverse's row)
+        if rule.simulates_arm:  # not a window filter alone (ilc: its start is controller_inverse's row)
             continue
         filt, out[name] = rule_filter(rule), {}
         for level in levels_mm:

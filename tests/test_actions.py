@@ -212,6 +212,16 @@ def test_rule_parameters_round_trip_through_the_dataset_meta(lift_td_hd, tmp_pat
     expected = {"next_pose": "pose at t+3", "controller_inverse": "kp 120.0",
                 "ilc": "2 passes of iterative learning control"}[rule.type]
     assert expected in card, card
+    # the per-episode summary records each ilc pass's free-space tracking error (nothing for a filter)
+    summary = json.loads((out / "meta" / "label_summary.json").read_text())
+    for row in summary:
+        passes = row.get("action_refinement_passes")
+        if not rule.simulates_arm:
+            assert passes is None, row
+            continue
+        assert len(passes) == rule.iterations + 1, row
+        assert passes[-1]["position_mm_p95"] < passes[0]["position_mm_p95"], row
+        assert all(p["position_mm_median"] > 0 and p["rotation_deg_median"] >= 0 for p in passes), row
 
 
 def test_rules_are_draccus_choices():

@@ -27,10 +27,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from scipy.spatial.transform import Rotation
 
-from lerobot_precise_labels.conversion.schema import state_vector
-from lerobot_precise_labels.geometry import matrix_from_rot6d
+from lerobot_precise_labels.conversion.schema import robosuite_action, state_vector
 from lerobot_precise_labels.sim.cameras import render_rgb
 from lerobot_precise_labels.sim.episode import reset_to_scene_seed
 from lerobot_precise_labels.sim.factory import CONTROL_FREQ_HZ, make_env, robosuite_robot_name
@@ -40,29 +38,7 @@ from lerobot_precise_labels.sim.rig import RigConfig
 from lerobot_precise_labels.sim.tasks import get_task
 
 OBS_TYPES = ("pixels_agent_pos", "environment_state_agent_pos")
-STATE_DIM = 10
-ACTION_DIM = 10
 RENDER_CAMERA = "agentview"
-
-
-def robosuite_action(action: np.ndarray) -> np.ndarray:
-    """10-D policy action [pos, 6D, gripper] -> robosuite absolute OSC [pos, rotvec, gripper].
-
-    Inverse of :func:`lerobot_precise_labels.conversion.schema.action_vector`. A non-finite or
-    degenerate (zero or parallel columns) 6D rotation raises ``ValueError``: sending NaN to the
-    controller would silently wreck the simulation instead.
-    """
-    a = np.asarray(action, dtype=np.float64).reshape(-1)
-    if a.shape != (ACTION_DIM,):
-        raise ValueError(f"expected a {ACTION_DIM}-D action [pos(3), rot6d(6), gripper], got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"non-finite action {a.tolist()}")
-    c0, c1 = a[3:6], a[6:9]
-    n0 = np.linalg.norm(c0)
-    if n0 < 1e-9 or np.linalg.norm(c1 - (c0 @ c1) / n0**2 * c0) < 1e-9 * max(1.0, np.linalg.norm(c1)):
-        raise ValueError(f"degenerate 6D rotation {a[3:9].tolist()} (zero or parallel columns)")
-    rotvec = Rotation.from_matrix(matrix_from_rot6d(a[3:9])).as_rotvec()
-    return np.concatenate([a[:3], rotvec, [np.clip(a[9], -1.0, 1.0)]])
 
 
 class RobosuitePreciseEnv(gym.Env):

@@ -34,6 +34,7 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 import draccus
 import numpy as np
@@ -89,10 +90,16 @@ class ActionRuleConfig(draccus.ChoiceRegistry):
         """What the dataset's meta and card record: the rule's name and every parameter."""
         return {"type": self.type, **asdict(self)}
 
-    def refine(self, action: np.ndarray, pos_m: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    # whether refine() simulates the arm (ilc): then the actions are not the window filter's
+    # alone, and an analysis of the filter (the executability benchmark's noise sensitivity)
+    # does not describe the rule
+    simulates_arm: ClassVar[bool] = False
+
+    def refine(self, action: np.ndarray, pos_m: np.ndarray, rot: np.ndarray) -> tuple[np.ndarray, list[IlcPass]]:
         """The (T, 10) actions after the rule's refinement of its filter's setpoints (and the
-        gripper commands) for the trajectory ``pos_m`` / ``rot``; the window filters have none."""
-        return action
+        gripper commands) for the trajectory ``pos_m`` / ``rot``, and the tracking error of each
+        refinement pass (the labeller records it per episode); the window filters have none."""
+        return action, []
 
 
 @ActionRuleConfig.register_subclass("next_pose")
@@ -192,8 +199,10 @@ class IlcConfig(ControllerInverseConfig):
             if not getattr(self, name) > 0:
                 raise ValueError(f"--labeller.action.{name} must be > 0, got {getattr(self, name)}")
 
-    def refine(self, action: np.ndarray, pos_m: np.ndarray, rot: np.ndarray) -> np.ndarray:
-        return refine_by_ilc(action, pos_m, rot, self)[0]
+    simulates_arm: ClassVar[bool] = True
+
+    def refine(self, action: np.ndarray, pos_m: np.ndarray, rot: np.ndarray) -> tuple[np.ndarray, list[IlcPass]]:
+        return refine_by_ilc(action, pos_m, rot, self)
 
 
 @ActionRuleConfig.register_subclass("fitted")

@@ -159,6 +159,9 @@ class EpisodeLabels:
     reinitialised: np.ndarray  # (T,) bool
     flagged: np.ndarray  # (T,) bool: no trustworthy estimate; the state repeats the nearest good one
     raw_state: np.ndarray | None = None  # (T, 10) float32: the same before the temporal smoothers
+    # (P, 3) float32, one row per refinement pass of the action rule (ilc; none for the window
+    # filters): the simulated arm's tracking error, position median and p95 (mm), rotation median (deg)
+    refinement: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
 
 
 # frames after a finger event's lead within which the fingers must travel
@@ -290,15 +293,17 @@ def labels_from_estimates(estimates: list[FrameEstimate], cfg: LabellerConfig) -
     grip = gripper_commands(raw_opening, rule_gripper_leads(cfg.action), cfg.gripper_open_margin_m, cfg.gripper_motion_m,
                             cfg.opening_smoothing_frames, cfg.gripper_noise_multiple, cfg.gripper_event_travel_m)
     action = np.concatenate([goal_pos, rot6d_from_matrix(goal_rot), grip[:, None]], axis=1)
-    action = cfg.action.refine(action, pos, rot).astype(np.float32)
+    action, passes = cfg.action.refine(action, pos, rot)
     return EpisodeLabels(
-        state=state, action=action,
+        state=state, action=action.astype(np.float32),
         fitness=np.array([e.fitness for e in estimates], dtype=np.float32),
         rmse_m=np.array([e.rmse_m for e in estimates], dtype=np.float32),
         num_points=np.array([e.num_points for e in estimates], dtype=np.int64),
         reinitialised=np.array([e.reinitialised for e in estimates]),
         flagged=~good,
         raw_state=raw_state.astype(np.float32),
+        refinement=np.array([[p.position_mm_median, p.position_mm_p95, p.rotation_deg_median] for p in passes],
+                            dtype=np.float32).reshape(-1, 3),
     )
 
 

@@ -220,7 +220,8 @@ class LabellingPlan(EpisodePlan):
             shutil.rmtree(partial / stale, ignore_errors=True)
         dataset, _ = _open(cfg.input_root)
         per_episode = [dict(np.load(f)) for f in self.outputs]
-        cat = {k: np.concatenate([p[k] for p in per_episode]) for k in per_episode[0]}
+        per_frame = [k for k in per_episode[0] if k != "refinement"]  # refinement: per pass, not per frame
+        cat = {k: np.concatenate([p[k] for p in per_episode]) for k in per_frame}
         n = len(cat["state"])
         if n != dataset.meta.total_frames:
             raise RuntimeError(f"labels cover {n} frames, the dataset has {dataset.meta.total_frames}")
@@ -507,10 +508,17 @@ def label_dataset(cfg: LabelConfig, show_progress: bool = True) -> dict:
 
 
 def episode_summary(per_episode: list[dict]) -> list[dict]:
-    return [
-        {"episode_index": i, "frames": int(len(p["state"])), "flagged_frames": int(p["flagged"].sum()),
-         "reinitialised_frames": int(p["reinitialised"].sum()),
-         "median_fitness": float(np.median(p["fitness"])), "median_rmse_mm": float(np.median(p["rmse_m"]) * 1000),
-         "min_tool_points": int(p["num_points"].min())}
-        for i, p in enumerate(per_episode)
-    ]
+    """Per episode: tracking quality, and for a rule that refines its actions on the simulated
+    arm (``ilc``) the arm's tracking error after each pass (the first: before any update)."""
+    summary = []
+    for i, p in enumerate(per_episode):
+        row = {"episode_index": i, "frames": int(len(p["state"])), "flagged_frames": int(p["flagged"].sum()),
+               "reinitialised_frames": int(p["reinitialised"].sum()),
+               "median_fitness": float(np.median(p["fitness"])), "median_rmse_mm": float(np.median(p["rmse_m"]) * 1000),
+               "min_tool_points": int(p["num_points"].min())}
+        if len(p.get("refinement", ())):
+            row["action_refinement_passes"] = [
+                {"position_mm_median": round(float(a), 3), "position_mm_p95": round(float(b), 3),
+                 "rotation_deg_median": round(float(c), 3)} for a, b, c in p["refinement"]]
+        summary.append(row)
+    return summary

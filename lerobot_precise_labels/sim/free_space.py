@@ -40,8 +40,7 @@ def close_arms() -> None:
 def track_in_free_space(actions: np.ndarray, robot: str = "panda") -> np.ndarray:
     """(T, 10) tool states ``[pos, rot6d, opening]`` after each of ``actions`` (T, 10), played from
     the robot's start pose with nothing on the table."""
-    from lerobot_precise_labels.conversion.schema import state_vector
-    from lerobot_precise_labels.envs.gym_env import robosuite_action
+    from lerobot_precise_labels.conversion.schema import robosuite_action, state_vector
     from lerobot_precise_labels.sim.episode import reset_to_scene_seed
     from lerobot_precise_labels.sim.ground_truth import tool_state
 
