@@ -367,6 +367,23 @@ def verdict(result: dict) -> dict:
             "rules_not_run": [rule for rule in RULES if rule not in run]}
 
 
+def across_tasks(results: list[dict]) -> dict:
+    """Per HD rule: the tasks where it meets the target in both loops (``verdict``), and the
+    rule that meets it on the most tasks (ties: the lower median, over those tasks, of the
+    median setpoint error): how the labeller's default rule is chosen (docs/actions.md)."""
+    meets, error = {}, {}
+    for rule in RULES:
+        ran = [res for res in results if rule not in res["verdict"]["rules_not_run"]]
+        meets[rule] = [res["task"] for res in ran if rule in res["verdict"]["rules_meeting_target"]]
+        error[rule] = float(np.median([res["rows"][f"hd/{rule}"]["setpoint_error_mm"]["median"] for res in ran])
+                            ) if ran else float("inf")
+    ran_on = {rule: sum(rule not in res["verdict"]["rules_not_run"] for res in results) for rule in RULES}
+    complete = [rule for rule in RULES if ran_on[rule] == len(results)]  # a rule not run everywhere cannot win
+    best = min(complete, key=lambda rule: (-len(meets[rule]), error[rule]), default=None)
+    return {"tasks": [res["task"] for res in results], "meets_target_on": meets, "tasks_run": ran_on,
+            "median_setpoint_error_mm": {k: round(v, 3) for k, v in error.items()}, "most_tasks": best}
+
+
 def _rate(r: dict) -> str:
     lo, hi = r.get("wilson95") or wilson(round(r["success"] * r["n"]), r["n"])
     return f"{r['success']:.2f} [{lo:.2f}, {hi:.2f}]"
@@ -433,8 +450,11 @@ def main() -> None:
         v = res["verdict"]
         print(f"{task}: best HD rule {v['best_hd_rule']}; meeting the target: {v['rules_meeting_target']}",
               file=sys.stderr)
+    summary = across_tasks(results)
+    print(f"meets the target on the most tasks: {summary['most_tasks']} "
+          f"({ {k: len(v) for k, v in summary['meets_target_on'].items()} } of {len(results)})", file=sys.stderr)
     print(json.dumps({"benchmark": "executability", "episodes_per_task": a.episodes, "chunk": a.chunk,
-                      "results": results}, indent=1))
+                      "across_tasks": summary, "results": results}, indent=1))
     if a.markdown:
         print(markdown(results), file=sys.stderr)
 

@@ -108,6 +108,14 @@ def test_executability_rows_subset_and_its_verdict():
     ilc = v["per_rule"]["ilc"]["closed"]
     assert ilc["success_gap_points"] == -25.0 and ilc["gap_inside_noise"] is True
     assert ilc["paired"] == {"scenes": 4, "only_reference": 1, "only_this_row": 0}
+    # across tasks: the rule meeting the target on the most tasks, among the rules run on all of them
+    other = {"task": "b", "rows": {"td_setpoints": both([1, 1], 1.0), "hd/next_pose_4": both([1, 0], 1.0, 3.0),
+                                   "hd/ilc": both([1, 1], 1.0, 1.0)}}
+    result["task"], result["verdict"] = "a", v
+    other["verdict"] = ex.verdict(other)
+    summary = ex.across_tasks([result, other])
+    assert summary["meets_target_on"]["next_pose_4"] == ["a"] and summary["meets_target_on"]["ilc"] == ["b"]
+    assert summary["most_tasks"] == "ilc" and summary["tasks_run"]["fitted"] == 0  # tie: lower setpoint error
 
 
 def test_help_lists_every_flag_with_its_comment():
