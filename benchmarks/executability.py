@@ -368,9 +368,11 @@ def verdict(result: dict) -> dict:
 
 
 def across_tasks(results: list[dict]) -> dict:
-    """Per HD rule: the tasks where it meets the target in both loops (``verdict``), and the
-    rule that meets it on the most tasks (ties: the lower median, over those tasks, of the
-    median setpoint error): how the labeller's default rule is chosen (docs/actions.md)."""
+    """Per HD rule: the tasks where it meets the target in both loops (``verdict``); the rule
+    that meets it on the most tasks (ties: the lower median, over those tasks, of the median
+    setpoint error); and, against each other rule, the tasks where its success differs from
+    that rule's outside the noise (disjoint Wilson intervals in a loop). docs/actions.md says
+    how the labeller's default follows from these."""
     meets, error = {}, {}
     for rule in RULES:
         ran = [res for res in results if rule not in res["verdict"]["rules_not_run"]]
@@ -380,8 +382,15 @@ def across_tasks(results: list[dict]) -> dict:
     ran_on = {rule: sum(rule not in res["verdict"]["rules_not_run"] for res in results) for rule in RULES}
     complete = [rule for rule in RULES if ran_on[rule] == len(results)]  # a rule not run everywhere cannot win
     best = min(complete, key=lambda rule: (-len(meets[rule]), error[rule]), default=None)
+    # against each other rule run everywhere: the tasks where the two rows' success intervals are
+    # disjoint in a loop (the difference is resolved); none: the lead is inside the noise
+    resolved = {rule: [res["task"] for res in results
+                       if any(_overlap(res["rows"][f"hd/{best}"][m], res["rows"][f"hd/{rule}"][m]) is False
+                              for m in ("open", "closed"))]
+                for rule in complete if rule != best}
     return {"tasks": [res["task"] for res in results], "meets_target_on": meets, "tasks_run": ran_on,
-            "median_setpoint_error_mm": {k: round(v, 3) for k, v in error.items()}, "most_tasks": best}
+            "median_setpoint_error_mm": {k: round(v, 3) for k, v in error.items()}, "most_tasks": best,
+            "most_tasks_resolved_against": resolved}
 
 
 def _rate(r: dict) -> str:

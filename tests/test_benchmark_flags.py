@@ -116,6 +116,7 @@ def test_executability_rows_subset_and_its_verdict():
     summary = ex.across_tasks([result, other])
     assert summary["meets_target_on"]["next_pose_4"] == ["a"] and summary["meets_target_on"]["ilc"] == ["b"]
     assert summary["most_tasks"] == "ilc" and summary["tasks_run"]["fitted"] == 0  # tie: lower setpoint error
+    assert summary["most_tasks_resolved_against"] == {"next_pose_4": []}  # 1 of 2 or 4 scenes: noise
 
 
 def test_help_lists_every_flag_with_its_comment():
