@@ -84,9 +84,8 @@ def robosuite_action(action: np.ndarray) -> np.ndarray:
     """10-D policy action [pos, 6D, gripper] -> robosuite absolute OSC [pos, rotvec, gripper].
 
     Inverse of :func:`action_vector`; the rollout env and the ``ilc`` rule's free-space arm both
-    step robosuite through it. A non-finite or
-    degenerate (zero or parallel columns) 6D rotation raises ``ValueError``: sending NaN to the
-    controller would silently wreck the simulation instead.
+    step robosuite through it. A non-finite or degenerate (zero or parallel columns) 6D rotation
+    raises ``ValueError``: sending NaN to the controller would silently wreck the simulation.
     """
     a = np.asarray(action, dtype=np.float64).reshape(-1)
     if a.shape != (ACTION_DIM,):
