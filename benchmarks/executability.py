@@ -333,6 +333,16 @@ def _paired(x: dict, ref: dict) -> dict | None:
             "only_this_row": sum(1 for a, b in pairs if a and not b)}
 
 
+def _steps_ratio(r: dict, ref: dict) -> float | None:
+    return r["steps_over_demo"] / ref["steps_over_demo"] if r["steps_over_demo"] and ref["steps_over_demo"] else None
+
+
+def _meets_target(r: dict, ref: dict) -> bool:
+    """The issue's target in one loop: success within 5 points of the reference's, steps within 10%."""
+    ratio = _steps_ratio(r, ref)
+    return bool(r["success"] >= ref["success"] - 0.05 and ratio is not None and ratio <= 1.10)
+
+
 def verdict(result: dict) -> dict:
     """Per HD rule and loop mode: the success gap (points) and the steps ratio to the TD
     reference, and whether the issue's target holds (success within 5 points, steps within
@@ -347,13 +357,11 @@ def verdict(result: dict) -> dict:
         per_rule[rule] = {}
         for mode in ("open", "closed"):
             r = row[mode]
-            ratio = (r["steps_over_demo"] / ref[mode]["steps_over_demo"]
-                     if r["steps_over_demo"] and ref[mode]["steps_over_demo"] else None)
+            ratio = _steps_ratio(r, ref[mode])
             per_rule[rule][mode] = {
                 "success_gap_points": round(100 * (r["success"] - ref[mode]["success"]), 1),
                 "steps_ratio_to_td": None if ratio is None else round(ratio, 3),
-                "meets_target": bool(r["success"] >= ref[mode]["success"] - 0.05 and ratio is not None
-                                     and ratio <= 1.10),
+                "meets_target": _meets_target(r, ref[mode]),
                 # the two rates' Wilson intervals overlap: the gap is inside the noise at this n
                 "gap_inside_noise": _overlap(r, ref[mode]),
                 # scene by scene (same seeds): how many only the reference / only this row succeeds on
@@ -364,7 +372,11 @@ def verdict(result: dict) -> dict:
     passing = [rule for rule in run if all(per_rule[rule][m]["meets_target"] for m in ("open", "closed"))]
     best = min(passing, key=lambda rule: result["rows"][f"hd/{rule}"]["setpoint_error_mm"]["median"], default=None)
     return {"best_hd_rule": best, "rules_meeting_target": passing, "per_rule": per_rule,
-            "rules_not_run": [rule for rule in RULES if rule not in run]}
+            "rules_not_run": [rule for rule in RULES if rule not in run],
+            # the iiwa's own setpoints against the same target: where they miss it, no label rule
+            # can be blamed for missing it (the embodiment's gap; benchmarks/embodiment_gap.py)
+            "perfect_labels_meet_target": None if perfect is None else
+            all(_meets_target(perfect[m], ref[m]) for m in ("open", "closed"))}
 
 
 def across_tasks(results: list[dict]) -> dict:
@@ -457,8 +469,9 @@ def main() -> None:
         res["setpoint_error_mm_under_pose_noise_mm"] = noise_sensitivity(task, a.workdir)
         results.append(res)
         v = res["verdict"]
-        print(f"{task}: best HD rule {v['best_hd_rule']}; meeting the target: {v['rules_meeting_target']}",
-              file=sys.stderr)
+        print(f"{task}: best HD rule {v['best_hd_rule']}; meeting the target: {v['rules_meeting_target']}"
+              + ("" if v["perfect_labels_meet_target"] is not False else
+                 "; the iiwa's own setpoints miss it too (the embodiment's gap)"), file=sys.stderr)
     summary = across_tasks(results)
     print(f"meets the target on the most tasks: {summary['most_tasks']} "
           f"({ {k: len(v) for k, v in summary['meets_target_on'].items()} } of {len(results)})", file=sys.stderr)

@@ -45,7 +45,7 @@ def _load(path: Path):
 
 
 def test_every_benchmark_is_covered():
-    assert len(SCRIPTS) == 9 and all("argparse" not in p.read_text() for p in SCRIPTS)
+    assert len(SCRIPTS) == 10 and all("argparse" not in p.read_text() for p in SCRIPTS)
 
 
 @pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.stem)
@@ -108,6 +108,12 @@ def test_executability_rows_subset_and_its_verdict():
     ilc = v["per_rule"]["ilc"]["closed"]
     assert ilc["success_gap_points"] == -25.0 and ilc["gap_inside_noise"] is True
     assert ilc["paired"] == {"scenes": 4, "only_reference": 1, "only_this_row": 0}
+    assert v["perfect_labels_meet_target"] is None  # no hd_commanded row was run
+    # the iiwa's own setpoints missing the target: the embodiment's gap, named as such
+    gapped = {"rows": {**result["rows"], "hd_commanded": both([1, 1, 0, 0], 1.0)}}
+    assert ex.verdict(gapped)["perfect_labels_meet_target"] is False
+    gapped["rows"]["hd_commanded"] = both([1, 1, 1, 1], 1.08)
+    assert ex.verdict(gapped)["perfect_labels_meet_target"] is True
     # across tasks: the rule meeting the target on the most tasks, among the rules run on all of them
     other = {"task": "b", "rows": {"td_setpoints": both([1, 1], 1.0), "hd/next_pose_4": both([1, 0], 1.0, 3.0),
                                    "hd/ilc": both([1, 1], 1.0, 1.0)}}
@@ -140,3 +146,32 @@ def test_parse_quiets_the_libraries_as_the_commands_do():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["False", "True"]
+
+
+def test_embodiment_gap_summary_ranks_failures_against_successes():
+    """The summary's ``auc``: 1 when every failing scene is worse than every success, 0.5 for no
+    separation, ties half; nearness to the base and joint margin count as worse when smaller."""
+    _load(BENCHMARKS / "embodiment_gap.py")
+    eg = sys.modules["bench_embodiment_gap"]
+    assert eg.auc([5.0, 6.0], [1.0, 2.0]) == 1.0
+    assert eg.auc([1.0, 2.0], [5.0, 6.0]) == 0.0
+    assert eg.auc([2.0], [2.0]) == 0.5
+    assert eg.auc([], [1.0]) is None
+
+    def scene(success, gap, dep, reach, margin):
+        return {"success": success, "max_in_hand_gap_mm": gap, "max_tool_departure_mm": dep,
+                "nearest_object_to_base_m": reach, "min_joint_margin_deg": margin}
+
+    scenes = [scene(False, 8.0, 60.0, 0.30, 2.0), scene(False, 5.0, 20.0, 0.50, 30.0),
+              scene(True, 1.0, 10.0, 0.40, 10.0), scene(True, 2.0, 30.0, 0.60, 26.0)]
+    s = eg.summarise(scenes)
+    assert (s["scenes"], s["successes"]) == (4, 2)
+    assert s["max_in_hand_gap_mm"]["auc_failed_worse"] == 1.0
+    assert s["max_in_hand_gap_mm"]["failed"] == {"median": 6.5, "range": [5.0, 8.0]}
+    assert s["max_tool_departure_mm"]["auc_failed_worse"] == 0.75
+    # nearer the base is worse: 0.30 beats both successes, 0.50 only 0.60
+    assert s["nearest_object_to_base_m"]["auc_failed_worse"] == 0.75
+    assert s["min_joint_margin_deg"]["auc_failed_worse"] == 0.5
+    # a task without a grasp has no in-hand gap; its scenes still summarise
+    s = eg.summarise([scene(False, None, 1.0, 0.4, 10.0), scene(True, None, 1.0, 0.4, 10.0)])
+    assert s["max_in_hand_gap_mm"]["auc_failed_worse"] is None

@@ -32,7 +32,7 @@ by the gripper's own lag, one per direction (``gripper_lead_frames`` for closing
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, astuple, dataclass, field
 from pathlib import Path
 from typing import ClassVar
 
@@ -425,6 +425,15 @@ class IlcPass:
     position_mm_median: float
     position_mm_p95: float
     rotation_deg_median: float
+
+    def as_row(self) -> tuple[float, float, float]:
+        """The pass as one row of ``EpisodeLabels.refinement`` (arrays cross the worker pool)."""
+        return astuple(self)
+
+    @classmethod
+    def from_row(cls, row) -> IlcPass:
+        """The inverse of :meth:`as_row`, rounded as the label summary records it."""
+        return cls(*(round(float(v), 3) for v in row))
 
 
 def refine_by_ilc(action: np.ndarray, pos_m: np.ndarray, rot: np.ndarray, rule: IlcConfig

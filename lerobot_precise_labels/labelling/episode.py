@@ -159,7 +159,7 @@ class EpisodeLabels:
     reinitialised: np.ndarray  # (T,) bool
     flagged: np.ndarray  # (T,) bool: no trustworthy estimate; the state repeats the nearest good one
     raw_state: np.ndarray | None = None  # (T, 10) float32: the same before the temporal smoothers
-    # (P, 3) float32, one row per refinement pass of the action rule (ilc; none for the window
+    # (P, 3) float32, one ``IlcPass.as_row()`` per refinement pass of the action rule (ilc; none for the window
     # filters): the simulated arm's tracking error, position median and p95 (mm), rotation median (deg)
     refinement: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
 
@@ -302,8 +302,7 @@ def labels_from_estimates(estimates: list[FrameEstimate], cfg: LabellerConfig) -
         reinitialised=np.array([e.reinitialised for e in estimates]),
         flagged=~good,
         raw_state=raw_state.astype(np.float32),
-        refinement=np.array([[p.position_mm_median, p.position_mm_p95, p.rotation_deg_median] for p in passes],
-                            dtype=np.float32).reshape(-1, 3),
+        refinement=np.array([p.as_row() for p in passes], dtype=np.float32).reshape(-1, 3),
     )
 
 

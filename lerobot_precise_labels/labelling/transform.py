@@ -40,6 +40,7 @@ from lerobot_precise_labels.contract import (
     read_sidecar,
     write_sidecar,
 )
+from lerobot_precise_labels.labelling.actions import IlcPass
 from lerobot_precise_labels.labelling.episode import (
     LabellerConfig,
     LabellingError,
@@ -517,8 +518,6 @@ def episode_summary(per_episode: list[dict]) -> list[dict]:
                "median_fitness": float(np.median(p["fitness"])), "median_rmse_mm": float(np.median(p["rmse_m"]) * 1000),
                "min_tool_points": int(p["num_points"].min())}
         if len(p.get("refinement", ())):
-            row["action_refinement_passes"] = [
-                {"position_mm_median": round(float(a), 3), "position_mm_p95": round(float(b), 3),
-                 "rotation_deg_median": round(float(c), 3)} for a, b, c in p["refinement"]]
+            row["action_refinement_passes"] = [asdict(IlcPass.from_row(r)) for r in p["refinement"]]
         summary.append(row)
     return summary

@@ -1,0 +1,208 @@
+"""Where an HD demonstration is lost on the Panda even with perfect labels, scene by scene, as JSON.
+
+    uv run python benchmarks/embodiment_gap.py [--task=three_piece_assembly_d0] [--workdir=runs/executability_n20]
+
+``benchmarks/executability.py``'s ``hd_commanded`` row replays the iiwa's own commanded
+setpoints on the Panda: labels that are exactly what the demonstrator commanded, under the same
+OSC law. Where that row fails, no label rule is to blame. This benchmark replays the same
+setpoints open loop, from the same seeded scenes, and measures per scene what differs between
+the two arms:
+
+- per gripper phase (between switches of the commanded gripper), the largest distance between
+  the Panda's tool and the iiwa's at the same frame;
+- per closed phase, the object held (the free body nearest the iiwa's tool ``SETTLE_FRAMES``
+  after the close) and how far its pose *in the hand* (its position in the tool frame) on the
+  Panda differs from the iiwa's, then and at the phase's end: a demonstrator that plans the
+  object's path from how the object sits in its hand (three-piece assembly's does) leaves a
+  tool path that is right only for that in-hand pose;
+- the objects' start distance from the robot base (horizontal), and the Panda's smallest
+  joint-limit margin over the replay.
+
+The summary compares failing and successful scenes on each of these with the rank statistic
+``auc``: the probability that a failing scene's value exceeds a successful one's (1: every
+failure above every success; 0.5: no separation). No threshold is fitted.
+
+Reads the ``hd_iiwa.hdf5`` of ``--workdir``/``--task`` (``executability.py`` generates it);
+the file is generated here if it is missing (``--episodes`` demonstrations of ``--seed``).
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from flags import parse
+
+# frames after a close before the in-hand pose is read: the fingers close in 6-10 frames on
+# these tasks' objects, and the lift that follows has begun by 15
+SETTLE_FRAMES = 15
+
+_ENVS: dict = {}
+
+
+def _env(task: str, robot: str):
+    key = (task, robot)
+    if key not in _ENVS:
+        from lerobot_precise_labels.sim.factory import make_env
+
+        _ENVS[key] = make_env(task, robot, render=False, seed=0)
+    return _ENVS[key]
+
+
+def _free_bodies(sim) -> list[int]:
+    m = sim.model
+    return [int(m.jnt_bodyid[j]) for j in range(m.njnt) if m.jnt_type[j] == 0]  # mjJNT_FREE: the task's objects
+
+
+def _poses(sim, bodies: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Tool position (3,) and rotation (3, 3), and the bodies' positions (B, 3) and rotations (B, 3, 3)."""
+    from lerobot_precise_labels.sim.ground_truth import tool_state
+
+    ts = tool_state(sim)
+    return (ts.pos_m, ts.rot, np.array(sim.data.body_xpos[bodies]),
+            np.array(sim.data.body_xmat[bodies]).reshape(-1, 3, 3))
+
+
+def _in_hand_gap_mm(demo_frame: tuple, replay_frame: tuple, body: int) -> float:
+    """How far ``body`` sits from where it sat in the iiwa's hand, in the tool frame (mm)."""
+    offsets = [rot.T @ (objects[body] - pos) for pos, rot, objects, _ in (demo_frame, replay_frame)]
+    return round(float(np.linalg.norm(offsets[1] - offsets[0]) * 1000), 2)
+
+
+def scene_report(job: tuple) -> dict:
+    """One HD demonstration: the iiwa's frames restored from its recorded states, the Panda's from
+    an open-loop replay of the iiwa's commanded setpoints in the same scene."""
+    import h5py
+
+    from lerobot_precise_labels.conversion.schema import robosuite_action
+    from lerobot_precise_labels.geometry import rot6d_from_rotvec
+    from lerobot_precise_labels.sim.episode import reset_to_scene_seed
+
+    task, path, name = job
+    with h5py.File(path, "r") as f:
+        g = f["data"][name]
+        states, a, seed = g["states"][:], g["actions"][:], int(g.attrs["scene_seed"])
+    commanded = np.concatenate([a[:, :3], rot6d_from_rotvec(a[:, 3:6]), a[:, 6:7]], axis=1)
+    T = len(commanded)
+    iiwa, panda = _env(task, "iiwa"), _env(task, "panda")
+    bodies = _free_bodies(panda.sim)
+    names = [panda.sim.model.body_id2name(b) for b in bodies]
+
+    reset_to_scene_seed(iiwa, seed)
+    demo = []
+    for t in range(T):
+        iiwa.sim.set_state_from_flattened(states[t])
+        iiwa.sim.forward()
+        demo.append(_poses(iiwa.sim, bodies))
+
+    reset_to_scene_seed(panda, seed)
+    panda.sim.forward()
+    model = panda.sim.model
+    base = np.array(panda.sim.data.body_xpos[model.body_name2id(panda.robots[0].robot_model.root_body)])
+    start_objects = np.array(panda.sim.data.body_xpos[bodies])
+    joints = panda.robots[0].robot_model.joints
+    qadr = [model.jnt_qposadr[model.joint_name2id(j)] for j in joints]
+    limits = np.array([model.jnt_range[model.joint_name2id(j)] for j in joints])
+    replay, margin_rad, success, steps = [None], np.inf, False, T
+    for t in range(T - 1):
+        panda.step(robosuite_action(commanded[t]))
+        panda.sim.forward()
+        replay.append(_poses(panda.sim, bodies))
+        q = panda.sim.data.qpos[qadr]
+        m = np.minimum(q - limits[:, 0], limits[:, 1] - q)
+        if m.min() < margin_rad:
+            margin_rad, margin_joint = float(m.min()), joints[int(m.argmin())]
+        if panda._check_success():
+            success, steps = True, t + 1
+            break
+
+    closed = commanded[:, 9] > 0  # the command: +1 closes
+    phase = np.concatenate([[0], np.cumsum(closed[1:] != closed[:-1])])
+    phases = []
+    for k in range(int(phase[: steps + 1].max()) + 1):
+        frames = np.flatnonzero(phase[: steps + 1] == k)
+        frames = frames[frames >= 1]  # the replay's first frame is the state after action 0
+        if not len(frames):
+            continue
+        dep = [np.linalg.norm(replay[t][0] - demo[t][0]) * 1000 for t in frames]
+        row = {"phase": k, "gripper": "closed" if closed[frames[0]] else "open", "frames": int(len(frames)),
+               "max_tool_departure_mm": round(float(max(dep)), 1)}
+        if closed[frames[0]]:
+            first = int(frames[min(SETTLE_FRAMES, len(frames) - 1)])
+            held = int(np.argmin(np.linalg.norm(demo[first][2] - demo[first][0], axis=1)))
+            row |= {"held": names[held], "in_hand_gap_mm_after_settle": _in_hand_gap_mm(demo[first], replay[first], held),
+                    "in_hand_gap_mm_at_end": _in_hand_gap_mm(demo[frames[-1]], replay[frames[-1]], held)}
+        phases.append(row)
+    reach = np.linalg.norm(start_objects[:, :2] - base[:2], axis=1)
+    return {"demo": name, "scene_seed": seed, "success": success, "phases": phases,
+            "max_tool_departure_mm": max(p["max_tool_departure_mm"] for p in phases),
+            "max_in_hand_gap_mm": max((p["in_hand_gap_mm_after_settle"] for p in phases if "held" in p), default=None),
+            "nearest_object_to_base_m": round(float(reach.min()), 3),
+            "min_joint_margin_deg": round(float(np.degrees(margin_rad)), 1), "min_margin_joint": margin_joint}
+
+
+def auc(failed: list[float], succeeded: list[float]) -> float | None:
+    """P(a failing scene's value > a successful one's), ties counting half (Mann-Whitney)."""
+    if not failed or not succeeded:
+        return None
+    f, s = np.asarray(failed, float)[:, None], np.asarray(succeeded, float)[None, :]
+    return round(float(((f > s) + 0.5 * (f == s)).mean()), 3)
+
+
+def summarise(scenes: list[dict]) -> dict:
+    fail = [s for s in scenes if not s["success"]]
+    ok = [s for s in scenes if s["success"]]
+    out: dict = {"scenes": len(scenes), "successes": len(ok)}
+    # each diagnostic oriented so that larger is worse: nearness to the base and joint margin flip sign
+    for key, sign in (("max_in_hand_gap_mm", 1), ("max_tool_departure_mm", 1), ("nearest_object_to_base_m", -1),
+                      ("min_joint_margin_deg", -1)):
+        v_fail = [s[key] for s in fail if s[key] is not None]
+        v_ok = [s[key] for s in ok if s[key] is not None]
+        out[key] = {"failed": {"median": float(np.median(v_fail)) if v_fail else None,
+                               "range": [min(v_fail), max(v_fail)] if v_fail else None},
+                    "succeeded": {"median": float(np.median(v_ok)) if v_ok else None,
+                                  "range": [min(v_ok), max(v_ok)] if v_ok else None},
+                    "auc_failed_worse": auc([sign * v for v in v_fail], [sign * v for v in v_ok])}
+    return out
+
+
+@dataclass
+class EmbodimentGapConfig:
+    """Flags of this benchmark (``--help`` lists them)."""
+
+    task: str = "three_piece_assembly_d0"
+    workdir: Path = Path("runs/executability_n20")  # reads <workdir>/<task>/hd_iiwa.hdf5
+    episodes: int = 20  # HD demonstrations to generate if the file is missing
+    seed: int = 0  # of the generated scenes (executability.py's --seed)
+    workers: int = 2  # replay processes
+
+
+def main() -> None:
+    import h5py
+    from tqdm import tqdm
+
+    a = parse(EmbodimentGapConfig)
+    path = a.workdir / a.task / "hd_iiwa.hdf5"
+    if not path.exists():
+        from lerobot_precise_labels.sim.generate import GenerateConfig, generate
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        generate(GenerateConfig(task=a.task, robot="iiwa", episodes=a.episodes, seed=a.seed, output=path,
+                                workers=a.workers), show_progress=True)
+    from lerobot_precise_labels.io.robomimic_hdf5 import demo_order
+
+    with h5py.File(path, "r") as f:
+        jobs = [(a.task, path, name) for name in demo_order(f["data"])]
+    with mp.get_context("spawn").Pool(a.workers) as pool:
+        scenes = list(tqdm(pool.imap(scene_report, jobs), total=len(jobs), unit="episode", desc="replay",
+                           file=sys.stderr))
+    print(json.dumps({"benchmark": "embodiment_gap", "task": a.task, "source": str(path),
+                      "settle_frames": SETTLE_FRAMES, "summary": summarise(scenes), "scenes": scenes}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
