@@ -11,10 +11,11 @@ the two arms:
 - per gripper phase (between switches of the commanded gripper), the largest distance between
   the Panda's tool and the iiwa's at the same frame;
 - per closed phase, the object held (the free body nearest the iiwa's tool ``SETTLE_FRAMES``
-  after the close) and how far its pose *in the hand* (its position in the tool frame) on the
-  Panda differs from the iiwa's, then and at the phase's end: a demonstrator that plans the
-  object's path from how the object sits in its hand (three-piece assembly's does) leaves a
-  tool path that is right only for that in-hand pose;
+  after the close, if it keeps its place in the iiwa's hand while the tool carries it) and
+  how far its pose *in the hand* (its position in the tool frame) on the Panda differs from
+  the iiwa's, then and at the phase's end: a demonstrator that plans the object's path from
+  how the object sits in its hand (three-piece assembly's does) leaves a tool path that is
+  right only for that in-hand pose;
 - the objects' start distance from the robot base (horizontal), and the Panda's smallest
   joint-limit margin over the replay.
 
@@ -40,6 +41,11 @@ from flags import parse
 # frames after a close before the in-hand pose is read: the fingers close in 6-10 frames on
 # these tasks' objects, and the lift that follows has begun by 15
 SETTLE_FRAMES = 15
+# a body is held when it keeps its place in the hand (within this) while the tool carries it at
+# least HELD_MIN_TRAVEL_M: the 3 mm clearance of three-piece assembly's sockets is the scale that
+# matters, and a static object drifts by the tool's whole travel
+HELD_DRIFT_M = 0.01
+HELD_MIN_TRAVEL_M = 0.03
 
 _ENVS: dict = {}
 
@@ -67,10 +73,26 @@ def _poses(sim, bodies: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray, 
             np.array(sim.data.body_xmat[bodies]).reshape(-1, 3, 3))
 
 
+def _in_hand(frame: tuple, body: int) -> np.ndarray:
+    pos, rot, objects, _ = frame
+    return rot.T @ (objects[body] - pos)
+
+
+def _held_body(demo: list, first: int, last: int) -> int | None:
+    """The body the iiwa carries from frame ``first`` to ``last``: the nearest to its tool whose
+    position in the tool frame drifts less than ``HELD_DRIFT_M`` while the tool travels more
+    than ``HELD_MIN_TRAVEL_M``; None for a closed gripper that holds nothing (coffee's lid push)."""
+    travel = max(np.linalg.norm(demo[t][0] - demo[first][0]) for t in range(first, last + 1))
+    if travel < HELD_MIN_TRAVEL_M:
+        return None
+    body = int(np.argmin(np.linalg.norm(demo[first][2] - demo[first][0], axis=1)))
+    drift = max(np.linalg.norm(_in_hand(demo[t], body) - _in_hand(demo[first], body)) for t in range(first, last + 1))
+    return body if drift < HELD_DRIFT_M else None
+
+
 def _in_hand_gap_mm(demo_frame: tuple, replay_frame: tuple, body: int) -> float:
     """How far ``body`` sits from where it sat in the iiwa's hand, in the tool frame (mm)."""
-    offsets = [rot.T @ (objects[body] - pos) for pos, rot, objects, _ in (demo_frame, replay_frame)]
-    return round(float(np.linalg.norm(offsets[1] - offsets[0]) * 1000), 2)
+    return round(float(np.linalg.norm(_in_hand(replay_frame, body) - _in_hand(demo_frame, body)) * 1000), 2)
 
 
 def scene_report(job: tuple) -> dict:
@@ -133,14 +155,16 @@ def scene_report(job: tuple) -> dict:
                "max_tool_departure_mm": round(float(max(dep)), 1)}
         if closed[frames[0]]:
             first = int(frames[min(SETTLE_FRAMES, len(frames) - 1)])
-            held = int(np.argmin(np.linalg.norm(demo[first][2] - demo[first][0], axis=1)))
-            row |= {"held": names[held], "in_hand_gap_mm_after_settle": _in_hand_gap_mm(demo[first], replay[first], held),
-                    "in_hand_gap_mm_at_end": _in_hand_gap_mm(demo[frames[-1]], replay[frames[-1]], held)}
+            held = _held_body(demo, first, int(frames[-1]))
+            row["held"] = None if held is None else names[held]
+            if held is not None:
+                row |= {"in_hand_gap_mm_after_settle": _in_hand_gap_mm(demo[first], replay[first], held),
+                        "in_hand_gap_mm_at_end": _in_hand_gap_mm(demo[frames[-1]], replay[frames[-1]], held)}
         phases.append(row)
     reach = np.linalg.norm(start_objects[:, :2] - base[:2], axis=1)
     return {"demo": name, "scene_seed": seed, "success": success, "phases": phases,
             "max_tool_departure_mm": max(p["max_tool_departure_mm"] for p in phases),
-            "max_in_hand_gap_mm": max((p["in_hand_gap_mm_after_settle"] for p in phases if "held" in p), default=None),
+            "max_in_hand_gap_mm": max((p["in_hand_gap_mm_after_settle"] for p in phases if p.get("held")), default=None),
             "nearest_object_to_base_m": round(float(reach.min()), 3),
             "min_joint_margin_deg": round(float(np.degrees(margin_rad)), 1), "min_margin_joint": margin_joint}
 
