@@ -23,8 +23,14 @@ The summary compares failing and successful scenes on each of these with the ran
 ``auc``: the probability that a failing scene's value exceeds a successful one's (1: every
 failure above every success; 0.5: no separation). No threshold is fitted.
 
-Reads the ``hd_iiwa.hdf5`` of ``--workdir``/``--task`` (``executability.py`` generates it);
-the file is generated here if it is missing (``--episodes`` demonstrations of ``--seed``).
+Two flags widen the question. ``--actions=<rule>`` replays a label rule's actions, made from
+the demonstration's true poses as the labeller makes them, instead of the commanded setpoints.
+``--demos=td`` takes the Panda's own demonstrations, so the Panda replays its own scenes: with
+a rule, what separates the replay from the demonstration is then the rule alone.
+
+Reads the ``hd_iiwa.hdf5`` (or ``td_panda.hdf5``) of ``--workdir``/``--task``
+(``executability.py`` generates both); the file is generated here if it is missing
+(``--episodes`` demonstrations of ``--seed``).
 """
 
 from __future__ import annotations
@@ -46,6 +52,9 @@ SETTLE_FRAMES = 15
 # matters, and a static object drifts by the tool's whole travel
 HELD_DRIFT_M = 0.01
 HELD_MIN_TRAVEL_M = 0.03
+
+# --demos: the demonstrating robot and its file in <workdir>/<task> (executability.py's names)
+DEMO_FILES = {"hd": ("iiwa", "hd_iiwa.hdf5"), "td": ("panda", "td_panda.hdf5")}
 
 _ENVS: dict = {}
 
@@ -101,25 +110,31 @@ def scene_report(job: tuple) -> dict:
     import h5py
 
     from lerobot_precise_labels.conversion.schema import robosuite_action
-    from lerobot_precise_labels.geometry import rot6d_from_rotvec
+    from lerobot_precise_labels.geometry import rot6d_from_quat_xyzw, rot6d_from_rotvec
     from lerobot_precise_labels.sim.episode import reset_to_scene_seed
 
-    task, path, name = job
+    task, path, name, demo_robot, actions = job
     with h5py.File(path, "r") as f:
         g = f["data"][name]
         states, a, seed = g["states"][:], g["actions"][:], int(g.attrs["scene_seed"])
+        realised = np.concatenate([g["obs/tool_pos_m"][:], rot6d_from_quat_xyzw(g["obs/tool_quat_xyzw"][:]),
+                                   g["obs/tool_opening_m"][:]], axis=1)
     commanded = np.concatenate([a[:, :3], rot6d_from_rotvec(a[:, 3:6]), a[:, 6:7]], axis=1)
+    if actions != "commanded":  # the rule, as the labeller applies it, on the demonstration's true poses
+        from executability import actions_for, rule_configs
+
+        commanded = actions_for(realised, rule_configs(path.parent / "action_model.json")[actions])
     T = len(commanded)
-    iiwa, panda = _env(task, "iiwa"), _env(task, "panda")
+    source, panda = _env(task, demo_robot), _env(task, "panda")
     bodies = _free_bodies(panda.sim)
     names = [panda.sim.model.body_id2name(b) for b in bodies]
 
-    reset_to_scene_seed(iiwa, seed)
+    reset_to_scene_seed(source, seed)
     demo = []
     for t in range(T):
-        iiwa.sim.set_state_from_flattened(states[t])
-        iiwa.sim.forward()
-        demo.append(_poses(iiwa.sim, bodies))
+        source.sim.set_state_from_flattened(states[t])
+        source.sim.forward()
+        demo.append(_poses(source.sim, bodies))
 
     reset_to_scene_seed(panda, seed)
     panda.sim.forward()
@@ -199,32 +214,47 @@ class EmbodimentGapConfig:
     """Flags of this benchmark (``--help`` lists them)."""
 
     task: str = "three_piece_assembly_d0"
-    workdir: Path = Path("runs/executability_n20")  # reads <workdir>/<task>/hd_iiwa.hdf5
-    episodes: int = 20  # HD demonstrations to generate if the file is missing
+    workdir: Path = Path("runs/executability_n20")  # reads <workdir>/<task>/hd_iiwa.hdf5 (or td_panda.hdf5)
+    # hd: the iiwa's demonstrations; td: the Panda's own, which isolates what a rule loses from
+    # what the embodiment loses
+    demos: str = "hd"
+    # commanded: the demonstrator's own setpoints (perfect labels); or a rule of executability.py
+    # (next_pose_1, next_pose_4, controller_inverse, fitted, ilc) applied to the demonstration's true poses
+    actions: str = "commanded"
+    episodes: int = 20  # demonstrations to generate if the file is missing
     seed: int = 0  # of the generated scenes (executability.py's --seed)
     workers: int = 2  # replay processes
 
 
 def main() -> None:
     import h5py
+    from executability import RULES
     from tqdm import tqdm
 
     a = parse(EmbodimentGapConfig)
-    path = a.workdir / a.task / "hd_iiwa.hdf5"
+    if a.demos not in DEMO_FILES:
+        sys.exit(f"embodiment_gap.py: error: --demos must be one of {sorted(DEMO_FILES)}, got {a.demos!r}")
+    if a.actions not in ("commanded", *RULES):
+        sys.exit(f"embodiment_gap.py: error: --actions must be 'commanded' or a rule of {list(RULES)}, got {a.actions!r}")
+    robot, filename = DEMO_FILES[a.demos]
+    path = a.workdir / a.task / filename
+    if a.actions == "fitted" and not (path.parent / "action_model.json").exists():
+        sys.exit(f"embodiment_gap.py: error: --actions=fitted needs {path.parent / 'action_model.json'} "
+                 "(benchmarks/executability.py fits it)")
     if not path.exists():
         from lerobot_precise_labels.sim.generate import GenerateConfig, generate
 
         path.parent.mkdir(parents=True, exist_ok=True)
-        generate(GenerateConfig(task=a.task, robot="iiwa", episodes=a.episodes, seed=a.seed, output=path,
+        generate(GenerateConfig(task=a.task, robot=robot, episodes=a.episodes, seed=a.seed, output=path,
                                 workers=a.workers), show_progress=True)
     from lerobot_precise_labels.io.robomimic_hdf5 import demo_order
 
     with h5py.File(path, "r") as f:
-        jobs = [(a.task, path, name) for name in demo_order(f["data"])]
+        jobs = [(a.task, path, name, robot, a.actions) for name in demo_order(f["data"])]
     with mp.get_context("spawn").Pool(a.workers) as pool:
         scenes = list(tqdm(pool.imap(scene_report, jobs), total=len(jobs), unit="episode", desc="replay",
                            file=sys.stderr))
-    print(json.dumps({"benchmark": "embodiment_gap", "task": a.task, "source": str(path),
+    print(json.dumps({"benchmark": "embodiment_gap", "task": a.task, "source": str(path), "actions": a.actions,
                       "settle_frames": SETTLE_FRAMES, "summary": summarise(scenes), "scenes": scenes}, indent=1))
 
 

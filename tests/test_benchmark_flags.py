@@ -148,7 +148,7 @@ def test_parse_quiets_the_libraries_as_the_commands_do():
     assert out.stdout.split() == ["False", "True"]
 
 
-def test_embodiment_gap_summary_ranks_failures_against_successes():
+def test_embodiment_gap_summary_ranks_failures_against_successes(monkeypatch, tmp_path):
     """The summary's ``auc``: 1 when every failing scene is worse than every success, 0.5 for no
     separation, ties half; nearness to the base and joint margin count as worse when smaller."""
     _load(BENCHMARKS / "embodiment_gap.py")
@@ -175,3 +175,10 @@ def test_embodiment_gap_summary_ranks_failures_against_successes():
     # a task without a grasp has no in-hand gap; its scenes still summarise
     s = eg.summarise([scene(False, None, 1.0, 0.4, 10.0), scene(True, None, 1.0, 0.4, 10.0)])
     assert s["max_in_hand_gap_mm"]["auc_failed_worse"] is None
+    # unknown demonstrations or actions are refused before anything is read or generated
+    monkeypatch.syspath_prepend(str(BENCHMARKS))  # as when the script runs: it imports executability
+    for argv, message in ((["--demos=robot"], "--demos must be one of"), (["--actions=pose"], "--actions must be")):
+        monkeypatch.setattr(sys, "argv", ["embodiment_gap.py", *argv, f"--workdir={tmp_path}"])
+        with pytest.raises(SystemExit, match=message):
+            eg.main()
+    assert not any(tmp_path.iterdir())
