@@ -471,7 +471,8 @@ def main() -> None:
         v = res["verdict"]
         print(f"{task}: best HD rule {v['best_hd_rule']}; meeting the target: {v['rules_meeting_target']}"
               + ("" if v["perfect_labels_meet_target"] is not False else
-                 "; the iiwa's own setpoints miss it too (the embodiment's gap)"), file=sys.stderr)
+                 f"; the iiwa's own setpoints miss it{'' if v['rules_meeting_target'] else ' too'}"
+                 " (the embodiment's gap)"), file=sys.stderr)
     summary = across_tasks(results)
     print(f"meets the target on the most tasks: {summary['most_tasks']} "
           f"({ {k: len(v) for k, v in summary['meets_target_on'].items()} } of {len(results)})", file=sys.stderr)
