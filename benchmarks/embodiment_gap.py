@@ -108,21 +108,17 @@ def scene_report(job: tuple) -> dict:
     """One HD demonstration: the iiwa's frames restored from its recorded states, the Panda's from
     an open-loop replay of the iiwa's commanded setpoints in the same scene."""
     import h5py
+    from executability import actions_for, demo_arrays, rule_configs
 
     from lerobot_precise_labels.conversion.schema import robosuite_action
-    from lerobot_precise_labels.geometry import rot6d_from_quat_xyzw, rot6d_from_rotvec
     from lerobot_precise_labels.sim.episode import reset_to_scene_seed
 
     task, path, name, demo_robot, actions = job
     with h5py.File(path, "r") as f:
         g = f["data"][name]
-        states, a, seed = g["states"][:], g["actions"][:], int(g.attrs["scene_seed"])
-        realised = np.concatenate([g["obs/tool_pos_m"][:], rot6d_from_quat_xyzw(g["obs/tool_quat_xyzw"][:]),
-                                   g["obs/tool_opening_m"][:]], axis=1)
-    commanded = np.concatenate([a[:, :3], rot6d_from_rotvec(a[:, 3:6]), a[:, 6:7]], axis=1)
+        states, seed = g["states"][:], int(g.attrs["scene_seed"])
+        realised, commanded = demo_arrays(g)
     if actions != "commanded":  # the rule, as the labeller applies it, on the demonstration's true poses
-        from executability import actions_for, rule_configs
-
         commanded = actions_for(realised, rule_configs(path.parent / "action_model.json")[actions])
     T = len(commanded)
     source, panda = _env(task, demo_robot), _env(task, "panda")

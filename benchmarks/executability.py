@@ -77,19 +77,25 @@ def read_demos(path: Path) -> list[dict]:
     """Per demo: scene seed, true state (T, 10) and commanded action (T, 10) from a generated file."""
     import h5py
 
-    from lerobot_precise_labels.geometry import rot6d_from_quat_xyzw, rot6d_from_rotvec
     from lerobot_precise_labels.io.robomimic_hdf5 import demo_order
 
     demos = []
     with h5py.File(path, "r") as f:
         for name in demo_order(f["data"]):
             g = f["data"][name]
-            state = np.concatenate([g["obs/tool_pos_m"][:], rot6d_from_quat_xyzw(g["obs/tool_quat_xyzw"][:]),
-                                    g["obs/tool_opening_m"][:]], axis=1)
-            a = g["actions"][:]
-            action = np.concatenate([a[:, :3], rot6d_from_rotvec(a[:, 3:6]), a[:, 6:7]], axis=1)
+            state, action = demo_arrays(g)
             demos.append({"name": name, "scene_seed": int(g.attrs["scene_seed"]), "state": state, "commanded": action})
     return demos
+
+
+def demo_arrays(g) -> tuple[np.ndarray, np.ndarray]:
+    """One demonstration's true tool state (T, 10) and commanded action (T, 10), from its HDF5 group."""
+    from lerobot_precise_labels.geometry import rot6d_from_quat_xyzw, rot6d_from_rotvec
+
+    state = np.concatenate([g["obs/tool_pos_m"][:], rot6d_from_quat_xyzw(g["obs/tool_quat_xyzw"][:]),
+                            g["obs/tool_opening_m"][:]], axis=1)
+    a = g["actions"][:]
+    return state, np.concatenate([a[:, :3], rot6d_from_rotvec(a[:, 3:6]), a[:, 6:7]], axis=1)
 
 
 def ensure_task_data(task: str, work: Path, episodes: int, fit_episodes: int, seed: int) -> dict:
