@@ -25,6 +25,36 @@ def scene(task: str, robot: str):
     return env
 
 
+def check_scene_builds(env, class_name: str) -> None:
+    """What every task's scene must have on both arms: its class, the rig's reconstruction cameras
+    and the policy cameras, the tool's painted geoms in the tool colour, and no success at reset."""
+    from lerobot_precise_labels.tool_colour import DEFAULT_TOOL_RGBA
+
+    model = env.sim.model
+    assert type(env).__name__ == class_name
+    for cam in [*env.rig.reconstruction_camera_names, "agentview", "wrist"]:
+        assert model.camera_name2id(cam) >= 0
+    painted = [model.geom_name2id(n) for n in env.painted_geom_names]
+    np.testing.assert_allclose(model.geom_rgba[painted], np.tile(DEFAULT_TOOL_RGBA, (3, 1)))  # the three painted gripper geoms
+    assert not env._check_success()
+
+
+def check_scripted_episode_succeeds(task: str, robot: str) -> None:
+    """The scripted demonstrator solves the task's first seeded scene within the task's horizon,
+    and the success was not there at the episode's first state."""
+    from lerobot_precise_labels.sim.episode import run_attempt
+    from lerobot_precise_labels.sim.tasks import get_task
+
+    env = make_env(task, robot, render=False)
+    record = run_attempt(env, task, 0, 0)
+    assert record.success
+    assert record.num_samples <= get_task(task).horizon_steps
+    env.sim.set_state_from_flattened(record.states[0])
+    env.sim.forward()
+    assert not env._check_success()
+    env.close()
+
+
 @pytest.fixture(scope="session", autouse=True)
 def _close_envs():
     yield

@@ -4,9 +4,8 @@ table, or a pod in the holder with the lid open, is a failure."""
 
 import numpy as np
 import pytest
-from conftest import ROBOTS, scene
+from conftest import ROBOTS, check_scene_builds, check_scripted_episode_succeeds, scene
 
-from lerobot_precise_labels.sim.episode import run_attempt
 from lerobot_precise_labels.sim.factory import make_env
 from lerobot_precise_labels.sim.object_state import environment_state
 from lerobot_precise_labels.sim.tasks import get_task, task_for_source_env
@@ -21,7 +20,6 @@ from lerobot_precise_labels.sim.tasks.coffee import (
     POD_HALF_HEIGHT_M,
     free_joint,
 )
-from lerobot_precise_labels.tool_colour import DEFAULT_TOOL_RGBA
 
 TASK = "coffee_d1"
 
@@ -46,13 +44,7 @@ def test_task_registry():
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_scene_builds_on_both_arms(robot):
     env = scene(TASK, robot)
-    model = env.sim.model
-    assert type(env).__name__ == "PreciseCoffee"
-    for cam in [*env.rig.reconstruction_camera_names, "agentview", "wrist"]:
-        assert model.camera_name2id(cam) >= 0
-    painted = [model.geom_name2id(n) for n in env.painted_geom_names]
-    np.testing.assert_allclose(model.geom_rgba[painted], np.tile(DEFAULT_TOOL_RGBA, (3, 1)))
-    assert not env._check_success()
+    check_scene_builds(env, "PreciseCoffee")
     assert abs(env.lid_angle_rad() - LID_OPEN_RAD) < 0.02  # starts open
     machine = env.sim.data.body_xpos[env.machine_body_id] - env.table_offset
     pod = env.sim.data.body_xpos[env.pod_body_id] - env.table_offset
@@ -78,14 +70,7 @@ def test_d0_machine_is_fixed():
 
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_scripted_episode_succeeds(robot):
-    env = make_env(TASK, robot, render=False)
-    record = run_attempt(env, TASK, 0, 0)
-    assert record.success
-    assert record.num_samples <= get_task(TASK).horizon_steps
-    env.sim.set_state_from_flattened(record.states[0])
-    env.sim.forward()
-    assert not env._check_success()
-    env.close()
+    check_scripted_episode_succeeds(TASK, robot)
 
 
 def test_success_is_geometric():

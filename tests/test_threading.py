@@ -4,9 +4,8 @@ on the table, or with its tip beside the ring, is a failure."""
 
 import numpy as np
 import pytest
-from conftest import ROBOTS, scene
+from conftest import ROBOTS, check_scene_builds, check_scripted_episode_succeeds, scene
 
-from lerobot_precise_labels.sim.episode import run_attempt
 from lerobot_precise_labels.sim.factory import make_env
 from lerobot_precise_labels.sim.object_state import environment_state
 from lerobot_precise_labels.sim.tasks import get_task, task_for_source_env
@@ -16,7 +15,6 @@ from lerobot_precise_labels.sim.tasks.threading_d0 import (
     NEEDLE_Y_RANGE_M,
     RING_INNER_RADIUS_M,
 )
-from lerobot_precise_labels.tool_colour import DEFAULT_TOOL_RGBA
 
 TASK = "threading_d0"
 
@@ -42,13 +40,7 @@ def test_task_registry():
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_scene_builds_on_both_arms(robot):
     env = scene(TASK, robot)
-    model = env.sim.model
-    assert type(env).__name__ == "PreciseThreading"
-    for cam in [*env.rig.reconstruction_camera_names, "agentview", "wrist"]:
-        assert model.camera_name2id(cam) >= 0
-    painted = [model.geom_name2id(n) for n in env.painted_geom_names]
-    np.testing.assert_allclose(model.geom_rgba[painted], np.tile(DEFAULT_TOOL_RGBA, (3, 1)))
-    assert not env._check_success()
+    check_scene_builds(env, "PreciseThreading")
     # D0 reset ranges (table frame) and a fixed tripod
     pos = env.sim.data.body_xpos[env.needle_body_id] - env.table_offset
     assert NEEDLE_X_RANGE_M[0] - 1e-6 <= pos[0] <= NEEDLE_X_RANGE_M[1] + 1e-6
@@ -73,15 +65,7 @@ def test_reset_yaw_range_and_fixed_ring():
 
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_scripted_episode_succeeds(robot):
-    env = make_env(TASK, robot, render=False)
-    record = run_attempt(env, TASK, 0, 0)
-    assert record.success
-    assert record.num_samples <= get_task(TASK).horizon_steps
-    # the success was not there at the start of the episode
-    env.sim.set_state_from_flattened(record.states[0])
-    env.sim.forward()
-    assert not env._check_success()
-    env.close()
+    check_scripted_episode_succeeds(TASK, robot)
 
 
 def test_success_is_geometric():

@@ -4,9 +4,8 @@ geometric: pieces on the table, piece 2 in the base, or piece 2 beside piece 1's
 
 import numpy as np
 import pytest
-from conftest import ROBOTS, scene
+from conftest import ROBOTS, check_scene_builds, check_scripted_episode_succeeds, scene
 
-from lerobot_precise_labels.sim.episode import run_attempt
 from lerobot_precise_labels.sim.factory import make_env
 from lerobot_precise_labels.sim.object_state import environment_state
 from lerobot_precise_labels.sim.tasks import get_task, task_for_source_env
@@ -19,7 +18,6 @@ from lerobot_precise_labels.sim.tasks.three_piece_assembly_d0 import (
     PIECE2_Y_RANGE_M,
     PIECE_YAW_RANGE_RAD,
 )
-from lerobot_precise_labels.tool_colour import DEFAULT_TOOL_RGBA
 
 TASK = "three_piece_assembly_d0"
 
@@ -56,13 +54,7 @@ def test_task_registry():
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_scene_builds_on_both_arms(robot):
     env = scene(TASK, robot)
-    model = env.sim.model
-    assert type(env).__name__ == "PreciseThreePieceAssembly"
-    for cam in [*env.rig.reconstruction_camera_names, "agentview", "wrist"]:
-        assert model.camera_name2id(cam) >= 0
-    painted = [model.geom_name2id(n) for n in env.painted_geom_names]
-    np.testing.assert_allclose(model.geom_rgba[painted], np.tile(DEFAULT_TOOL_RGBA, (3, 1)))
-    assert not env._check_success()
+    check_scene_builds(env, "PreciseThreePieceAssembly")
     assert env.base.joints == []  # the base is fixed
     np.testing.assert_allclose(env.sim.data.body_xpos[env.base_body_id][:2], env.table_offset[:2], atol=1e-9)
     assert environment_state(env.sim, TASK).shape == (18,)
@@ -86,14 +78,7 @@ def test_reset_ranges():
 
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_scripted_episode_succeeds(robot):
-    env = make_env(TASK, robot, render=False)
-    record = run_attempt(env, TASK, 0, 0)
-    assert record.success
-    assert record.num_samples <= get_task(TASK).horizon_steps
-    env.sim.set_state_from_flattened(record.states[0])
-    env.sim.forward()
-    assert not env._check_success()  # not solved at the start
-    env.close()
+    check_scripted_episode_succeeds(TASK, robot)
 
 
 def test_success_is_geometric():
