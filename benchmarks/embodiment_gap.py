@@ -1,6 +1,7 @@
 """Where an HD demonstration is lost on the Panda even with perfect labels, scene by scene, as JSON.
 
     uv run python benchmarks/embodiment_gap.py [--task=three_piece_assembly_d0] [--workdir=runs/executability_n20]
+        [--demos=hd|td] [--actions=commanded|<rule>] [--correct_in_hand=false]
 
 ``benchmarks/executability.py``'s ``hd_commanded`` row replays the iiwa's own commanded
 setpoints on the Panda: labels that are exactly what the demonstrator commanded, under the same
@@ -15,7 +16,9 @@ the two arms:
   how far its pose *in the hand* (its position in the tool frame) on the Panda differs from
   the iiwa's, then and at the phase's end: a demonstrator that plans the object's path from
   how the object sits in its hand (three-piece assembly's does) leaves a tool path that is
-  right only for that in-hand pose;
+  right only for that in-hand pose. The gap is also split into its horizontal and vertical
+  parts as the tool points at the phase's end (a peg placed off its socket against one placed
+  higher or lower), and the body's rotation in the hand;
 - the objects' start distance from the robot base (horizontal), and the Panda's smallest
   joint-limit margin over the replay.
 
@@ -27,6 +30,12 @@ Two flags widen the question. ``--actions=<rule>`` replays a label rule's action
 the demonstration's true poses as the labeller makes them, instead of the commanded setpoints.
 ``--demos=td`` takes the Panda's own demonstrations, so the Panda replays its own scenes: with
 a rule, what separates the replay from the demonstration is then the rule alone.
+
+``--correct_in_hand=true`` asks whether seeing the held body is enough: in each carrying phase,
+once the grasp has settled, the rest of the phase's setpoints are shifted in the tool frame so
+that the body, held as the Panda holds it, follows the path it had in the demonstrator's hand.
+The same setpoints otherwise; the correction is read once per grasp from the simulator (what a
+policy that observes the objects' poses could infer).
 
 Reads the ``hd_iiwa.hdf5`` (or ``td_panda.hdf5``) of ``--workdir``/``--task``
 (``executability.py`` generates both); the file is generated here if it is missing
@@ -104,6 +113,63 @@ def _in_hand_gap_mm(demo_frame: tuple, replay_frame: tuple, body: int) -> float:
     return round(float(np.linalg.norm(_in_hand(replay_frame, body) - _in_hand(demo_frame, body)) * 1000), 2)
 
 
+def _in_hand_gap_parts(demo_frame: tuple, replay_frame: tuple, body: int, insertion_rot: np.ndarray) -> dict:
+    """The in-hand gap split by what it does at the insertion: its horizontal and vertical parts
+    (mm) once the tool has the attitude ``insertion_rot`` (a horizontal offset moves a peg off its
+    socket; a vertical one only changes how deep it goes), and the body's rotation in the hand
+    off the iiwa's (deg)."""
+    world = insertion_rot @ (_in_hand(replay_frame, body) - _in_hand(demo_frame, body))
+    in_hand_rot = [f[1].T @ f[3][body] for f in (demo_frame, replay_frame)]
+    cos = (np.trace(in_hand_rot[0].T @ in_hand_rot[1]) - 1) / 2
+    return {"in_hand_gap_horizontal_mm": round(float(np.linalg.norm(world[:2]) * 1000), 2),
+            "in_hand_gap_vertical_mm": round(float(abs(world[2]) * 1000), 2),
+            "in_hand_rotation_gap_deg": round(float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))), 2)}
+
+
+def _gripper_phases(commanded: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame: whether the gripper is commanded closed, and the index of its phase (between
+    switches of the command)."""
+    closed = commanded[:, 9] > 0  # the command: +1 closes
+    return closed, np.concatenate([[0], np.cumsum(closed[1:] != closed[:-1])])
+
+
+def _held_phases(commanded: np.ndarray, demo: list) -> list[tuple[int, int, int]]:
+    """(settle frame, last frame, held body) of each closed-gripper phase in which the demonstrator
+    carries a body."""
+    closed, phase = _gripper_phases(commanded)
+    out = []
+    for k in range(int(phase.max()) + 1):
+        frames = np.flatnonzero(phase == k)
+        frames = frames[frames >= 1]
+        if len(frames) and closed[frames[0]]:
+            first = int(frames[min(SETTLE_FRAMES, len(frames) - 1)])
+            held = _held_body(demo, first, int(frames[-1]))
+            if held is not None:
+                out.append((first, int(frames[-1]), held))
+    return out
+
+
+def _in_hand_correction(demo_frame: tuple, replay_frame: tuple, body: int) -> tuple[np.ndarray, np.ndarray]:
+    """The tool-frame transform D (position, rotation) that puts the body, held as the Panda holds
+    it, where the demonstrator's hand put it: tool' = tool * D with D = H_demo * H_panda^-1, H
+    the body's pose in the tool frame."""
+    def hand(frame):
+        pos, rot, objects, rots = frame
+        return rot.T @ (objects[body] - pos), rot.T @ rots[body]
+
+    (p_d, r_d), (p_p, r_p) = hand(demo_frame), hand(replay_frame)
+    rot = r_d @ r_p.T
+    return p_d - rot @ p_p, rot
+
+
+def _corrected(action: np.ndarray, correction: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    from lerobot_precise_labels.geometry import matrix_from_rot6d, rot6d_from_matrix
+
+    d_pos, d_rot = correction
+    rot = matrix_from_rot6d(action[3:9])
+    return np.concatenate([action[:3] + rot @ d_pos, rot6d_from_matrix(rot @ d_rot), action[9:]])
+
+
 def scene_report(job: tuple) -> dict:
     """One HD demonstration: the iiwa's frames restored from its recorded states, the Panda's from
     an open-loop replay of the iiwa's commanded setpoints in the same scene."""
@@ -113,7 +179,7 @@ def scene_report(job: tuple) -> dict:
     from lerobot_precise_labels.conversion.schema import robosuite_action
     from lerobot_precise_labels.sim.episode import reset_to_scene_seed
 
-    task, path, name, demo_robot, actions = job
+    task, path, name, demo_robot, actions, correct_in_hand = job
     with h5py.File(path, "r") as f:
         g = f["data"][name]
         states, seed = g["states"][:], int(g.attrs["scene_seed"])
@@ -141,8 +207,14 @@ def scene_report(job: tuple) -> dict:
     qadr = [model.jnt_qposadr[model.joint_name2id(j)] for j in joints]
     limits = np.array([model.jnt_range[model.joint_name2id(j)] for j in joints])
     replay, margin_rad, success, steps = [None], np.inf, False, T
+    corrections = {first: (last, held) for first, last, held in _held_phases(commanded, demo)} if correct_in_hand else {}
+    correction, corrected_until = None, -1
     for t in range(T - 1):
-        panda.step(robosuite_action(commanded[t]))
+        if t in corrections:  # the replay's frame t is the state after action t-1: read the grasp, correct from t on
+            corrected_until, held = corrections[t]
+            correction = _in_hand_correction(demo[t], replay[t], held)
+        action = _corrected(commanded[t], correction) if t <= corrected_until else commanded[t]
+        panda.step(robosuite_action(action))
         panda.sim.forward()
         replay.append(_poses(panda.sim, bodies))
         q = panda.sim.data.qpos[qadr]
@@ -153,8 +225,7 @@ def scene_report(job: tuple) -> dict:
             success, steps = True, t + 1
             break
 
-    closed = commanded[:, 9] > 0  # the command: +1 closes
-    phase = np.concatenate([[0], np.cumsum(closed[1:] != closed[:-1])])
+    closed, phase = _gripper_phases(commanded)
     phases = []
     for k in range(int(phase[: steps + 1].max()) + 1):
         frames = np.flatnonzero(phase[: steps + 1] == k)
@@ -171,11 +242,17 @@ def scene_report(job: tuple) -> dict:
             if held is not None:
                 row |= {"in_hand_gap_mm_after_settle": _in_hand_gap_mm(demo[first], replay[first], held),
                         "in_hand_gap_mm_at_end": _in_hand_gap_mm(demo[frames[-1]], replay[frames[-1]], held)}
+                # the gap read after the settle, pointed as the Panda's tool points at the phase's
+                # end (where the piece is placed)
+                row |= _in_hand_gap_parts(demo[first], replay[first], held, replay[frames[-1]][1])
         phases.append(row)
     reach = np.linalg.norm(start_objects[:, :2] - base[:2], axis=1)
     return {"demo": name, "scene_seed": seed, "success": success, "phases": phases,
             "max_tool_departure_mm": max(p["max_tool_departure_mm"] for p in phases),
             "max_in_hand_gap_mm": max((p["in_hand_gap_mm_after_settle"] for p in phases if p.get("held")), default=None),
+            "max_in_hand_gap_horizontal_mm": max((p["in_hand_gap_horizontal_mm"] for p in phases if p.get("held")), default=None),
+            "max_in_hand_gap_vertical_mm": max((p["in_hand_gap_vertical_mm"] for p in phases if p.get("held")), default=None),
+            "max_in_hand_rotation_gap_deg": max((p["in_hand_rotation_gap_deg"] for p in phases if p.get("held")), default=None),
             "nearest_object_to_base_m": round(float(reach.min()), 3),
             "min_joint_margin_deg": round(float(np.degrees(margin_rad)), 1), "min_margin_joint": margin_joint}
 
@@ -193,10 +270,11 @@ def summarise(scenes: list[dict]) -> dict:
     ok = [s for s in scenes if s["success"]]
     out: dict = {"scenes": len(scenes), "successes": len(ok)}
     # each diagnostic oriented so that larger is worse: nearness to the base and joint margin flip sign
-    for key, sign in (("max_in_hand_gap_mm", 1), ("max_tool_departure_mm", 1), ("nearest_object_to_base_m", -1),
-                      ("min_joint_margin_deg", -1)):
-        v_fail = [s[key] for s in fail if s[key] is not None]
-        v_ok = [s[key] for s in ok if s[key] is not None]
+    for key, sign in (("max_in_hand_gap_mm", 1), ("max_in_hand_gap_horizontal_mm", 1), ("max_in_hand_gap_vertical_mm", 1),
+                      ("max_in_hand_rotation_gap_deg", 1), ("max_tool_departure_mm", 1),
+                      ("nearest_object_to_base_m", -1), ("min_joint_margin_deg", -1)):
+        v_fail = [s[key] for s in fail if s.get(key) is not None]
+        v_ok = [s[key] for s in ok if s.get(key) is not None]
         out[key] = {"failed": {"median": float(np.median(v_fail)) if v_fail else None,
                                "range": [min(v_fail), max(v_fail)] if v_fail else None},
                     "succeeded": {"median": float(np.median(v_ok)) if v_ok else None,
@@ -217,6 +295,11 @@ class EmbodimentGapConfig:
     # commanded: the demonstrator's own setpoints (perfect labels); or a rule of executability.py
     # (next_pose_1, next_pose_4, controller_inverse, fitted, ilc) applied to the demonstration's true poses
     actions: str = "commanded"
+    # true: in each carrying phase, once the grasp has settled, shift the rest of the phase's tool
+    # setpoints so that the held body follows the path it had in the demonstrator's hand (an
+    # executor that sees how the body sits in the Panda's hand; the policy's environment state
+    # holds the same information)
+    correct_in_hand: bool = False
     episodes: int = 20  # demonstrations to generate if the file is missing
     seed: int = 0  # of the generated scenes (executability.py's --seed)
     workers: int = 2  # replay processes
@@ -246,11 +329,12 @@ def main() -> None:
     from lerobot_precise_labels.io.robomimic_hdf5 import demo_order
 
     with h5py.File(path, "r") as f:
-        jobs = [(a.task, path, name, robot, a.actions) for name in demo_order(f["data"])]
+        jobs = [(a.task, path, name, robot, a.actions, a.correct_in_hand) for name in demo_order(f["data"])]
     with mp.get_context("spawn").Pool(a.workers) as pool:
         scenes = list(tqdm(pool.imap(scene_report, jobs), total=len(jobs), unit="episode", desc="replay",
                            file=sys.stderr))
     print(json.dumps({"benchmark": "embodiment_gap", "task": a.task, "source": str(path), "actions": a.actions,
+                      "correct_in_hand": a.correct_in_hand,
                       "settle_frames": SETTLE_FRAMES, "summary": summarise(scenes), "scenes": scenes}, indent=1))
 
 

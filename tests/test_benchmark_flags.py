@@ -11,6 +11,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
@@ -175,6 +176,45 @@ def test_embodiment_gap_summary_ranks_failures_against_successes(monkeypatch, tm
     # a task without a grasp has no in-hand gap; its scenes still summarise
     s = eg.summarise([scene(False, None, 1.0, 0.4, 10.0), scene(True, None, 1.0, 0.4, 10.0)])
     assert s["max_in_hand_gap_mm"]["auc_failed_worse"] is None
+    # the in-hand gap's parts: horizontal / vertical as the tool points at the placing, and the
+    # held body's rotation in the hand
+    def frame(body_pos, yaw_deg):
+        c, n = np.cos(np.radians(yaw_deg)), np.sin(np.radians(yaw_deg))
+        return (np.zeros(3), np.eye(3), np.array([body_pos]), np.array([[[c, -n, 0], [n, c, 0], [0, 0, 1]]]))
+
+    demo, replay = frame([0.0, 0.0, 0.1], 0.0), frame([0.003, 0.004, 0.102], 10.0)
+    assert eg._in_hand_gap_parts(demo, replay, 0, np.eye(3)) == {
+        "in_hand_gap_horizontal_mm": 5.0, "in_hand_gap_vertical_mm": 2.0, "in_hand_rotation_gap_deg": 10.0}
+    tool_on_its_side = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])  # 90 deg about x: tool z is world -y
+    parts = eg._in_hand_gap_parts(demo, replay, 0, tool_on_its_side)
+    assert (parts["in_hand_gap_horizontal_mm"], parts["in_hand_gap_vertical_mm"]) == (3.61, 4.0)
+    # --correct_in_hand: the tool-frame shift D with D * H_panda = H_demo puts the body, held as
+    # the Panda holds it, where the demonstrator's hand put it
+    from scipy.spatial.transform import Rotation
+
+    from lerobot_precise_labels.geometry import matrix_from_rot6d, rot6d_from_matrix
+
+    rots = Rotation.from_rotvec([[0.0, 0.0, 0.3], [0.1, -0.2, 0.05], [0.0, 0.4, 0.0]]).as_matrix()
+    tool_d, tool_p = (np.array([0.1, 0.2, 0.9]), rots[0]), (np.array([0.12, 0.18, 0.93]), rots[1])
+    hand_d, hand_p = (np.array([0.0, 0.01, 0.1]), np.eye(3)), (np.array([0.004, 0.0, 0.095]), rots[2])
+
+    def holding(tool, hand):
+        return (tool[0], tool[1], np.array([tool[0] + tool[1] @ hand[0]]), np.array([tool[1] @ hand[1]]))
+
+    d_pos, d_rot = eg._in_hand_correction(holding(tool_d, hand_d), holding(tool_p, hand_p), 0)
+    np.testing.assert_allclose(d_pos + d_rot @ hand_p[0], hand_d[0], atol=1e-12)
+    np.testing.assert_allclose(d_rot @ hand_p[1], hand_d[1], atol=1e-12)
+    setpoint = np.concatenate([tool_d[0], rot6d_from_matrix(tool_d[1]), [1.0]])
+    moved = eg._corrected(setpoint, (d_pos, d_rot))
+    # a tool at the corrected setpoint, holding the body as the Panda does, puts it where the demo had it
+    body = moved[:3] + matrix_from_rot6d(moved[3:9]) @ hand_p[0]
+    np.testing.assert_allclose(body, tool_d[0] + tool_d[1] @ hand_d[0], atol=1e-12)
+    assert moved[9] == 1.0
+    scenes[0]["max_in_hand_gap_horizontal_mm"] = 7.0
+    scenes[2]["max_in_hand_gap_horizontal_mm"] = 1.0
+    s = eg.summarise(scenes)  # a diagnostic a scene lacks is left out of its class, not an error
+    assert s["max_in_hand_gap_horizontal_mm"]["auc_failed_worse"] == 1.0
+    assert s["max_in_hand_gap_horizontal_mm"]["failed"]["range"] == [7.0, 7.0]
     # unknown demonstrations or actions are refused before anything is read or generated
     monkeypatch.syspath_prepend(str(BENCHMARKS))  # as when the script runs: it imports executability
     for argv, message in ((["--demos=robot"], "--demos must be one of"), (["--actions=pose"], "--actions must be")):
