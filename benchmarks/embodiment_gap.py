@@ -154,8 +154,7 @@ def _in_hand_correction(demo_frame: tuple, replay_frame: tuple, body: int) -> tu
     it, where the demonstrator's hand put it: tool' = tool * D with D = H_demo * H_panda^-1, H
     the body's pose in the tool frame."""
     def hand(frame):
-        pos, rot, objects, rots = frame
-        return rot.T @ (objects[body] - pos), rot.T @ rots[body]
+        return _in_hand(frame, body), frame[1].T @ frame[3][body]
 
     (p_d, r_d), (p_p, r_p) = hand(demo_frame), hand(replay_frame)
     rot = r_d @ r_p.T
@@ -240,7 +239,7 @@ def scene_report(job: tuple) -> dict:
             held = _held_body(demo, first, int(frames[-1]))
             row["held"] = None if held is None else names[held]
             if held is not None:
-                row |= {"in_hand_gap_mm_after_settle": _in_hand_gap_mm(demo[first], replay[first], held),
+                row |= {"in_hand_gap_mm": _in_hand_gap_mm(demo[first], replay[first], held),  # after the settle
                         "in_hand_gap_mm_at_end": _in_hand_gap_mm(demo[frames[-1]], replay[frames[-1]], held)}
                 # the gap read after the settle, pointed as the Panda's tool points at the phase's
                 # end (where the piece is placed)
@@ -249,10 +248,9 @@ def scene_report(job: tuple) -> dict:
     reach = np.linalg.norm(start_objects[:, :2] - base[:2], axis=1)
     return {"demo": name, "scene_seed": seed, "success": success, "phases": phases,
             "max_tool_departure_mm": max(p["max_tool_departure_mm"] for p in phases),
-            "max_in_hand_gap_mm": max((p["in_hand_gap_mm_after_settle"] for p in phases if p.get("held")), default=None),
-            "max_in_hand_gap_horizontal_mm": max((p["in_hand_gap_horizontal_mm"] for p in phases if p.get("held")), default=None),
-            "max_in_hand_gap_vertical_mm": max((p["in_hand_gap_vertical_mm"] for p in phases if p.get("held")), default=None),
-            "max_in_hand_rotation_gap_deg": max((p["in_hand_rotation_gap_deg"] for p in phases if p.get("held")), default=None),
+            **{f"max_{key}": max((p[key] for p in phases if p.get("held")), default=None)
+               for key in ("in_hand_gap_mm", "in_hand_gap_horizontal_mm", "in_hand_gap_vertical_mm",
+                           "in_hand_rotation_gap_deg")},
             "nearest_object_to_base_m": round(float(reach.min()), 3),
             "min_joint_margin_deg": round(float(np.degrees(margin_rad)), 1), "min_margin_joint": margin_joint}
 
