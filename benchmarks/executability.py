@@ -54,7 +54,7 @@ from pathlib import Path
 
 import numpy as np
 from flags import parse
-from intervals import wilson
+from intervals import paired_sign_test, wilson
 
 RULES = ("next_pose_1", "next_pose_4", "controller_inverse", "fitted", "ilc")
 ROWS_EXPECTED = ("td_setpoints", "hd_commanded", *(f"{p}/{r}" for p in ("td", "hd", "hd_oracle") for r in RULES))
@@ -335,8 +335,9 @@ def _paired(x: dict, ref: dict) -> dict | None:
         return None
     by_seed = dict(zip(ref["scene_seeds"], ref["outcomes"], strict=True))
     pairs = [(a, by_seed[seed]) for a, seed in zip(x["outcomes"], x["scene_seeds"], strict=True) if seed in by_seed]
-    return {"scenes": len(pairs), "only_reference": sum(1 for a, b in pairs if b and not a),
-            "only_this_row": sum(1 for a, b in pairs if a and not b)}
+    test = paired_sign_test([bool(a) for a, _ in pairs], [bool(b) for _, b in pairs])
+    return {"scenes": len(pairs), "only_reference": test["y_only"], "only_this_row": test["x_only"],
+            "p_two_sided": test["p_two_sided"]}
 
 
 def _steps_ratio(r: dict, ref: dict) -> float | None:
@@ -370,7 +371,8 @@ def verdict(result: dict) -> dict:
                 "meets_target": _meets_target(r, ref[mode]),
                 # the two rates' Wilson intervals overlap: the gap is inside the noise at this n
                 "gap_inside_noise": _overlap(r, ref[mode]),
-                # scene by scene (same seeds): how many only the reference / only this row succeeds on
+                # scene by scene (same seeds): how many only the reference / only this row succeeds
+                # on, and the exact sign test's p of that split
                 "paired": _paired(r, ref[mode]),
                 # against perfect HD labels (the iiwa's own setpoints): the labels' share of the gap
                 "success_gap_to_hd_commanded_points": None if perfect is None else

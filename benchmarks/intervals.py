@@ -1,8 +1,9 @@
-"""Confidence intervals the benchmarks report (one place, so every table uses the same one)."""
+"""Confidence intervals and tests the benchmarks report (one place, so every table uses the same ones)."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 
 def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -13,3 +14,20 @@ def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
     return (round(max(0.0, centre - half), 4), round(min(1.0, centre + half), 4))
+
+
+def paired_sign_test(x: Sequence[bool], y: Sequence[bool]) -> dict:
+    """Exact two-sided sign (McNemar) test of two arms evaluated on the same scenes, in order.
+
+    Only the scenes where the arms differ carry information: under "no difference" each of them
+    goes either way with probability 1/2. Two Wilson intervals that overlap can still hide a
+    difference that is one-sided scene for scene (e.g. 6 scenes won by one arm, 0 by the other:
+    p = 0.031)."""
+    if len(x) != len(y):
+        raise ValueError(f"paired test needs the same scenes: {len(x)} against {len(y)} outcomes")
+    x_only = sum(1 for a, b in zip(x, y, strict=True) if a and not b)
+    y_only = sum(1 for a, b in zip(x, y, strict=True) if b and not a)
+    n = x_only + y_only
+    tail = sum(math.comb(n, i) for i in range(min(x_only, y_only) + 1)) / 2**n
+    return {"scenes": len(x), "x_only": x_only, "y_only": y_only,
+            "p_two_sided": round(min(1.0, 2 * tail), 4) if n else 1.0}

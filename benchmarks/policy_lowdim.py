@@ -23,8 +23,10 @@ so ``lerobot-precise-labels report`` reads them too. Two trainings run at a time
 torch thread. Every stage is skipped when its output exists, so an interrupted run resumes; an
 interrupted training resumes from its last checkpoint (one per evaluation).
 
-Output: JSON with success rates and Wilson 95% intervals per set, HD/TD ratios, whether each
-comparison the issue asks about is separated by the intervals, success against training step,
+Output: JSON with success rates and Wilson 95% intervals per set, each set's outcome per
+evaluation scene (``success_by_scene``, seed order), HD/TD ratios, whether each comparison the
+issue asks about is separated by the intervals and, scene by scene, an exact sign test
+(``paired_scenes``: every set is evaluated on the same seeded scenes), success against training step,
 seconds per stage, and the data-loading share of a training step (medians of LeRobot's ``data_s`` /
 ``updt_s`` from the training log). A curves PNG is written by the report command.
 """
@@ -44,7 +46,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from flags import parse
-from intervals import wilson
+from intervals import paired_sign_test, wilson
 
 from lerobot_precise_labels.training import NORMALIZATION_MAPPING
 
@@ -117,15 +119,23 @@ def train_config(task: str, horizon_steps: int, env_dim: int, dataset_root: Path
 _EVAL_AT = re.compile(r"Eval policy at step (\d+)")
 _SUCCESS = re.compile(r"'pc_success': ([-+0-9.eE]+)")
 _TIMES = re.compile(r"updt_s:([0-9.]+) data_s:([0-9.]+)")
+# LeRobot's training loop logs each evaluation's per-task metrics (``Suite per_task aggregated``),
+# with one success flag per rollout in seed order: the scene-by-scene outcomes of a paired test
+_EPISODE_SUCCESSES = re.compile(r"'successes': \[([^\]]*)\]")
+_FLAG = re.compile(r"(?:np\.)?(True|False)_?")
 
 
 def parse_log(log: Path) -> dict:
-    """Evaluations (step -> success %) and the median update / data-loading seconds per step."""
+    """Evaluations (step -> success %, and step -> per-rollout success in seed order) and the
+    median update / data-loading seconds per step."""
     text = log.read_text() if log.exists() else ""
-    curve, step = {}, None
+    curve, episodes, step = {}, {}, None
     for line in text.splitlines():
         if m := _EVAL_AT.search(line):
             step = int(m.group(1))
+        elif step is not None and "Suite per_task aggregated" in line:
+            episodes[step] = [flag == "True" for group in _EPISODE_SUCCESSES.findall(line)
+                              for flag in _FLAG.findall(group)]
         elif step is not None and "Suite overall aggregated" in line and (m := _SUCCESS.search(line)):
             curve[step] = float(m.group(1))
             step = None
@@ -134,7 +144,7 @@ def parse_log(log: Path) -> dict:
     times = [(float(u), float(d)) for u, d in _TIMES.findall(text)]
     updt = statistics.median(t[0] for t in times) if times else None
     data = statistics.median(t[1] for t in times) if times else None
-    return {"curve": curve, "update_s_per_step": updt, "data_s_per_step": data}
+    return {"curve": curve, "episodes": episodes, "update_s_per_step": updt, "data_s_per_step": data}
 
 
 def trained_steps(output_dir: Path) -> int:
@@ -295,8 +305,14 @@ def main() -> None:
         last_step = max(parsed["curve"])
         rate = parsed["curve"][last_step] / 100.0
         wins = int(round(rate * a.rollouts))
+        scenes = parsed["episodes"].get(last_step, [])
+        if scenes and sum(scenes) != wins:
+            raise SystemExit(f"{train_log}: step {last_step}: {sum(scenes)} successful rollouts listed, "
+                             f"but a success rate of {rate:.0%} of {a.rollouts}")
         return {"run": run, "success_rate": round(rate, 4), "successes": wins, "rollouts": a.rollouts,
                 "wilson95": wilson(wins, a.rollouts), "td_episodes": n_td, "hd_episodes": n_hd,
+                # 1/0 per evaluation scene (seed order, the same scenes for every set)
+                "success_by_scene": "".join("1" if ok else "0" for ok in scenes) or None,
                 "success_by_step": {str(s): v / 100.0 for s, v in sorted(parsed["curve"].items())},
                 "update_s_per_step": parsed["update_s_per_step"], "data_s_per_step": parsed["data_s_per_step"]}
 
@@ -308,9 +324,13 @@ def main() -> None:
             return None
         rx, ry = results[x], results[y]
         separated = rx["wilson95"][0] > ry["wilson95"][1] or ry["wilson95"][0] > rx["wilson95"][1]
+        # the sets are evaluated on the same seeded scenes, so the scene-by-scene comparison is
+        # the sharper one (None: a log written before the outcomes were parsed)
+        paired = (paired_sign_test([c == "1" for c in rx["success_by_scene"]], [c == "1" for c in ry["success_by_scene"]])
+                  if rx["success_by_scene"] and ry["success_by_scene"] else None)
         return {"ratio": round(rx["success_rate"] / ry["success_rate"], 3) if ry["success_rate"] else None,
                 "difference": round(rx["success_rate"] - ry["success_rate"], 3),
-                "intervals_separate": bool(separated)}
+                "intervals_separate": bool(separated), "paired_scenes": paired}
 
     # the project's own report command over the same runs: the paper-style table + a curves PNG
     from lerobot_precise_labels.training.report import ReportConfig, build_report, format_markdown

@@ -108,7 +108,7 @@ def test_executability_rows_subset_and_its_verdict():
     assert v["rules_meeting_target"] == ["next_pose_4"] and v["best_hd_rule"] == "next_pose_4"
     ilc = v["per_rule"]["ilc"]["closed"]
     assert ilc["success_gap_points"] == -25.0 and ilc["gap_inside_noise"] is True
-    assert ilc["paired"] == {"scenes": 4, "only_reference": 1, "only_this_row": 0}
+    assert ilc["paired"] == {"scenes": 4, "only_reference": 1, "only_this_row": 0, "p_two_sided": 1.0}
     assert v["perfect_labels_meet_target"] is None  # no hd_commanded row was run
     # the iiwa's own setpoints missing the target: the embodiment's gap, named as such
     gapped = {"rows": {**result["rows"], "hd_commanded": both([1, 1, 0, 0], 1.0)}}
@@ -222,3 +222,50 @@ def test_embodiment_gap_summary_ranks_failures_against_successes(monkeypatch, tm
         with pytest.raises(SystemExit, match=message):
             eg.main()
     assert not any(tmp_path.iterdir())
+
+
+def test_paired_outcomes_from_lerobots_training_log(tmp_path):
+    """policy_lowdim reads each evaluation's scene-by-scene outcomes from the line LeRobot's
+    training loop logs (the same eval_policy_all result, formatted as lerobot_train.py does), and
+    the paired sign test is exact: 6 scenes won by one arm and none by the other give p = 2/2^6."""
+    import inspect
+    import logging
+
+    from lerobot.scripts import lerobot_eval, lerobot_train
+
+    source = inspect.getsource(lerobot_train.train)
+    # the two lines parse_log keys on; a LeRobot that logs them otherwise must fail here
+    assert 'logging.info(f"Eval policy at step {step}")' in source
+    assert 'logging.info("Suite %s aggregated: %s", suite, suite_info)' in source
+    assert set(inspect.get_annotations(lerobot_eval.TaskMetrics)) >= {"successes"}
+    _load(BENCHMARKS / "policy_lowdim.py")
+    pl = sys.modules["bench_policy_lowdim"]
+    outcomes = {1000: [True, False, True, True], 2000: [True, True, True, True]}
+    log = tmp_path / "train.log"
+    handler = logging.FileHandler(log)
+    logger = logging.getLogger("test_paired_outcomes")
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    step_line = "step:1K smpl:64K ep:500 epch:4.2 loss:0.031 grdn:0.5 lr:1.0e-04 updt_s:0.300 data_s:0.040"
+    for step, flags in outcomes.items():
+        logger.info(step_line)
+        logger.info(f"Eval policy at step {step}")
+        metrics = lerobot_eval.TaskMetrics(sum_rewards=[float(f) for f in flags], max_rewards=[float(f) for f in flags],
+                                           successes=flags, video_paths=[], predicted_video_paths=[])
+        info = {"per_task": [{"task_group": "robosuite_precise", "task_id": 0, "metrics": metrics}],
+                "overall": {"avg_sum_reward": 0.5, "pc_success": 100.0 * sum(flags) / len(flags), "n_episodes": 4}}
+        for suite, suite_info in info.items():
+            logger.info("Suite %s aggregated: %s", suite, suite_info)
+    logger.removeHandler(handler)
+    handler.close()
+    parsed = pl.parse_log(log)
+    assert parsed["curve"] == {1000: 75.0, 2000: 100.0}
+    assert parsed["episodes"] == outcomes
+    assert parsed["update_s_per_step"] == 0.3 and parsed["data_s_per_step"] == 0.04
+
+    test = pl.paired_sign_test([True] * 6 + [True] * 44, [False] * 6 + [True] * 44)
+    assert test == {"scenes": 50, "x_only": 6, "y_only": 0, "p_two_sided": 0.0312}
+    assert pl.paired_sign_test([1, 0, 0, 0, 0], [0, 1, 1, 1, 1])["p_two_sided"] == 0.375  # 1 against 4
+    assert pl.paired_sign_test([True, False], [True, False])["p_two_sided"] == 1.0  # no scene differs
+    with pytest.raises(ValueError, match="same scenes: 2 against 3"):
+        pl.paired_sign_test([True, True], [True, True, False])
