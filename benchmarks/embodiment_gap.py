@@ -1,7 +1,7 @@
 """Where an HD demonstration is lost on the Panda even with perfect labels, scene by scene, as JSON.
 
     uv run python benchmarks/embodiment_gap.py [--task=three_piece_assembly_d0] [--workdir=runs/executability_n20]
-        [--demos=hd|td] [--actions=commanded|<rule>] [--correct_in_hand=false]
+        [--demos=hd|td] [--actions=commanded|<rule>] [--correct_in_hand=false] [--against=earlier.json]
 
 ``benchmarks/executability.py``'s ``hd_commanded`` row replays the iiwa's own commanded
 setpoints on the Panda: labels that are exactly what the demonstrator commanded, under the same
@@ -37,6 +37,10 @@ that the body, held as the Panda holds it, follows the path it had in the demons
 The same setpoints otherwise; the correction is read once per grasp from the simulator (what a
 policy that observes the objects' poses could infer).
 
+``--against=earlier.json`` compares this run with an earlier one on the same file scene by
+scene (``paired``: the scenes only one run succeeds on, and the exact sign test's p), e.g. the
+corrected replay against the plain one.
+
 Reads the ``hd_iiwa.hdf5`` (or ``td_panda.hdf5``) of ``--workdir``/``--task``
 (``executability.py`` generates both); the file is generated here if it is missing
 (``--episodes`` demonstrations of ``--seed``).
@@ -52,6 +56,7 @@ from pathlib import Path
 
 import numpy as np
 from flags import parse
+from intervals import paired_sign_test
 
 # frames after a close before the in-hand pose is read: the fingers close in 6-10 frames on
 # these tasks' objects, and the lift that follows has begun by 15
@@ -281,6 +286,32 @@ def summarise(scenes: list[dict]) -> dict:
     return out
 
 
+def read_against(path: Path, source: Path, demos: list[str]) -> dict[str, bool]:
+    """The earlier run ``--against`` names: its success per demonstration, after checking that it
+    replayed the same file's demonstrations (a comparison of other scenes would not be paired)."""
+    try:
+        earlier = json.loads(path.read_text())
+        theirs = {s["demo"]: bool(s["success"]) for s in earlier["scenes"]}
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        sys.exit(f"embodiment_gap.py: error: --against={path}: not an embodiment_gap.py JSON ({e})")
+    if earlier.get("source") != str(source):
+        sys.exit(f"embodiment_gap.py: error: --against={path} replayed {earlier.get('source')}, not {source}")
+    if sorted(theirs) != sorted(demos):
+        sys.exit(f"embodiment_gap.py: error: --against={path} holds demonstrations {sorted(theirs)[:3]}..., "
+                 f"not the {len(demos)} of {source}")
+    return theirs
+
+
+def paired_against(scenes: list[dict], theirs: dict[str, bool], path: Path) -> dict:
+    """This run against the earlier one scene by scene: the scenes only one of them succeeds on
+    and the exact sign test's two-sided p."""
+    test = paired_sign_test([s["success"] for s in scenes], [theirs[s["demo"]] for s in scenes])
+    return {"against": str(path), "scenes": test["scenes"], "only_this_run": test["x_only"],
+            "only_against": test["y_only"], "p_two_sided": test["p_two_sided"],
+            "gained": [s["demo"] for s in scenes if s["success"] and not theirs[s["demo"]]],
+            "lost": [s["demo"] for s in scenes if theirs[s["demo"]] and not s["success"]]}
+
+
 @dataclass
 class EmbodimentGapConfig:
     """Flags of this benchmark (``--help`` lists them)."""
@@ -298,6 +329,9 @@ class EmbodimentGapConfig:
     # executor that sees how the body sits in the Panda's hand; the policy's environment state
     # holds the same information)
     correct_in_hand: bool = False
+    # an earlier run's JSON on the same file (e.g. without --correct_in_hand): compare the two
+    # scene by scene (exact sign test) in the output's "paired"
+    against: Path | None = None
     episodes: int = 20  # demonstrations to generate if the file is missing
     seed: int = 0  # of the generated scenes (executability.py's --seed)
     workers: int = 2  # replay processes
@@ -315,6 +349,8 @@ def main() -> None:
         sys.exit(f"embodiment_gap.py: error: --actions must be 'commanded' or a rule of {list(RULES)}, got {a.actions!r}")
     robot, filename = DEMO_FILES[a.demos]
     path = a.workdir / a.task / filename
+    if a.against is not None and not a.against.is_file():
+        sys.exit(f"embodiment_gap.py: error: --against={a.against}: no such file")
     if a.actions == "fitted" and not (path.parent / "action_model.json").exists():
         sys.exit(f"embodiment_gap.py: error: --actions=fitted needs {path.parent / 'action_model.json'} "
                  "(benchmarks/executability.py fits it)")
@@ -328,12 +364,15 @@ def main() -> None:
 
     with h5py.File(path, "r") as f:
         jobs = [(a.task, path, name, robot, a.actions, a.correct_in_hand) for name in demo_order(f["data"])]
+    theirs = read_against(a.against, path, [job[2] for job in jobs]) if a.against else None
     with mp.get_context("spawn").Pool(a.workers) as pool:
         scenes = list(tqdm(pool.imap(scene_report, jobs), total=len(jobs), unit="episode", desc="replay",
                            file=sys.stderr))
     print(json.dumps({"benchmark": "embodiment_gap", "task": a.task, "source": str(path), "actions": a.actions,
                       "correct_in_hand": a.correct_in_hand,
-                      "settle_frames": SETTLE_FRAMES, "summary": summarise(scenes), "scenes": scenes}, indent=1))
+                      "settle_frames": SETTLE_FRAMES, "summary": summarise(scenes),
+                      "paired": paired_against(scenes, theirs, a.against) if theirs is not None else None,
+                      "scenes": scenes}, indent=1))
 
 
 if __name__ == "__main__":

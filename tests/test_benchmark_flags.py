@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.util
+import json
 import os
 import subprocess
 import sys
@@ -222,6 +223,26 @@ def test_embodiment_gap_summary_ranks_failures_against_successes(monkeypatch, tm
         with pytest.raises(SystemExit, match=message):
             eg.main()
     assert not any(tmp_path.iterdir())
+    # --against: the earlier run must have replayed the same file's demonstrations
+    runs = {"demo_0": True, "demo_1": False, "demo_2": False}
+    source = tmp_path / "three_piece_assembly_d0" / "hd_iiwa.hdf5"
+    earlier = tmp_path / "earlier.json"
+    earlier.write_text(json.dumps({"source": str(source), "scenes": [{"demo": d, "success": ok} for d, ok in runs.items()]}))
+    assert eg.read_against(earlier, source, list(runs)) == runs
+    now = [{"demo": "demo_0", "success": True}, {"demo": "demo_1", "success": True}, {"demo": "demo_2", "success": True}]
+    paired = eg.paired_against(now, runs, earlier)
+    assert (paired["only_this_run"], paired["only_against"], paired["p_two_sided"]) == (2, 0, 0.5)
+    assert paired["gained"] == ["demo_1", "demo_2"] and paired["lost"] == []
+    with pytest.raises(SystemExit, match="replayed .*hd_iiwa.hdf5, not .*td_panda.hdf5"):
+        eg.read_against(earlier, source.with_name("td_panda.hdf5"), list(runs))
+    with pytest.raises(SystemExit, match="not the 2 of"):
+        eg.read_against(earlier, source, ["demo_0", "demo_1"])
+    earlier.write_text("{}")
+    with pytest.raises(SystemExit, match="not an embodiment_gap.py JSON"):
+        eg.read_against(earlier, source, list(runs))
+    monkeypatch.setattr(sys, "argv", ["embodiment_gap.py", f"--workdir={tmp_path}", f"--against={tmp_path / 'none.json'}"])
+    with pytest.raises(SystemExit, match="none.json: no such file"):
+        eg.main()
 
 
 def test_paired_outcomes_from_lerobots_training_log(tmp_path):
