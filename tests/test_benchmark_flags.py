@@ -252,9 +252,10 @@ def test_paired_outcomes_from_lerobots_training_log(tmp_path):
     import inspect
     import logging
 
-    from lerobot.scripts import lerobot_eval, lerobot_train
+    from lerobot.scripts import lerobot_eval
 
-    source = inspect.getsource(lerobot_train.train)
+    # read, not imported: importing the training script would set up its logging in this process
+    source = Path(importlib.util.find_spec("lerobot.scripts.lerobot_train").origin).read_text()
     # the two lines parse_log keys on; a LeRobot that logs them otherwise must fail here
     assert 'logging.info(f"Eval policy at step {step}")' in source
     assert 'logging.info("Suite %s aggregated: %s", suite, suite_info)' in source
