@@ -30,4 +30,5 @@ def paired_sign_test(x: Sequence[bool], y: Sequence[bool]) -> dict:
     n = x_only + y_only
     tail = sum(math.comb(n, i) for i in range(min(x_only, y_only) + 1)) / 2**n
     return {"scenes": len(x), "x_only": x_only, "y_only": y_only,
-            "p_two_sided": round(min(1.0, 2 * tail), 4) if n else 1.0}
+            # three significant digits: 40 scenes against none is p = 1.8e-12, not 0
+            "p_two_sided": float(f"{min(1.0, 2 * tail):.3g}") if n else 1.0}

@@ -289,5 +289,6 @@ def test_paired_outcomes_from_lerobots_training_log(tmp_path):
     assert test == {"scenes": 50, "x_only": 6, "y_only": 0, "p_two_sided": 0.0312}
     assert pl.paired_sign_test([1, 0, 0, 0, 0], [0, 1, 1, 1, 1])["p_two_sided"] == 0.375  # 1 against 4
     assert pl.paired_sign_test([True, False], [True, False])["p_two_sided"] == 1.0  # no scene differs
+    assert pl.paired_sign_test([True] * 40, [False] * 40)["p_two_sided"] == 1.82e-12  # 2 / 2^40, not rounded to 0
     with pytest.raises(ValueError, match="same scenes: 2 against 3"):
         pl.paired_sign_test([True, True], [True, True, False])
