@@ -121,8 +121,9 @@ _SUCCESS = re.compile(r"'pc_success': ([-+0-9.eE]+)")
 _TIMES = re.compile(r"updt_s:([0-9.]+) data_s:([0-9.]+)")
 # LeRobot's training loop logs each evaluation's per-task metrics (``Suite per_task aggregated``),
 # with one success flag per rollout in seed order: the scene-by-scene outcomes of a paired test
+# (Python bools: lerobot_eval builds the list with Tensor.tolist())
 _EPISODE_SUCCESSES = re.compile(r"'successes': \[([^\]]*)\]")
-_FLAG = re.compile(r"(?:np\.)?(True|False)_?")
+_FLAG = re.compile(r"True|False")
 
 
 def parse_log(log: Path) -> dict:
