@@ -1,7 +1,8 @@
 """HD against TD where it counts: low-dim diffusion policies trained on each, evaluated on the Panda.
 
     uv run python benchmarks/policy_lowdim.py --task=lift [--td_episodes=50] [--small_td_episodes=10]
-        [--steps=4000] [--eval_every=1000] [--rollouts=50] [--workdir=runs/policy_lowdim/lift]
+        [--steps=4000] [--eval_every=1000] [--rollouts=50] [--heldout_rollouts=0]
+        [--workdir=runs/policy_lowdim/lift]
 
 Training sets (every one trained with the same seed, steps and network, and evaluated on the
 same ``--rollouts`` seeded Panda scenes at the task's own horizon):
@@ -29,6 +30,12 @@ issue asks about is separated by the intervals and, scene by scene, an exact sig
 (``paired_scenes``: every set is evaluated on the same seeded scenes), success against training step,
 seconds per stage, and the data-loading share of a training step (medians of LeRobot's ``data_s`` /
 ``updt_s`` from the training log). A curves PNG is written by the report command.
+
+``--heldout_rollouts=N`` then runs ``lerobot-eval`` on each set's final checkpoint over N more
+scenes (the seeds after the training-time evaluation's). Every comparison gets a ``heldout``
+block with the same tests on those scenes alone: a replication on scenes that no choice of
+steps, sets or sizes was made on, so a difference first seen in the training-time evaluation
+can be confirmed or not without testing the same scenes twice.
 """
 
 from __future__ import annotations
@@ -154,6 +161,29 @@ def trained_steps(output_dir: Path) -> int:
     return int(json.loads(f.read_text())["step"]) if f.exists() else 0
 
 
+def heldout_eval(checkpoint: Path, env: dict, first_seed: int, rollouts: int, batch: int, dest: Path,
+                 log: Path) -> list[bool]:
+    """Per-scene success of ``lerobot-eval`` on ``checkpoint`` for the ``rollouts`` scenes from
+    seed ``first_seed`` (in seed order), run once into ``dest`` (an interrupted run restarts:
+    lerobot-eval writes ``eval_info.json`` last)."""
+    info_file = dest / "eval_info.json"
+    if not info_file.exists():
+        shutil.rmtree(dest, ignore_errors=True)
+        cmd = [_bin("lerobot-eval"), f"--policy.path={checkpoint}", *(f"--env.{k}={v}" for k, v in env.items()),
+               f"--env.discover_packages_path={ENV_PLUGIN}", f"--eval.n_episodes={rollouts}",
+               f"--eval.batch_size={batch}", "--eval.use_async_envs=false", "--policy.device=cpu",
+               f"--seed={first_seed}", f"--output_dir={dest}"]
+        _run(cmd, log, threads=1)
+    info = json.loads(info_file.read_text())
+    # lerobot-eval seeds rollout i with first_seed + i (eval_policy: start_seed + batch_ix * n_envs)
+    scenes = [bool(ok) for task in info.get("per_task", []) for ok in task["metrics"]["successes"]]
+    if len(scenes) != rollouts or info["overall"]["n_episodes"] != rollouts:
+        raise SystemExit(f"{info_file}: {len(scenes)} rollouts listed, {rollouts} expected; delete {dest} to rerun it")
+    if round(100.0 * sum(scenes) / rollouts, 6) != round(info["overall"]["pc_success"], 6):
+        raise SystemExit(f"{info_file}: {sum(scenes)} successes listed, but pc_success {info['overall']['pc_success']}")
+    return scenes
+
+
 def _check_hd_start(path: Path, expected: str) -> None:
     """Refuse to resume a workdir whose HD file was generated with another start pose."""
     import h5py
@@ -177,6 +207,10 @@ class PolicyLowdimConfig:
     down_dims: str | None = None  # U-Net widths, e.g. 64,128,256 (default: the task's)
     eval_every: int | None = None  # evaluate (and checkpoint) every this many steps (default: the task's, or steps/4)
     rollouts: int = 50  # seeded Panda rollouts per evaluation
+    # after training, lerobot-eval runs each set's final checkpoint on this many further scenes
+    # (the seeds after the training-time evaluation's, never seen by any set): an independent
+    # replication of every comparison, reported beside the training-time one (0: none)
+    heldout_rollouts: int = 0
     eval_batch: int = 10  # rollouts simulated together (sync vector env)
     best_rule: str | None = None  # action rule of the hd_best rows (default: the labeller's)
     # training sets, trained in this order, --parallel at a time; comma-separated
@@ -310,20 +344,27 @@ def main() -> None:
         if scenes and sum(scenes) != wins:
             raise SystemExit(f"{train_log}: step {last_step}: {sum(scenes)} successful rollouts listed, "
                              f"but a success rate of {rate:.0%} of {a.rollouts}")
+        heldout = None
+        if a.heldout_rollouts:
+            first = config["seed"] + a.rollouts
+            ok = heldout_eval(out / "checkpoints" / "last" / "pretrained_model", config["env"], first,
+                              a.heldout_rollouts, a.eval_batch, work / "heldout" / f"{run}_from{first}_n{a.heldout_rollouts}",
+                              work / "heldout" / f"{run}.log")
+            heldout = {"step": last_step, "seeds": [first, first + a.heldout_rollouts - 1], "successes": sum(ok),
+                       "rollouts": len(ok), "success_rate": round(sum(ok) / len(ok), 4),
+                       "wilson95": wilson(sum(ok), len(ok)), "success_by_scene": "".join("1" if x else "0" for x in ok)}
         return {"run": run, "success_rate": round(rate, 4), "successes": wins, "rollouts": a.rollouts,
                 "wilson95": wilson(wins, a.rollouts), "td_episodes": n_td, "hd_episodes": n_hd,
                 # 1/0 per evaluation scene (seed order, the same scenes for every set)
                 "success_by_scene": "".join("1" if ok else "0" for ok in scenes) or None,
                 "success_by_step": {str(s): v / 100.0 for s, v in sorted(parsed["curve"].items())},
-                "update_s_per_step": parsed["update_s_per_step"], "data_s_per_step": parsed["data_s_per_step"]}
+                "update_s_per_step": parsed["update_s_per_step"], "data_s_per_step": parsed["data_s_per_step"],
+                "heldout": heldout}
 
     with ThreadPoolExecutor(max_workers=a.parallel) as pool:
         results = dict(zip(chosen, pool.map(arm, chosen), strict=False))
 
-    def compare(x: str, y: str) -> dict | None:
-        if x not in results or y not in results:
-            return None
-        rx, ry = results[x], results[y]
+    def contrast(rx: dict, ry: dict) -> dict:
         separated = rx["wilson95"][0] > ry["wilson95"][1] or ry["wilson95"][0] > rx["wilson95"][1]
         # the sets are evaluated on the same seeded scenes, so the scene-by-scene comparison is
         # the sharper one (None: a log written before the outcomes were parsed)
@@ -332,6 +373,16 @@ def main() -> None:
         return {"ratio": round(rx["success_rate"] / ry["success_rate"], 3) if ry["success_rate"] else None,
                 "difference": round(rx["success_rate"] - ry["success_rate"], 3),
                 "intervals_separate": bool(separated), "paired_scenes": paired}
+
+    def compare(x: str, y: str) -> dict | None:
+        if x not in results or y not in results:
+            return None
+        rx, ry = results[x], results[y]
+        out = contrast(rx, ry)
+        # the held-out scenes are tested on their own, not pooled with the training-time ones:
+        # they replicate a comparison on scenes that no decision was based on
+        out["heldout"] = contrast(rx["heldout"], ry["heldout"]) if rx["heldout"] and ry["heldout"] else None
+        return out
 
     # the project's own report command over the same runs: the paper-style table + a curves PNG
     from lerobot_precise_labels.training.report import ReportConfig, build_report, format_markdown
@@ -346,7 +397,8 @@ def main() -> None:
         "variant": "low-dim (observation.state + observation.environment_state), diffusion U-Net "
                    + "/".join(map(str, a.down_dims)),
         "td_episodes": n, "small_td_episodes": k, "hd_start_at_home_of": a.hd_start_at_home_of, "training_steps": a.steps, "eval_every": a.eval_every,
-        "rollouts_per_evaluation": a.rollouts, "best_rule": best, "sets": results,
+        "rollouts_per_evaluation": a.rollouts, "heldout_rollouts": a.heldout_rollouts, "best_rule": best,
+        "sets": results,
         "comparisons": {"hd_best_over_td": compare("hd_best", "td"),
                         "hd_next_pose_1_over_td": compare("hd_next_pose_1", "td"),
                         "hd_best_vs_hd_next_pose_1": compare("hd_best", "hd_next_pose_1"),
