@@ -51,6 +51,36 @@ def test_smoke_recipe_trains_evaluates_and_checkpoints(lift_td_hd, tmp_path, rec
     info = json.loads((eval_dir / "eval_info.json").read_text())
     assert info["overall"]["n_episodes"] == 2
     assert 0.0 <= info["overall"]["pc_success"] <= 100.0
+    if not images:
+        _heldout_eval_reads_lerobot_eval(model_dir, tmp_path)
+
+
+def _heldout_eval_reads_lerobot_eval(model_dir: Path, tmp_path: Path) -> None:
+    """benchmarks/policy_lowdim.py --heldout_rollouts: a real lerobot-eval run on the trained
+    checkpoint, read back as one outcome per scene; a finished run is reused, not rerun."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_policy_lowdim_heldout", REPO / "benchmarks" / "policy_lowdim.py")
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    try:
+        pl = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = pl  # its dataclasses look their module up while they are built
+        spec.loader.exec_module(pl)
+    finally:
+        sys.path.remove(str(REPO / "benchmarks"))
+    env = {"type": "robosuite_precise", "task": "lift", "robot": "panda", "obs_type": "environment_state_agent_pos",
+           "episode_length": 8}
+    dest, log = tmp_path / "heldout" / "run_from1002_n3", tmp_path / "heldout" / "run.log"
+    scenes = pl.heldout_eval(model_dir, env, 1002, 3, 3, dest, log)
+    info = json.loads((dest / "eval_info.json").read_text())
+    assert len(scenes) == 3 and all(isinstance(ok, bool) for ok in scenes)
+    assert info["overall"]["n_episodes"] == 3
+    assert 100.0 * sum(scenes) / 3 == pytest.approx(info["overall"]["pc_success"])
+    assert "--seed=1002" in log.read_text() and "--eval.n_episodes=3" in log.read_text()
+    assert pl.heldout_eval(model_dir, env, 1002, 3, 3, dest, log) == scenes
+    assert log.read_text().count("$ ") == 1  # the second call read the finished run
+    with pytest.raises(SystemExit, match="3 rollouts listed, 4 expected"):
+        pl.heldout_eval(model_dir, env, 1002, 4, 3, dest, log)
 
 
 def test_our_policy_configs_normalise_the_object_state():
