@@ -29,7 +29,8 @@ evaluation scene (``success_by_scene``, seed order), HD/TD ratios, whether each 
 issue asks about is separated by the intervals and, scene by scene, an exact sign test
 (``paired_scenes``: every set is evaluated on the same seeded scenes), success against training step,
 seconds per stage, and the data-loading share of a training step (medians of LeRobot's ``data_s`` /
-``updt_s`` from the training log). A curves PNG is written by the report command.
+``updt_s`` from the training log). A curves PNG is written by the report command, and
+``scenes.png`` shows every set's outcome per scene.
 
 ``--heldout_rollouts=N`` then runs ``lerobot-eval`` on each set's final checkpoint over N more
 scenes (the seeds after the training-time evaluation's). Every comparison gets a ``heldout``
@@ -182,6 +183,43 @@ def heldout_eval(checkpoint: Path, env: dict, first_seed: int, rollouts: int, ba
     if round(100.0 * sum(scenes) / rollouts, 6) != round(info["overall"]["pc_success"], 6):
         raise SystemExit(f"{info_file}: {sum(scenes)} successes listed, but pc_success {info['overall']['pc_success']}")
     return scenes
+
+
+def plot_scenes(results: dict, path: Path) -> None:
+    """One row per set, one cell per evaluation scene (seed order): the final evaluation's
+    scenes, then the held-out ones; green a success, red a failure. A paired comparison is
+    the columns where two rows differ."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    names = [n for n, r in results.items() if r["success_by_scene"]]
+    if not names:
+        return
+    blocks = [("final evaluation", lambda r: r["success_by_scene"])]
+    if any(results[n]["heldout"] for n in names):
+        blocks.append(("held-out scenes (lerobot-eval)", lambda r: r["heldout"]["success_by_scene"] if r["heldout"] else ""))
+    widths = [max(len(get(results[n])) for n in names) for _, get in blocks]
+    fig, axes = plt.subplots(1, len(blocks), figsize=(2 + 0.09 * sum(widths), 0.8 + 0.32 * len(names)),
+                             squeeze=False, gridspec_kw={"width_ratios": widths})
+    colours = matplotlib.colors.ListedColormap(["#d9d9d9", "#d7301f", "#1a9850"])  # not run, failure, success
+    for ax, (title, get), width in zip(axes[0], blocks, widths, strict=True):
+        grid = np.zeros((len(names), width))
+        for i, n in enumerate(names):
+            row = get(results[n])
+            grid[i, :len(row)] = [2 if c == "1" else 1 for c in row]
+        ax.imshow(grid, cmap=colours, vmin=0, vmax=2, aspect="auto", interpolation="nearest")
+        ax.set_yticks(range(len(names)))
+        ax.set_yticklabels([f"{n} ({get(results[n]).count('1')}/{len(get(results[n]))})" for n in names]
+                           if ax is axes[0][0] else
+                           [f"{get(results[n]).count('1')}/{len(get(results[n]))}" for n in names])
+        ax.set_xlabel("scene (seed order)")
+        ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 def _check_hd_start(path: Path, expected: str) -> None:
@@ -392,6 +430,7 @@ def main() -> None:
     paper_table = build_report(ReportConfig(runs=runs, names=chosen, window=2, plot=work / "training_curves.png",
                                             plot_x="step"))
     (work / "report.md").write_text(format_markdown(paper_table))
+    plot_scenes(results, work / "scenes.png")
     report = {
         "benchmark": "policy_lowdim", "task": t, "horizon_steps": spec.horizon_steps,
         "variant": "low-dim (observation.state + observation.environment_state), diffusion U-Net "
@@ -408,6 +447,7 @@ def main() -> None:
         "hd_label_accuracy": {key: accuracy.get(key) for key in ("position_error_mm", "rotation_error_deg",
                                                                 "gripper_command_agreement", "flagged_frames")},
         "report_markdown": str(work / "report.md"), "curves_png": str(work / "training_curves.png"),
+        "scenes_png": str(work / "scenes.png"),
         "seconds_per_stage": seconds, "workdir": str(work),
     }
     print(json.dumps(report, indent=1))
