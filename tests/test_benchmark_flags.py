@@ -292,3 +292,24 @@ def test_paired_outcomes_from_lerobots_training_log(tmp_path):
     assert pl.paired_sign_test([True] * 40, [False] * 40)["p_two_sided"] == 1.82e-12  # 2 / 2^40, not rounded to 0
     with pytest.raises(ValueError, match="same scenes: 2 against 3"):
         pl.paired_sign_test([True, True], [True, True, False])
+
+
+def test_scene_figure_shows_each_sets_outcome_per_scene(tmp_path):
+    """policy_lowdim's scenes.png: one row per set, one cell per scene, green a success and red a
+    failure, the held-out block beside the final evaluation's."""
+    import matplotlib.image
+
+    _load(BENCHMARKS / "policy_lowdim.py")
+    pl = sys.modules["bench_policy_lowdim"]
+    results = {"all": {"success_by_scene": "1" * 10, "heldout": {"success_by_scene": "1" * 20}},
+               "none": {"success_by_scene": "0" * 10, "heldout": None}}
+    path = tmp_path / "scenes.png"
+    pl.plot_scenes(results, path)
+    rgb = matplotlib.image.imread(path)[..., :3]
+    green = (rgb[..., 1] > 0.5) & (rgb[..., 0] < 0.3)
+    red = (rgb[..., 0] > 0.7) & (rgb[..., 1] < 0.3)
+    grey = (abs(rgb[..., 0] - 0.85) < 0.03) & (abs(rgb[..., 1] - 0.85) < 0.03)
+    # the success row fills both blocks, the failure row the first; its missing held-out run is grey
+    assert green.sum() > 2 * red.sum() > 0 and grey.sum() > 0.5 * red.sum()
+    rows_green, rows_red = green.any(axis=1).nonzero()[0], red.any(axis=1).nonzero()[0]
+    assert rows_green.max() < rows_red.min()  # 'all' is drawn above 'none'
