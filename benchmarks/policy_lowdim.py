@@ -200,7 +200,9 @@ def plot_scenes(results: dict, path: Path) -> None:
         return
     blocks = [("final evaluation", lambda r: r["success_by_scene"])]
     if any(results[n]["heldout"] for n in names):
-        blocks.append(("held-out scenes (lerobot-eval)", lambda r: r["heldout"]["success_by_scene"] if r["heldout"] else ""))
+        seeds = next(results[n]["heldout"]["seeds"] for n in names if results[n]["heldout"])
+        blocks.append((f"held-out scenes (lerobot-eval, seeds {seeds[0]}-{seeds[1]})",
+                       lambda r: r["heldout"]["success_by_scene"] if r["heldout"] else ""))
     widths = [max(len(get(results[n])) for n in names) for _, get in blocks]
     fig, axes = plt.subplots(1, len(blocks), figsize=(2 + 0.09 * sum(widths), 0.8 + 0.32 * len(names)),
                              squeeze=False, gridspec_kw={"width_ratios": widths})

@@ -301,7 +301,7 @@ def test_scene_figure_shows_each_sets_outcome_per_scene(tmp_path):
 
     _load(BENCHMARKS / "policy_lowdim.py")
     pl = sys.modules["bench_policy_lowdim"]
-    results = {"all": {"success_by_scene": "1" * 10, "heldout": {"success_by_scene": "1" * 20}},
+    results = {"all": {"success_by_scene": "1" * 10, "heldout": {"success_by_scene": "1" * 20, "seeds": [1010, 1029]}},
                "none": {"success_by_scene": "0" * 10, "heldout": None}}
     path = tmp_path / "scenes.png"
     pl.plot_scenes(results, path)
