@@ -387,9 +387,12 @@ def main() -> None:
         heldout = None
         if a.heldout_rollouts:
             first = config["seed"] + a.rollouts
+            dest = work / "heldout" / f"{run}_from{first}_n{a.heldout_rollouts}"
+            fresh, t0 = not (dest / "eval_info.json").exists(), time.perf_counter()
             ok = heldout_eval(out / "checkpoints" / "last" / "pretrained_model", config["env"], first,
-                              a.heldout_rollouts, a.eval_batch, work / "heldout" / f"{run}_from{first}_n{a.heldout_rollouts}",
-                              work / "heldout" / f"{run}.log")
+                              a.heldout_rollouts, a.eval_batch, dest, work / "heldout" / f"{run}.log")
+            if fresh:
+                seconds[f"heldout_{name}"] = round(time.perf_counter() - t0, 1)
             heldout = {"step": last_step, "seeds": [first, first + a.heldout_rollouts - 1], "successes": sum(ok),
                        "rollouts": len(ok), "success_rate": round(sum(ok) / len(ok), 4),
                        "wilson95": wilson(sum(ok), len(ok)), "success_by_scene": "".join("1" if x else "0" for x in ok)}
