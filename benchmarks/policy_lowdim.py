@@ -41,6 +41,7 @@ can be confirmed or not without testing the same scenes twice.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import re
@@ -162,19 +163,28 @@ def trained_steps(output_dir: Path) -> int:
     return int(json.loads(f.read_text())["step"]) if f.exists() else 0
 
 
+HELDOUT_SOURCE = "evaluated_weights.json"  # beside lerobot-eval's eval_info.json: which weights it ran
+
+
 def heldout_eval(checkpoint: Path, env: dict, first_seed: int, rollouts: int, batch: int, dest: Path,
-                 log: Path) -> list[bool]:
+                 log: Path) -> tuple[list[bool], float | None]:
     """Per-scene success of ``lerobot-eval`` on ``checkpoint`` for the ``rollouts`` scenes from
-    seed ``first_seed`` (in seed order), run once into ``dest`` (an interrupted run restarts:
-    lerobot-eval writes ``eval_info.json`` last)."""
-    info_file = dest / "eval_info.json"
-    if not info_file.exists():
+    seed ``first_seed`` (in seed order), run once into ``dest``. It is rerun when it was
+    interrupted (lerobot-eval writes ``eval_info.json`` last) or when it evaluated other weights
+    (a set retrained since: ``HELDOUT_SOURCE`` holds the weights' sha256). Also returns the
+    seconds the evaluation ran (None: a finished one was read)."""
+    info_file, source_file = dest / "eval_info.json", dest / HELDOUT_SOURCE
+    weights = hashlib.sha256((checkpoint / "model.safetensors").read_bytes()).hexdigest()
+    source = {"checkpoint": str(checkpoint), "model_sha256": weights}
+    ran_s = None
+    if not (info_file.exists() and source_file.exists() and json.loads(source_file.read_text()) == source):
         shutil.rmtree(dest, ignore_errors=True)
         cmd = [_bin("lerobot-eval"), f"--policy.path={checkpoint}", *(f"--env.{k}={v}" for k, v in env.items()),
                f"--env.discover_packages_path={ENV_PLUGIN}", f"--eval.n_episodes={rollouts}",
                f"--eval.batch_size={batch}", "--eval.use_async_envs=false", "--policy.device=cpu",
                f"--seed={first_seed}", f"--output_dir={dest}"]
-        _run(cmd, log, threads=1)
+        ran_s = _run(cmd, log, threads=1)
+        source_file.write_text(json.dumps(source, indent=1))
     info = json.loads(info_file.read_text())
     # lerobot-eval seeds rollout i with first_seed + i (eval_policy: start_seed + batch_ix * n_envs)
     scenes = [bool(ok) for task in info.get("per_task", []) for ok in task["metrics"]["successes"]]
@@ -182,7 +192,7 @@ def heldout_eval(checkpoint: Path, env: dict, first_seed: int, rollouts: int, ba
         raise SystemExit(f"{info_file}: {len(scenes)} rollouts listed, {rollouts} expected; delete {dest} to rerun it")
     if round(100.0 * sum(scenes) / rollouts, 6) != round(info["overall"]["pc_success"], 6):
         raise SystemExit(f"{info_file}: {sum(scenes)} successes listed, but pc_success {info['overall']['pc_success']}")
-    return scenes
+    return scenes, ran_s
 
 
 def plot_scenes(results: dict, path: Path) -> None:
@@ -264,6 +274,8 @@ class PolicyLowdimConfig:
     def __post_init__(self):
         if self.task not in TASK_DEFAULTS:
             raise ValueError(f"--task={self.task}: choose from {', '.join(sorted(TASK_DEFAULTS))}")
+        if self.heldout_rollouts < 0:
+            raise ValueError(f"--heldout_rollouts={self.heldout_rollouts}: a number of scenes, 0 for none")
 
 
 def main() -> None:
@@ -388,11 +400,10 @@ def main() -> None:
         if a.heldout_rollouts:
             first = config["seed"] + a.rollouts
             dest = work / "heldout" / f"{run}_from{first}_n{a.heldout_rollouts}"
-            fresh, t0 = not (dest / "eval_info.json").exists(), time.perf_counter()
-            ok = heldout_eval(out / "checkpoints" / "last" / "pretrained_model", config["env"], first,
-                              a.heldout_rollouts, a.eval_batch, dest, work / "heldout" / f"{run}.log")
-            if fresh:
-                seconds[f"heldout_{name}"] = round(time.perf_counter() - t0, 1)
+            ok, ran_s = heldout_eval(out / "checkpoints" / "last" / "pretrained_model", config["env"], first,
+                                     a.heldout_rollouts, a.eval_batch, dest, work / "heldout" / f"{run}.log")
+            if ran_s is not None:
+                seconds[f"heldout_{name}"] = round(ran_s, 1)
             heldout = {"step": last_step, "seeds": [first, first + a.heldout_rollouts - 1], "successes": sum(ok),
                        "rollouts": len(ok), "success_rate": round(sum(ok) / len(ok), 4),
                        "wilson95": wilson(sum(ok), len(ok)), "success_by_scene": "".join("1" if x else "0" for x in ok)}

@@ -71,16 +71,21 @@ def _heldout_eval_reads_lerobot_eval(model_dir: Path, tmp_path: Path) -> None:
     env = {"type": "robosuite_precise", "task": "lift", "robot": "panda", "obs_type": "environment_state_agent_pos",
            "episode_length": 8}
     dest, log = tmp_path / "heldout" / "run_from1002_n3", tmp_path / "heldout" / "run.log"
-    scenes = pl.heldout_eval(model_dir, env, 1002, 3, 3, dest, log)
+    scenes, ran_s = pl.heldout_eval(model_dir, env, 1002, 3, 3, dest, log)
     info = json.loads((dest / "eval_info.json").read_text())
-    assert len(scenes) == 3 and all(isinstance(ok, bool) for ok in scenes)
+    assert len(scenes) == 3 and all(isinstance(ok, bool) for ok in scenes) and ran_s > 0
     assert info["overall"]["n_episodes"] == 3
     assert 100.0 * sum(scenes) / 3 == pytest.approx(info["overall"]["pc_success"])
     assert "--seed=1002" in log.read_text() and "--eval.n_episodes=3" in log.read_text()
-    assert pl.heldout_eval(model_dir, env, 1002, 3, 3, dest, log) == scenes
+    assert pl.heldout_eval(model_dir, env, 1002, 3, 3, dest, log) == (scenes, None)
     assert log.read_text().count("$ ") == 1  # the second call read the finished run
     with pytest.raises(SystemExit, match="3 rollouts listed, 4 expected"):
         pl.heldout_eval(model_dir, env, 1002, 4, 3, dest, log)
+    # other weights than the ones evaluated (a set retrained since): evaluated again
+    source = dest / pl.HELDOUT_SOURCE
+    source.write_text(source.read_text().replace(json.loads(source.read_text())["model_sha256"], "0" * 64))
+    assert pl.heldout_eval(model_dir, env, 1002, 3, 3, dest, log)[1] > 0
+    assert log.read_text().count("$ ") == 2
 
 
 def test_our_policy_configs_normalise_the_object_state():
