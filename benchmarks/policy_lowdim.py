@@ -404,7 +404,7 @@ def main() -> None:
                                      a.heldout_rollouts, a.eval_batch, dest, work / "heldout" / f"{run}.log")
             if ran_s is not None:
                 seconds[f"heldout_{name}"] = round(ran_s, 1)
-            heldout = {"step": last_step, "seeds": [first, first + a.heldout_rollouts - 1], "successes": sum(ok),
+            heldout = {"step": trained_steps(out), "seeds": [first, first + a.heldout_rollouts - 1], "successes": sum(ok),
                        "rollouts": len(ok), "success_rate": round(sum(ok) / len(ok), 4),
                        "wilson95": wilson(sum(ok), len(ok)), "success_by_scene": "".join("1" if x else "0" for x in ok)}
         return {"run": run, "success_rate": round(rate, 4), "successes": wins, "rollouts": a.rollouts,

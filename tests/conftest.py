@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import importlib.util
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -12,6 +16,21 @@ TASKS = ("lift", "stack", "square")
 ROBOTS = ("iiwa", "panda")
 
 _ENVS: dict = {}
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+def load_benchmark(path: Path):
+    """A script of benchmarks/ as a module (``bench_<stem>``), with its sibling helpers
+    (``flags``, ``intervals``) importable while it loads."""
+    sys.path.insert(0, str(BENCHMARKS))
+    try:
+        spec = importlib.util.spec_from_file_location(f"bench_{path.stem}", path)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = module  # dataclasses resolves the string annotations through it
+        spec.loader.exec_module(module)
+    finally:
+        sys.path.remove(str(BENCHMARKS))
+    return module
 
 
 def scene(task: str, robot: str):

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import BENCHMARKS, load_benchmark
 
-BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 HELPERS = {"flags.py", "intervals.py"}  # modules the benchmarks import, not benchmarks
 SCRIPTS = sorted(p for p in BENCHMARKS.glob("*.py") if p.name not in HELPERS)
 
@@ -30,14 +30,7 @@ def _libraries_left_as_they_are(monkeypatch):
 
 
 def _load(path: Path):
-    sys.path.insert(0, str(BENCHMARKS))
-    try:
-        spec = importlib.util.spec_from_file_location(f"bench_{path.stem}", path)
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[spec.name] = module  # dataclasses resolves the string annotations through it
-        spec.loader.exec_module(module)
-    finally:
-        sys.path.remove(str(BENCHMARKS))
+    module = load_benchmark(path)
     flags = sys.modules["flags"]
     configs = [v for v in vars(module).values()
                if dataclasses.is_dataclass(v) and isinstance(v, type) and v.__module__ == module.__name__

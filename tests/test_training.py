@@ -58,16 +58,15 @@ def test_smoke_recipe_trains_evaluates_and_checkpoints(lift_td_hd, tmp_path, rec
 def _heldout_eval_reads_lerobot_eval(model_dir: Path, tmp_path: Path) -> None:
     """benchmarks/policy_lowdim.py --heldout_rollouts: a real lerobot-eval run on the trained
     checkpoint, read back as one outcome per scene; a finished run is reused, not rerun."""
-    import importlib.util
+    import inspect
 
-    spec = importlib.util.spec_from_file_location("bench_policy_lowdim_heldout", REPO / "benchmarks" / "policy_lowdim.py")
-    sys.path.insert(0, str(REPO / "benchmarks"))
-    try:
-        pl = importlib.util.module_from_spec(spec)
-        sys.modules[spec.name] = pl  # its dataclasses look their module up while they are built
-        spec.loader.exec_module(pl)
-    finally:
-        sys.path.remove(str(REPO / "benchmarks"))
+    from conftest import BENCHMARKS, load_benchmark
+    from lerobot.scripts import lerobot_eval
+
+    # the scenes are the seeds first_seed, first_seed + 1, ...: how lerobot-eval seeds each batch
+    assert "start_seed + (batch_ix * env.num_envs), start_seed + ((batch_ix + 1) * env.num_envs)" in inspect.getsource(
+        lerobot_eval.eval_policy)
+    pl = load_benchmark(BENCHMARKS / "policy_lowdim.py")
     env = {"type": "robosuite_precise", "task": "lift", "robot": "panda", "obs_type": "environment_state_agent_pos",
            "episode_length": 8}
     dest, log = tmp_path / "heldout" / "run_from1002_n3", tmp_path / "heldout" / "run.log"
