@@ -223,10 +223,9 @@ def plot_scenes(results: dict, path: Path) -> None:
             row = get(results[n])
             grid[i, :len(row)] = [2 if c == "1" else 1 for c in row]
         ax.imshow(grid, cmap=colours, vmin=0, vmax=2, aspect="auto", interpolation="nearest")
-        ax.set_yticks(range(len(names)))
-        ax.set_yticklabels([f"{n} ({get(results[n]).count('1')}/{len(get(results[n]))})" for n in names]
-                           if ax is axes[0][0] else
-                           [f"{get(results[n]).count('1')}/{len(get(results[n]))}" for n in names])
+        counts = [f"{get(results[n]).count('1')}/{len(get(results[n]))}" for n in names]
+        ax.set_yticks(range(len(names)))  # the set's name once, on the first block
+        ax.set_yticklabels([f"{n} ({c})" for n, c in zip(names, counts, strict=True)] if ax is axes[0][0] else counts)
         ax.set_xlabel("scene (seed order)")
         ax.set_title(title)
     fig.tight_layout()
