@@ -1,7 +1,7 @@
 """HD against TD where it counts: low-dim diffusion policies trained on each, evaluated on the Panda.
 
     uv run python benchmarks/policy_lowdim.py --task=lift [--td_episodes=50] [--small_td_episodes=10]
-        [--steps=4000] [--eval_every=1000] [--rollouts=50] [--heldout_rollouts=0]
+        [--steps=4000] [--eval_every=1000] [--rollouts=50] [--heldout_rollouts=0|N|N,M,...]
         [--workdir=runs/policy_lowdim/lift]
 
 Training sets (every one trained with the same seed, steps and network, and evaluated on the
@@ -36,7 +36,9 @@ seconds per stage, and the data-loading share of a training step (medians of LeR
 scenes (the seeds after the training-time evaluation's). Every comparison gets a ``heldout``
 block with the same tests on those scenes alone: a replication on scenes that no choice of
 steps, sets or sizes was made on, so a difference first seen in the training-time evaluation
-can be confirmed or not without testing the same scenes twice.
+can be confirmed or not without testing the same scenes twice. ``--heldout_rollouts=100,400``
+adds a second, larger block after the first (seeds 1150-1549 on lift), tested on its own too:
+a later replication that leaves the first block's scenes and results as they were.
 """
 
 from __future__ import annotations
@@ -163,6 +165,15 @@ def trained_steps(output_dir: Path) -> int:
     return int(json.loads(f.read_text())["step"]) if f.exists() else 0
 
 
+def heldout_blocks(first_seed: int, sizes: tuple[int, ...]) -> list[tuple[int, int]]:
+    """(first seed, size) of each held-out block: consecutive seed ranges from ``first_seed``."""
+    blocks = []
+    for size in sizes:
+        blocks.append((first_seed, size))
+        first_seed += size
+    return blocks
+
+
 HELDOUT_SOURCE = "evaluated_weights.json"  # beside lerobot-eval's eval_info.json: which weights it ran
 
 
@@ -209,10 +220,10 @@ def plot_scenes(results: dict, path: Path) -> None:
     if not names:
         return
     blocks = [("final evaluation", lambda r: r["success_by_scene"])]
-    if any(results[n]["heldout"] for n in names):
-        seeds = next(results[n]["heldout"]["seeds"] for n in names if results[n]["heldout"])
+    for b in range(max(len(results[n]["heldout"]) for n in names)):
+        seeds = next(results[n]["heldout"][b]["seeds"] for n in names if len(results[n]["heldout"]) > b)
         blocks.append((f"held-out scenes (lerobot-eval, seeds {seeds[0]}-{seeds[1]})",
-                       lambda r: r["heldout"]["success_by_scene"] if r["heldout"] else ""))
+                       lambda r, b=b: r["heldout"][b]["success_by_scene"] if len(r["heldout"]) > b else ""))
     widths = [max(len(get(results[n])) for n in names) for _, get in blocks]
     fig, axes = plt.subplots(1, len(blocks), figsize=(2 + 0.09 * sum(widths), 0.8 + 0.32 * len(names)),
                              squeeze=False, gridspec_kw={"width_ratios": widths})
@@ -258,8 +269,10 @@ class PolicyLowdimConfig:
     rollouts: int = 50  # seeded Panda rollouts per evaluation
     # after training, lerobot-eval runs each set's final checkpoint on this many further scenes
     # (the seeds after the training-time evaluation's, never seen by any set): an independent
-    # replication of every comparison, reported beside the training-time one (0: none)
-    heldout_rollouts: int = 0
+    # replication of every comparison, reported beside the training-time one (0: none).
+    # Comma-separated sizes are consecutive blocks, each tested on its own: 100,400 is seeds
+    # 1050-1149, then 1150-1549 (a later, larger replication that leaves the first one as it was)
+    heldout_rollouts: str = "0"
     eval_batch: int = 10  # rollouts simulated together (sync vector env)
     best_rule: str | None = None  # action rule of the hd_best rows (default: the labeller's)
     # training sets, trained in this order, --parallel at a time; comma-separated
@@ -273,8 +286,21 @@ class PolicyLowdimConfig:
     def __post_init__(self):
         if self.task not in TASK_DEFAULTS:
             raise ValueError(f"--task={self.task}: choose from {', '.join(sorted(TASK_DEFAULTS))}")
-        if self.heldout_rollouts < 0:
-            raise ValueError(f"--heldout_rollouts={self.heldout_rollouts}: a number of scenes, 0 for none")
+        self.heldout_sizes()
+
+    def heldout_sizes(self) -> tuple[int, ...]:
+        """The held-out blocks' sizes, in seed order (empty: none)."""
+        text = str(self.heldout_rollouts).strip()
+        try:
+            sizes = tuple(int(x) for x in text.split(","))
+        except ValueError:
+            sizes = ()
+        if sizes == (0,):
+            return ()
+        if not sizes or min(sizes) < 1:
+            raise ValueError(f"--heldout_rollouts={text}: numbers of scenes, comma-separated blocks "
+                             "(e.g. 100 or 100,400), 0 for none")
+        return sizes
 
 
 def main() -> None:
@@ -395,17 +421,17 @@ def main() -> None:
         if scenes and sum(scenes) != wins:
             raise SystemExit(f"{train_log}: step {last_step}: {sum(scenes)} successful rollouts listed, "
                              f"but a success rate of {rate:.0%} of {a.rollouts}")
-        heldout = None
-        if a.heldout_rollouts:
-            first = config["seed"] + a.rollouts
-            dest = work / "heldout" / f"{run}_from{first}_n{a.heldout_rollouts}"
+        heldout = []
+        for first, size in heldout_blocks(config["seed"] + a.rollouts, a.heldout_sizes()):
+            dest = work / "heldout" / f"{run}_from{first}_n{size}"
             ok, ran_s = heldout_eval(out / "checkpoints" / "last" / "pretrained_model", config["env"], first,
-                                     a.heldout_rollouts, a.eval_batch, dest, work / "heldout" / f"{run}.log")
+                                     size, a.eval_batch, dest, work / "heldout" / f"{run}.log")
             if ran_s is not None:
-                seconds[f"heldout_{name}"] = round(ran_s, 1)
-            heldout = {"step": trained_steps(out), "seeds": [first, first + a.heldout_rollouts - 1], "successes": sum(ok),
-                       "rollouts": len(ok), "success_rate": round(sum(ok) / len(ok), 4),
-                       "wilson95": wilson(sum(ok), len(ok)), "success_by_scene": "".join("1" if x else "0" for x in ok)}
+                seconds[f"heldout_{name}_from{first}"] = round(ran_s, 1)
+            heldout.append({"step": trained_steps(out), "seeds": [first, first + size - 1], "successes": sum(ok),
+                            "rollouts": len(ok), "success_rate": round(sum(ok) / len(ok), 4),
+                            "wilson95": wilson(sum(ok), len(ok)),
+                            "success_by_scene": "".join("1" if x else "0" for x in ok)})
         return {"run": run, "success_rate": round(rate, 4), "successes": wins, "rollouts": a.rollouts,
                 "wilson95": wilson(wins, a.rollouts), "td_episodes": n_td, "hd_episodes": n_hd,
                 # 1/0 per evaluation scene (seed order, the same scenes for every set)
@@ -432,9 +458,10 @@ def main() -> None:
             return None
         rx, ry = results[x], results[y]
         out = contrast(rx, ry)
-        # the held-out scenes are tested on their own, not pooled with the training-time ones:
-        # they replicate a comparison on scenes that no decision was based on
-        out["heldout"] = contrast(rx["heldout"], ry["heldout"]) if rx["heldout"] and ry["heldout"] else None
+        # each held-out block is tested on its own, pooled neither with the training-time scenes nor
+        # with another block: each replicates a comparison on scenes that no decision was based on
+        out["heldout"] = [{"seeds": bx["seeds"], **contrast(bx, by)}
+                          for bx, by in zip(rx["heldout"], ry["heldout"], strict=True)]
         return out
 
     # the project's own report command over the same runs: the paper-style table + a curves PNG
@@ -451,7 +478,7 @@ def main() -> None:
         "variant": "low-dim (observation.state + observation.environment_state), diffusion U-Net "
                    + "/".join(map(str, a.down_dims)),
         "td_episodes": n, "small_td_episodes": k, "hd_start_at_home_of": a.hd_start_at_home_of, "training_steps": a.steps, "eval_every": a.eval_every,
-        "rollouts_per_evaluation": a.rollouts, "heldout_rollouts": a.heldout_rollouts, "best_rule": best,
+        "rollouts_per_evaluation": a.rollouts, "heldout_rollouts": list(a.heldout_sizes()), "best_rule": best,
         "sets": results,
         "comparisons": {"hd_best_over_td": compare("hd_best", "td"),
                         "hd_next_pose_1_over_td": compare("hd_next_pose_1", "td"),

@@ -72,6 +72,15 @@ def test_booleans_and_validation(monkeypatch):
     with pytest.raises(SystemExit, match=r"policy_lowdim.py: error: --task=bogus: choose from lift, square, stack"):
         monkeypatch.setattr(sys, "argv", ["policy_lowdim.py"])
         flags.parse(policy, ["--task=bogus"])
+    # held-out blocks: consecutive seed ranges after the training-time evaluation's 50 scenes
+    assert flags.parse(policy, []).heldout_sizes() == ()
+    assert flags.parse(policy, ["--heldout_rollouts=100"]).heldout_sizes() == (100,)
+    sizes = flags.parse(policy, ["--heldout_rollouts=100,400"]).heldout_sizes()
+    pl = sys.modules["bench_policy_lowdim"]
+    assert pl.heldout_blocks(1050, sizes) == [(1050, 100), (1150, 400)]
+    for bad in ("-1", "100,0", "many"):
+        with pytest.raises(SystemExit, match=rf"--heldout_rollouts={bad}: numbers of scenes"):
+            flags.parse(policy, [f"--heldout_rollouts={bad}"])
 
 
 def test_executability_rows_subset_and_its_verdict():
@@ -294,8 +303,8 @@ def test_scene_figure_shows_each_sets_outcome_per_scene(tmp_path):
 
     _load(BENCHMARKS / "policy_lowdim.py")
     pl = sys.modules["bench_policy_lowdim"]
-    results = {"all": {"success_by_scene": "1" * 10, "heldout": {"success_by_scene": "1" * 20, "seeds": [1010, 1029]}},
-               "none": {"success_by_scene": "0" * 10, "heldout": None}}
+    results = {"all": {"success_by_scene": "1" * 10, "heldout": [{"success_by_scene": "1" * 20, "seeds": [1010, 1029]}]},
+               "none": {"success_by_scene": "0" * 10, "heldout": []}}
     path = tmp_path / "scenes.png"
     pl.plot_scenes(results, path)
     rgb = matplotlib.image.imread(path)[..., :3]
