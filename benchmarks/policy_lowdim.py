@@ -225,7 +225,8 @@ def plot_scenes(results: dict, path: Path) -> None:
         blocks.append((f"held-out scenes (lerobot-eval, seeds {seeds[0]}-{seeds[1]})",
                        lambda r, b=b: r["heldout"][b]["success_by_scene"] if len(r["heldout"]) > b else ""))
     widths = [max(len(get(results[n])) for n in names) for _, get in blocks]
-    fig, axes = plt.subplots(1, len(blocks), figsize=(2 + 0.09 * sum(widths), 0.8 + 0.32 * len(names)),
+    # 0.09 in a scene, and at most 30 in in all (lift's 50 + 100 + 400 scenes: 0.05 in, 6 px a scene)
+    fig, axes = plt.subplots(1, len(blocks), figsize=(min(30.0, 2 + 0.09 * sum(widths)), 0.8 + 0.32 * len(names)),
                              squeeze=False, gridspec_kw={"width_ratios": widths})
     colours = matplotlib.colors.ListedColormap(["#d9d9d9", "#d7301f", "#1a9850"])  # not run, failure, success
     for ax, (title, get), width in zip(axes[0], blocks, widths, strict=True):
