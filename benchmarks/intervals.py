@@ -6,14 +6,46 @@ import math
 from collections.abc import Sequence
 
 
+def _wilson(successes: int, n: int, z: float) -> tuple[float, float]:
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
 def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
     """Wilson score 95% interval of a success rate (``n == 0``: the whole of [0, 1])."""
     if n == 0:
         return (0.0, 1.0)
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return (round(max(0.0, centre - half), 4), round(min(1.0, centre + half), 4))
+    low, high = _wilson(successes, n, z)
+    return (round(low, 4), round(high, 4))
+
+
+def paired_difference(x: Sequence[bool], y: Sequence[bool], z: float = 1.96) -> dict:
+    """Success rate of ``x`` minus that of ``y`` on the same scenes, with a 95% interval.
+
+    Newcombe's hybrid score interval for paired proportions (Stat. Med. 17, 1998): each arm's
+    Wilson limits, combined through the correlation of the two arms' outcomes over the scenes,
+    so that it uses the pairing as the sign test does. It answers what the sign test cannot:
+    how large a difference the scenes rule out ("as good as TD" within how many points).
+    Coverage is checked by simulation in tests/test_benchmark_flags.py."""
+    if len(x) != len(y):
+        raise ValueError(f"paired difference needs the same scenes: {len(x)} against {len(y)} outcomes")
+    n = len(x)
+    if n == 0:
+        return {"difference": 0.0, "ci95": (-1.0, 1.0)}
+    both = sum(1 for a, b in zip(x, y, strict=True) if a and b)
+    x_only = sum(1 for a, b in zip(x, y, strict=True) if a and not b)
+    y_only = sum(1 for a, b in zip(x, y, strict=True) if b and not a)
+    neither = n - both - x_only - y_only
+    px, py = (both + x_only) / n, (both + y_only) / n
+    (lx, ux), (ly, uy) = _wilson(both + x_only, n, z), _wilson(both + y_only, n, z)
+    margins = (both + x_only) * (y_only + neither) * (both + y_only) * (x_only + neither)
+    phi = (both * neither - x_only * y_only) / math.sqrt(margins) if margins else 0.0
+    d = px - py
+    low = d - math.sqrt(max(0.0, (px - lx) ** 2 - 2 * phi * (px - lx) * (uy - py) + (uy - py) ** 2))
+    high = d + math.sqrt(max(0.0, (ux - px) ** 2 - 2 * phi * (ux - px) * (py - ly) + (py - ly) ** 2))
+    return {"difference": round(d, 4), "ci95": (round(max(-1.0, low), 4), round(min(1.0, high), 4))}
 
 
 def paired_sign_test(x: Sequence[bool], y: Sequence[bool]) -> dict:

@@ -57,7 +57,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from flags import parse
-from intervals import paired_sign_test, wilson
+from intervals import paired_difference, paired_sign_test, wilson
 
 from lerobot_precise_labels.training import NORMALIZATION_MAPPING
 
@@ -448,10 +448,14 @@ def main() -> None:
         separated = rx["wilson95"][0] > ry["wilson95"][1] or ry["wilson95"][0] > rx["wilson95"][1]
         # the sets are evaluated on the same seeded scenes, so the scene-by-scene comparison is
         # the sharper one (None: a log written before the outcomes were parsed)
-        paired = (paired_sign_test([c == "1" for c in rx["success_by_scene"]], [c == "1" for c in ry["success_by_scene"]])
-                  if rx["success_by_scene"] and ry["success_by_scene"] else None)
+        paired = difference = None
+        if rx["success_by_scene"] and ry["success_by_scene"]:
+            sx, sy = [c == "1" for c in rx["success_by_scene"]], [c == "1" for c in ry["success_by_scene"]]
+            paired = paired_sign_test(sx, sy)
+            # how many points of difference the scenes rule out: "as good as" within this interval
+            difference = paired_difference(sx, sy)["ci95"]
         return {"ratio": round(rx["success_rate"] / ry["success_rate"], 3) if ry["success_rate"] else None,
-                "difference": round(rx["success_rate"] - ry["success_rate"], 3),
+                "difference": round(rx["success_rate"] - ry["success_rate"], 3), "difference_ci95": difference,
                 "intervals_separate": bool(separated), "paired_scenes": paired}
 
     def compare(x: str, y: str) -> dict | None:

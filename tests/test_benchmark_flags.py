@@ -296,6 +296,32 @@ def test_paired_outcomes_from_lerobots_training_log(tmp_path):
         pl.paired_sign_test([True, True], [True, True, False])
 
 
+def test_paired_difference_interval_covers_the_true_difference():
+    """intervals.paired_difference: the 95% interval of a success-rate difference on shared
+    scenes holds the true difference in 95% of simulated evaluations (measured 0.951-0.964 over
+    these four joint distributions, 2,000 evaluations each), at the sizes the benchmarks use."""
+    _load(BENCHMARKS / "policy_lowdim.py")
+    pl = sys.modules["bench_policy_lowdim"]
+    rng = np.random.default_rng(0)
+    # probabilities of (both succeed, x only, y only, neither) over the scenes
+    for n, probs in [(50, (0.75, 0.10, 0.05, 0.10)), (400, (0.93, 0.04, 0.02, 0.01)),
+                     (100, (0.85, 0.07, 0.01, 0.07)), (400, (0.90, 0.01, 0.06, 0.03))]:
+        true, covered = probs[1] - probs[2], 0
+        for _ in range(2000):
+            cells = rng.choice(4, size=n, p=probs)
+            low, high = pl.paired_difference(list(cells <= 1), list((cells == 0) | (cells == 2)))["ci95"]
+            covered += low <= true <= high
+        assert 0.935 <= covered / 2000 <= 0.975, (n, probs, covered)
+    # the lift held-out block's default rule against TD: 397 and 398 of 400, 2 won and 3 lost
+    x = [True] * 395 + [True, True] + [False] * 3
+    y = [True] * 395 + [False, False] + [True] * 3
+    assert pl.paired_difference(x, y) == {"difference": -0.0025, "ci95": (-0.0173, 0.0115)}
+    assert pl.paired_difference(y, x) == {"difference": 0.0025, "ci95": (-0.0115, 0.0173)}  # swapped: mirrored
+    assert pl.paired_difference([True] * 50, [True] * 50)["ci95"] == (-0.0714, 0.0714)
+    with pytest.raises(ValueError, match="same scenes: 2 against 3"):
+        pl.paired_difference([True, True], [True, True, False])
+
+
 def test_scene_figure_shows_each_sets_outcome_per_scene(tmp_path):
     """policy_lowdim's scenes.png: one row per set, one cell per scene, green a success and red a
     failure, the held-out block beside the final evaluation's."""
