@@ -27,14 +27,15 @@ interrupted training resumes from its last checkpoint (one per evaluation).
 Output: JSON with success rates and Wilson 95% intervals per set, each set's outcome per
 evaluation scene (``success_by_scene``, seed order), HD/TD ratios, whether each comparison the
 issue asks about is separated by the intervals and, scene by scene, an exact sign test
-(``paired_scenes``: every set is evaluated on the same seeded scenes), success against training step,
+(``paired_scenes``: every set is evaluated on the same seeded scenes) and the success-rate
+difference's 95% interval (``difference_ci95``, paired), success against training step,
 seconds per stage, and the data-loading share of a training step (medians of LeRobot's ``data_s`` /
 ``updt_s`` from the training log). A curves PNG is written by the report command, and
 ``scenes.png`` shows every set's outcome per scene.
 
 ``--heldout_rollouts=N`` then runs ``lerobot-eval`` on each set's final checkpoint over N more
-scenes (the seeds after the training-time evaluation's). Every comparison gets a ``heldout``
-block with the same tests on those scenes alone: a replication on scenes that no choice of
+scenes (the seeds after the training-time evaluation's). Every set and comparison gets a
+``heldout`` list, one entry per block, with the same tests on each block's scenes alone: a replication on scenes that no choice of
 steps, sets or sizes was made on, so a difference first seen in the training-time evaluation
 can be confirmed or not without testing the same scenes twice. ``--heldout_rollouts=100,400``
 adds a second, larger block after the first (seeds 1150-1549 on lift), tested on its own too:
