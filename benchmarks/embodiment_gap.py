@@ -56,7 +56,7 @@ from pathlib import Path
 
 import numpy as np
 from flags import parse
-from intervals import paired_sign_test
+from intervals import paired_difference, paired_sign_test
 
 # frames after a close before the in-hand pose is read: the fingers close in 6-10 frames on
 # these tasks' objects, and the lift that follows has begun by 15
@@ -305,9 +305,12 @@ def read_against(path: Path, source: Path, demos: list[str]) -> dict[str, bool]:
 def paired_against(scenes: list[dict], theirs: dict[str, bool], path: Path) -> dict:
     """This run against the earlier one scene by scene: the scenes only one of them succeeds on
     and the exact sign test's two-sided p."""
-    test = paired_sign_test([s["success"] for s in scenes], [theirs[s["demo"]] for s in scenes])
+    mine, earlier = [s["success"] for s in scenes], [theirs[s["demo"]] for s in scenes]
+    test = paired_sign_test(mine, earlier)
     return {"against": str(path), "scenes": test["scenes"], "only_this_run": test["x_only"],
             "only_against": test["y_only"], "p_two_sided": test["p_two_sided"],
+            # this run's success minus the earlier one's, 95% (intervals.paired_difference)
+            "difference_ci95": paired_difference(mine, earlier)["ci95"],
             "gained": [s["demo"] for s in scenes if s["success"] and not theirs[s["demo"]]],
             "lost": [s["demo"] for s in scenes if theirs[s["demo"]] and not s["success"]]}
 

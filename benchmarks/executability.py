@@ -54,7 +54,7 @@ from pathlib import Path
 
 import numpy as np
 from flags import parse
-from intervals import paired_sign_test, wilson
+from intervals import paired_difference, paired_sign_test, wilson
 
 RULES = ("next_pose_1", "next_pose_4", "controller_inverse", "fitted", "ilc")
 ROWS_EXPECTED = ("td_setpoints", "hd_commanded", *(f"{p}/{r}" for p in ("td", "hd", "hd_oracle") for r in RULES))
@@ -335,9 +335,12 @@ def _paired(x: dict, ref: dict) -> dict | None:
         return None
     by_seed = dict(zip(ref["scene_seeds"], ref["outcomes"], strict=True))
     pairs = [(a, by_seed[seed]) for a, seed in zip(x["outcomes"], x["scene_seeds"], strict=True) if seed in by_seed]
-    test = paired_sign_test([bool(a) for a, _ in pairs], [bool(b) for _, b in pairs])
+    mine, theirs = [bool(a) for a, _ in pairs], [bool(b) for _, b in pairs]
+    test = paired_sign_test(mine, theirs)
     return {"scenes": len(pairs), "only_reference": test["y_only"], "only_this_row": test["x_only"],
-            "p_two_sided": test["p_two_sided"]}
+            "p_two_sided": test["p_two_sided"],
+            # this row's success minus the reference's, 95% (intervals.paired_difference)
+            "difference_ci95": paired_difference(mine, theirs)["ci95"]}
 
 
 def _steps_ratio(r: dict, ref: dict) -> float | None:

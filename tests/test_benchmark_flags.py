@@ -111,7 +111,8 @@ def test_executability_rows_subset_and_its_verdict():
     assert v["rules_meeting_target"] == ["next_pose_4"] and v["best_hd_rule"] == "next_pose_4"
     ilc = v["per_rule"]["ilc"]["closed"]
     assert ilc["success_gap_points"] == -25.0 and ilc["gap_inside_noise"] is True
-    assert ilc["paired"] == {"scenes": 4, "only_reference": 1, "only_this_row": 0, "p_two_sided": 1.0}
+    assert ilc["paired"] == {"scenes": 4, "only_reference": 1, "only_this_row": 0, "p_two_sided": 1.0,
+                             "difference_ci95": (-0.6994, 0.2808)}  # -25 points, wide at 4 scenes
     assert v["perfect_labels_meet_target"] is None  # no hd_commanded row was run
     # the iiwa's own setpoints missing the target: the embodiment's gap, named as such
     gapped = {"rows": {**result["rows"], "hd_commanded": both([1, 1, 0, 0], 1.0)}}
@@ -234,6 +235,8 @@ def test_embodiment_gap_summary_ranks_failures_against_successes(monkeypatch, tm
     now = [{"demo": "demo_0", "success": True}, {"demo": "demo_1", "success": True}, {"demo": "demo_2", "success": True}]
     paired = eg.paired_against(now, runs, earlier)
     assert (paired["only_this_run"], paired["only_against"], paired["p_two_sided"]) == (2, 0, 0.5)
+    low, high = paired["difference_ci95"]
+    assert low < 2 / 3 < high and high <= 1.0  # 3 of 3 against 1 of 3: +67 points, wide at 3 scenes
     assert paired["gained"] == ["demo_1", "demo_2"] and paired["lost"] == []
     with pytest.raises(SystemExit, match="replayed .*hd_iiwa.hdf5, not .*td_panda.hdf5"):
         eg.read_against(earlier, source.with_name("td_panda.hdf5"), list(runs))
