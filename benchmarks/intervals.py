@@ -13,6 +13,15 @@ def _wilson(successes: int, n: int, z: float) -> tuple[float, float]:
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
+def _paired_counts(x: Sequence[bool], y: Sequence[bool]) -> tuple[int, int, int, int]:
+    """Scenes where both arms succeed, only x, only y, neither (the same scenes, in order)."""
+    if len(x) != len(y):
+        raise ValueError(f"paired comparison needs the same scenes: {len(x)} against {len(y)} outcomes")
+    pairs = [(bool(a), bool(b)) for a, b in zip(x, y, strict=True)]
+    return (pairs.count((True, True)), pairs.count((True, False)), pairs.count((False, True)),
+            pairs.count((False, False)))
+
+
 def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
     """Wilson score 95% interval of a success rate (``n == 0``: the whole of [0, 1])."""
     if n == 0:
@@ -29,15 +38,10 @@ def paired_difference(x: Sequence[bool], y: Sequence[bool], z: float = 1.96) -> 
     so that it uses the pairing as the sign test does. It answers what the sign test cannot:
     how large a difference the scenes rule out ("as good as TD" within how many points).
     Coverage is checked by simulation in tests/test_benchmark_flags.py."""
-    if len(x) != len(y):
-        raise ValueError(f"paired difference needs the same scenes: {len(x)} against {len(y)} outcomes")
+    both, x_only, y_only, neither = _paired_counts(x, y)
     n = len(x)
     if n == 0:
         return {"difference": 0.0, "ci95": (-1.0, 1.0)}
-    both = sum(1 for a, b in zip(x, y, strict=True) if a and b)
-    x_only = sum(1 for a, b in zip(x, y, strict=True) if a and not b)
-    y_only = sum(1 for a, b in zip(x, y, strict=True) if b and not a)
-    neither = n - both - x_only - y_only
     px, py = (both + x_only) / n, (both + y_only) / n
     (lx, ux), (ly, uy) = _wilson(both + x_only, n, z), _wilson(both + y_only, n, z)
     margins = (both + x_only) * (y_only + neither) * (both + y_only) * (x_only + neither)
@@ -55,10 +59,7 @@ def paired_sign_test(x: Sequence[bool], y: Sequence[bool]) -> dict:
     goes either way with probability 1/2. Two Wilson intervals that overlap can still hide a
     difference that is one-sided scene for scene (e.g. 6 scenes won by one arm, 0 by the other:
     p = 0.031)."""
-    if len(x) != len(y):
-        raise ValueError(f"paired test needs the same scenes: {len(x)} against {len(y)} outcomes")
-    x_only = sum(1 for a, b in zip(x, y, strict=True) if a and not b)
-    y_only = sum(1 for a, b in zip(x, y, strict=True) if b and not a)
+    _, x_only, y_only, _ = _paired_counts(x, y)
     n = x_only + y_only
     tail = sum(math.comb(n, i) for i in range(min(x_only, y_only) + 1)) / 2**n
     return {"scenes": len(x), "x_only": x_only, "y_only": y_only,
