@@ -40,7 +40,7 @@ def _load(path: Path):
 
 
 def test_every_benchmark_is_covered():
-    assert len(SCRIPTS) == 10 and all("argparse" not in p.read_text() for p in SCRIPTS)
+    assert len(SCRIPTS) == 11 and all("argparse" not in p.read_text() for p in SCRIPTS)
 
 
 @pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.stem)
@@ -128,6 +128,28 @@ def test_executability_rows_subset_and_its_verdict():
     assert summary["meets_target_on"]["next_pose_4"] == ["a"] and summary["meets_target_on"]["ilc"] == ["b"]
     assert summary["most_tasks"] == "ilc" and summary["tasks_run"]["fitted"] == 0  # tie: lower setpoint error
     assert summary["most_tasks_resolved_against"] == {"next_pose_4": []}  # 1 of 2 or 4 scenes: noise
+
+
+def test_action_precision_phases_and_linear_floor():
+    """The phases come from the gripper command alone; the floor recovers a linear law exactly
+    and reports a known error in millimetres."""
+    _load(BENCHMARKS / "action_precision.py")
+    ap = sys.modules["bench_action_precision"]
+    grip = np.array([-1] * 30 + [1] * 40 + [-1] * 10, dtype=float)  # closes at 30, opens at 70
+    ph = ap.phases(grip, 20)
+    assert list(ph[:10]) == ["rest"] * 10 and set(ph[10:30]) == {"grasp"} and set(ph[30:50]) == {"rest"}
+    assert set(ph[50:70]) == {"release"} and set(ph[70:]) == {"rest"}
+    assert set(ap.phases(-np.ones(5), 20)) == {"rest"}  # never closes
+    assert list(ap.phases(np.array([1.0, 1, -1]), 1)) == ["rest", "release", "rest"]  # closed from frame 0
+    rng = np.random.default_rng(0)
+    x = np.concatenate([rng.normal(size=(200, 4)), np.ones((200, 1))], axis=1)
+    y = x @ rng.normal(size=(5, 3)) * 0.01
+    assert ap.linear_floor(x[:150], y[:150], x[150:], y[150:])["median"] < 0.01  # exact law: ~0 mm
+    shifted = y[150:] + np.array([0.003, 0.004, 0.0])  # 5 mm off horizontally
+    assert ap.linear_floor(x[:150], y[:150], x[150:], shifted) == {"median": 5.0, "p90": 5.0}
+    with pytest.raises(SystemExit, match="must be at least 1"):
+        ap_flags = sys.modules["flags"]
+        ap_flags.parse(ap.ActionPrecisionConfig, ["--samples=0"])
 
 
 def test_help_lists_every_flag_with_its_comment():
