@@ -27,6 +27,8 @@ saved step of every training under ``<workdir>/train``.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import os
 import subprocess
@@ -133,7 +135,8 @@ def policy_errors(checkpoint: Path, frames: dict, samples: int, seed: int) -> di
     model_dir = checkpoint / "pretrained_model" if (checkpoint / "pretrained_model").is_dir() else checkpoint
     if not (model_dir / "config.json").exists():
         raise SystemExit(f"{checkpoint}: not a LeRobot checkpoint (no config.json)")
-    policy = DiffusionPolicy.from_pretrained(model_dir).eval()
+    with contextlib.redirect_stdout(io.StringIO()):  # LeRobot prints "Loading weights from local directory"
+        policy = DiffusionPolicy.from_pretrained(model_dir).eval()
     env_dim = policy.config.input_features[ENVIRONMENT_STATE_KEY].shape[0]
     if env_dim != frames["env"].shape[1]:
         raise SystemExit(f"{checkpoint}: trained on {env_dim} object-state values, the held-out set has "
