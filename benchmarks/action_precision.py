@@ -31,8 +31,6 @@ import contextlib
 import io
 import json
 import os
-import subprocess
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -175,21 +173,15 @@ def _default_checkpoints(workdir: Path) -> list[Path]:
 
 
 def _heldout_set(a: ActionPrecisionConfig, work: Path) -> Path:
-    """Generate and convert the held-out TD episodes once (the package's own commands)."""
-    cli = str(Path(sys.executable).with_name("lerobot-precise-labels"))
+    """Generate and convert the held-out TD episodes once, as policy_lowdim.py does its TD set."""
+    from policy_lowdim import _run, td_lowdim_stages
+
     name = f"heldout_td{a.heldout_episodes}_seed{a.heldout_seed}"
-    hdf5, root, log = work / f"{name}.hdf5", work / name, work / f"{name}.log"
-    steps = [(hdf5, [cli, "generate", f"--task={a.task}", "--robot=panda", f"--episodes={a.heldout_episodes}",
-                     f"--seed={a.heldout_seed}", f"--output={hdf5}", "--workers=1"]),
-             (root, [cli, "convert", f"--input={hdf5}", f"--output_root={root}", f"--repo_id=local/{name}",
-                     "--role=td", "--reconstruction_views=false", "--policy_views=false", "--workers=1"])]
-    for target, cmd in steps:
-        if target.exists():
-            continue
-        with open(log, "a") as f:
-            proc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT)
-        if proc.returncode != 0:
-            raise SystemExit(f"failed ({proc.returncode}): {' '.join(cmd)}\n(see {log})")
+    root = work / name
+    for target, cmd in td_lowdim_stages(a.task, a.heldout_episodes, a.heldout_seed, work / f"{name}.hdf5", root,
+                                        f"local/{name}", workers=1):
+        if not target.exists():
+            _run(cmd, work / f"{name}.log")
     return root
 
 

@@ -102,6 +102,18 @@ def _run(cmd: list[str], log: Path, threads: int | None = None) -> float:
     return time.perf_counter() - t0
 
 
+def td_lowdim_stages(task: str, episodes: int, seed: int, hdf5: Path, root: Path, repo_id: str,
+                     workers: int = 2) -> list[tuple[Path, list[str]]]:
+    """(output, command) of generating TD demonstrations on the Panda and converting them for a
+    low-dim policy (no video at all); a conversion interrupted before its end resumes."""
+    cli = [_bin("lerobot-precise-labels")]
+    return [(hdf5, cli + ["generate", f"--task={task}", "--robot=panda", f"--episodes={episodes}", f"--seed={seed}",
+                          f"--output={hdf5}", f"--workers={workers}"]),
+            (root, cli + ["convert", f"--input={hdf5}", f"--output_root={root}", f"--repo_id={repo_id}", "--role=td",
+                          "--reconstruction_views=false", "--policy_views=false", f"--workers={workers}",
+                          f"--resume={root.with_name(root.name + '.partial').exists()}"])]
+
+
 def train_config(task: str, horizon_steps: int, env_dim: int, dataset_root: Path, repo_id: str, output_dir: Path,
                  a) -> dict:
     """The low-dim diffusion policy: a small U-Net that trains in minutes on a CPU."""
@@ -334,11 +346,9 @@ def main() -> None:
         seconds[name] = round(seconds.get(name, 0.0) + _run(cmd, stage_log or log, threads), 1)
 
     t = a.task
-    once("generate", work / "td.hdf5", cli + ["generate", f"--task={t}", "--robot=panda", f"--episodes={n}",
-                                             f"--seed={a.seed + 100}", f"--output={work / 'td.hdf5'}", "--workers=2"])
-    once("convert", work / "td", cli + ["convert", f"--input={work / 'td.hdf5'}", f"--output_root={work / 'td'}",
-                                        f"--repo_id=local/{t}_td", "--role=td", "--reconstruction_views=false", "--policy_views=false",
-                                        "--workers=2", f"--resume={(work / 'td.partial').exists()}"])
+    for stage, (target, cmd) in zip(("generate", "convert"), td_lowdim_stages(t, n, a.seed + 100, work / "td.hdf5",
+                                                                               work / "td", f"local/{t}_td"), strict=True):
+        once(stage, target, cmd)
     labelled = {"next_pose_1": work / "hd_next_pose_1", "best": work / f"hd_{best}",
                 "best_oracle": work / f"hd_{best}_oracle"}
     chosen = [s for s in a.sets.split(",") if s]
