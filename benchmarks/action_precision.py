@@ -4,7 +4,8 @@
         [--checkpoints=DIR,DIR,...] [--heldout_episodes=20] [--heldout_seed=400] [--samples=6]
 
 A rollout says whether a policy succeeds; this says where it is imprecise, in millimetres, in
-about a minute per checkpoint instead of ten. On ``--heldout_episodes`` TD demonstrations from
+about three minutes per checkpoint (2-4 min on square's 20 held-out episodes, 2 shared cores)
+instead of ten or more. On ``--heldout_episodes`` TD demonstrations from
 scenes no policy trained on (generated and converted into ``<workdir>/heldout_*`` once), every
 frame t >= 1 with 8 recorded actions after it is given to the policy as LeRobot's loop would
 (the observations at t-1 and t), and its first action is compared with the action the
