@@ -72,8 +72,10 @@ ENV_PLUGIN = "lerobot_precise_labels.envs"
 # rollouts at horizon 500 takes 641-1,064 s) 6 / 16% at 10k / 20k. All of those saw the object
 # state un-normalised (LeRobot's default for ENV features); normalised (NORMALIZATION_MAPPING),
 # 50 demos / 32-64-128 reached 16-18% at 10k and 56% at 20k (2026-12-19): still not sized; 200 demos
-# were no better at 10k or 20k (14 / 58%); next, 40k steps (docs/actions.md; benchmarks/action_precision.py
-# measures the policy's error at the grasp and the release against a linear floor). stack is NOT sized yet either: 50 demos (~189 frames each) / 32-64-128
+# were no better at 10k or 20k (14 / 58%); 40k steps reached 66 / 78% at 20k / 40k (--steps=40000
+# --eval_every=20000, 6,007 s with both evaluations): the default stays until 80% (docs/actions.md;
+# benchmarks/action_precision.py measures the policy's error at the grasp and the release against
+# a linear floor). stack is NOT sized yet either: 50 demos (~189 frames each) / 32-64-128
 # (TD, normalised, 2026-12-17): 8,000 steps reached 6 / 38% at 4k / 8k, 16,000 steps 36 / 68% at 8k / 16k
 # (7,219 s with both evaluations, shared cores); 80% needs more steps still.
 TASK_DEFAULTS = {
