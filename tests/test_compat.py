@@ -249,6 +249,31 @@ def test_remove_feature_still_keeps_the_removed_stats_and_the_fix_drops_them(lif
     assert fixed.meta.total_episodes == source.meta.total_episodes == 3
 
 
+def test_remove_feature_still_keeps_the_removed_video_locations_and_the_fix_drops_them(lift_td_hd, tmp_path):
+    """On a real HD dataset: LeRobot's remove_feature of a video feature leaves its
+    ``videos/<feature>/...`` episode columns (they slowed every training item read 1.44x on
+    square), and drop_stale_episode_stats removes them, keeps the other videos' columns, and
+    the result still reads its frames."""
+    from lerobot.datasets.dataset_tools import remove_feature
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_precise_labels.compat import lerobot_remove_feature as fix
+
+    source = LeRobotDataset("local/lift_hd", root=lift_td_hd["hd"])
+    videos = sorted(source.meta.video_keys)
+    assert len(videos) >= 2, videos
+    removed, kept_video = [videos[0]], videos[1]
+    slim = remove_feature(source, removed, output_dir=tmp_path / "slim", repo_id="local/slim")
+    stale = fix.stale_stats_columns(slim, removed)
+    assert any(c.startswith(f"videos/{removed[0]}/") for c in stale), stale  # the bug
+    fixed = fix.drop_stale_episode_stats(slim, removed)
+    assert fix.stale_stats_columns(fixed, removed) == []
+    assert fix.stale_stats_columns(fixed, [kept_video]) == fix.stale_stats_columns(slim, [kept_video]) != []
+    item = fixed[len(fixed) - 1]
+    assert kept_video in item and removed[0] not in item
+    assert fixed.meta.total_episodes == source.meta.total_episodes == 3
+
+
 def test_card_validation_hook_is_what_huggingface_hub_still_needs(monkeypatch):
     import huggingface_hub
     from huggingface_hub import DatasetCard, RepoCard, constants

@@ -4,7 +4,11 @@ the episode metadata.
 It copies ``meta/episodes`` as it is, the ``stats/<feature>/...`` columns of the removed
 features included; a later ``delete_episodes`` on the result then fails validating them
 ("Shape of quantile 'min' must be (3,1,1)"), because it reshapes only the statistics of
-features that still exist. :func:`drop_stale_episode_stats` removes those columns, which makes
+features that still exist. It also keeps the removed videos' ``videos/<feature>/...`` location
+columns, and every item read builds the whole episode row: a square HD dataset slimmed to its
+low-dim columns (161 episode columns against 129) fetched a 64-sample training batch in
+0.061 s against 0.042 s for the TD one (1.44x; LeRobot's ``data_s`` 0.065 against 0.039 s in
+``lerobot-train``). :func:`drop_stale_episode_stats` removes both kinds of column, which makes
 the metadata what a dataset created without the features would hold.
 
 Checked against (tests/test_compat.py): ``remove_feature(dataset, feature_names, output_dir,
@@ -25,18 +29,19 @@ def _episode_tables(dataset):
 
 
 def _stale(columns, removed: list[str]) -> list[str]:
-    prefixes = tuple(f"stats/{k}/" for k in removed)
+    prefixes = tuple(p for k in removed for p in (f"stats/{k}/", f"videos/{k}/"))
     return [c for c in columns if c.startswith(prefixes)]
 
 
 def stale_stats_columns(dataset, removed: list[str]) -> list[str]:
-    """The episode-metadata columns of ``dataset`` that still hold statistics of ``removed``."""
+    """The episode-metadata columns of ``dataset`` that still hold statistics or video locations
+    of ``removed``."""
     return sorted({c for _, table in _episode_tables(dataset) for c in _stale(table.columns, removed)})
 
 
 def drop_stale_episode_stats(dataset, removed: list[str]):
     """``dataset`` (the output of ``remove_feature(..., removed)``) reopened without the removed
-    features' per-episode statistics."""
+    features' per-episode statistics and video locations."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     for path, table in _episode_tables(dataset):
