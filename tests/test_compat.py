@@ -251,7 +251,7 @@ def test_remove_feature_still_keeps_the_removed_stats_and_the_fix_drops_them(lif
 
 def test_remove_feature_still_keeps_the_removed_video_locations_and_the_fix_drops_them(lift_td_hd, tmp_path):
     """On a real HD dataset: LeRobot's remove_feature of a video feature leaves its
-    ``videos/<feature>/...`` episode columns (they slowed every training item read 1.44x on
+    ``videos/<feature>/...`` episode columns (they slowed every training item read 1.57x on
     square), and drop_stale_episode_stats removes them, keeps the other videos' columns, and
     the result still reads its frames."""
     from lerobot.datasets.dataset_tools import remove_feature

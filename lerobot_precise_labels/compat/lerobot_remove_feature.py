@@ -7,8 +7,9 @@ features included; a later ``delete_episodes`` on the result then fails validati
 features that still exist. It also keeps the removed videos' ``videos/<feature>/...`` location
 columns, and every item read builds the whole episode row: a square HD dataset slimmed to its
 low-dim columns (161 episode columns against 129) fetched a 64-sample training batch in
-0.061 s against 0.042 s for the TD one (1.44x; LeRobot's ``data_s`` 0.065 against 0.039 s in
-``lerobot-train``). :func:`drop_stale_episode_stats` removes both kinds of column, which makes
+0.057 s, 0.036 s once they were dropped, and the TD one in 0.038 s (medians of 5 x 640 items;
+LeRobot's ``data_s`` was 0.065 against 0.039 s in ``lerobot-train``; docs/actions.md).
+:func:`drop_stale_episode_stats` removes both kinds of column, which makes
 the metadata what a dataset created without the features would hold.
 
 Checked against (tests/test_compat.py): ``remove_feature(dataset, feature_names, output_dir,
