@@ -175,14 +175,14 @@ def _default_checkpoints(workdir: Path) -> list[Path]:
 
 def _heldout_set(a: ActionPrecisionConfig, work: Path) -> Path:
     """Generate and convert the held-out TD episodes once, as policy_lowdim.py does its TD set."""
-    from policy_lowdim import _run, td_lowdim_stages
+    from policy_lowdim import run_logged, td_lowdim_stages
 
     name = f"heldout_td{a.heldout_episodes}_seed{a.heldout_seed}"
     root = work / name
     for target, cmd in td_lowdim_stages(a.task, a.heldout_episodes, a.heldout_seed, work / f"{name}.hdf5", root,
                                         f"local/{name}", workers=1):
         if not target.exists():
-            _run(cmd, work / f"{name}.log")
+            run_logged(cmd, work / f"{name}.log")
     return root
 
 

@@ -89,7 +89,8 @@ def _bin(name: str) -> str:
     return str(Path(sys.executable).with_name(name))
 
 
-def _run(cmd: list[str], log: Path, threads: int | None = None) -> float:
+def run_logged(cmd: list[str], log: Path, threads: int | None = None) -> float:
+    """Seconds that ``cmd`` ran, its output appended to ``log``; a failure names the command and the log."""
     env = dict(os.environ)
     if threads:  # two intra-op threads on 2 shared cores slowed training 10x when anything else ran
         env.update(OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
@@ -210,7 +211,7 @@ def heldout_eval(checkpoint: Path, env: dict, first_seed: int, rollouts: int, ba
                f"--env.discover_packages_path={ENV_PLUGIN}", f"--eval.n_episodes={rollouts}",
                f"--eval.batch_size={batch}", "--eval.use_async_envs=false", "--policy.device=cpu",
                f"--seed={first_seed}", f"--output_dir={dest}"]
-        ran_s = _run(cmd, log, threads=1)
+        ran_s = run_logged(cmd, log, threads=1)
         source_file.write_text(json.dumps(source, indent=1))
     info = json.loads(info_file.read_text())
     # lerobot-eval seeds rollout i with first_seed + i (eval_policy: start_seed + batch_ix * n_envs)
@@ -345,7 +346,7 @@ def main() -> None:
             return
         if cmd[1] == "label" and target.with_name(target.name + ".partial").exists():
             cmd = [*cmd, "--resume=true"]  # an interrupted labelling run continues
-        seconds[name] = round(seconds.get(name, 0.0) + _run(cmd, stage_log or log, threads), 1)
+        seconds[name] = round(seconds.get(name, 0.0) + run_logged(cmd, stage_log or log, threads), 1)
 
     t = a.task
     for stage, (target, cmd) in zip(("generate", "convert"), td_lowdim_stages(t, n, a.seed + 100, work / "td.hdf5",
@@ -424,8 +425,8 @@ def main() -> None:
                 shutil.rmtree(out, ignore_errors=True)
                 train_log.unlink(missing_ok=True)
                 cmd = [_bin("lerobot-train"), f"--config_path={cfg_file}"]
-            seconds[f"train_{name}"] = round(_run([*cmd, f"--env.discover_packages_path={ENV_PLUGIN}"], train_log,
-                                                  threads=1), 1)
+            seconds[f"train_{name}"] = round(run_logged([*cmd, f"--env.discover_packages_path={ENV_PLUGIN}"],
+                                                        train_log, threads=1), 1)
         parsed = parse_log(train_log)
         if not parsed["curve"]:
             raise SystemExit(f"{train_log}: no evaluation found")

@@ -226,7 +226,7 @@ def test_robosuite_render_hooks_the_internals_it_was_written_for():
 def test_remove_feature_still_keeps_the_removed_stats_and_the_fix_drops_them(lift_td_hd, tmp_path):
     """On a real dataset: LeRobot's remove_feature leaves the removed feature's per-episode
     statistics (the bug; this fails once LeRobot fixes it, and the workaround can go), and
-    drop_stale_episode_stats leaves none and the rest as it was."""
+    drop_stale_episode_columns leaves none and the rest as it was."""
     import lerobot
     from lerobot.datasets.dataset_tools import remove_feature
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -240,19 +240,19 @@ def test_remove_feature_still_keeps_the_removed_stats_and_the_fix_drops_them(lif
     removed = ["audit.true_state"]
     assert removed[0] in source.meta.features
     slim = remove_feature(source, removed, output_dir=tmp_path / "slim", repo_id="local/slim")
-    stale = fix.stale_stats_columns(slim, removed)
+    stale = fix.stale_episode_columns(slim, removed)
     assert stale and all(c.startswith("stats/audit.true_state/") for c in stale), stale
-    kept = fix.stale_stats_columns(slim, ["observation.state"])
-    fixed = fix.drop_stale_episode_stats(slim, removed)
-    assert fix.stale_stats_columns(fixed, removed) == []
-    assert fix.stale_stats_columns(fixed, ["observation.state"]) == kept and kept
+    kept = fix.stale_episode_columns(slim, ["observation.state"])
+    fixed = fix.drop_stale_episode_columns(slim, removed)
+    assert fix.stale_episode_columns(fixed, removed) == []
+    assert fix.stale_episode_columns(fixed, ["observation.state"]) == kept and kept
     assert fixed.meta.total_episodes == source.meta.total_episodes == 3
 
 
 def test_remove_feature_still_keeps_the_removed_video_locations_and_the_fix_drops_them(lift_td_hd, tmp_path):
     """On a real HD dataset: LeRobot's remove_feature of a video feature leaves its
     ``videos/<feature>/...`` episode columns (they slowed every training item read 1.57x on
-    square), and drop_stale_episode_stats removes them, keeps the other videos' columns, and
+    square), and drop_stale_episode_columns removes them, keeps the other videos' columns, and
     the result still reads its frames."""
     from lerobot.datasets.dataset_tools import remove_feature
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -264,11 +264,11 @@ def test_remove_feature_still_keeps_the_removed_video_locations_and_the_fix_drop
     assert len(videos) >= 2, videos
     removed, kept_video = [videos[0]], videos[1]
     slim = remove_feature(source, removed, output_dir=tmp_path / "slim", repo_id="local/slim")
-    stale = fix.stale_stats_columns(slim, removed)
+    stale = fix.stale_episode_columns(slim, removed)
     assert any(c.startswith(f"videos/{removed[0]}/") for c in stale), stale  # the bug
-    fixed = fix.drop_stale_episode_stats(slim, removed)
-    assert fix.stale_stats_columns(fixed, removed) == []
-    assert fix.stale_stats_columns(fixed, [kept_video]) == fix.stale_stats_columns(slim, [kept_video]) != []
+    fixed = fix.drop_stale_episode_columns(slim, removed)
+    assert fix.stale_episode_columns(fixed, removed) == []
+    assert fix.stale_episode_columns(fixed, [kept_video]) == fix.stale_episode_columns(slim, [kept_video]) != []
     item = fixed[len(fixed) - 1]
     assert kept_video in item and removed[0] not in item
     assert fixed.meta.total_episodes == source.meta.total_episodes == 3

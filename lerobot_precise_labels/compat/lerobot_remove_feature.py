@@ -9,7 +9,7 @@ columns, and every item read builds the whole episode row: a square HD dataset s
 low-dim columns (161 episode columns against 129) fetched a 64-sample training batch in
 0.057 s, 0.036 s once they were dropped, and the TD one in 0.038 s (medians of 5 x 640 items;
 LeRobot's ``data_s`` was 0.065 against 0.039 s in ``lerobot-train``; docs/actions.md).
-:func:`drop_stale_episode_stats` removes both kinds of column, which makes
+:func:`drop_stale_episode_columns` removes both kinds of column, which makes
 the metadata what a dataset created without the features would hold.
 
 Checked against (tests/test_compat.py): ``remove_feature(dataset, feature_names, output_dir,
@@ -34,13 +34,13 @@ def _stale(columns, removed: list[str]) -> list[str]:
     return [c for c in columns if c.startswith(prefixes)]
 
 
-def stale_stats_columns(dataset, removed: list[str]) -> list[str]:
+def stale_episode_columns(dataset, removed: list[str]) -> list[str]:
     """The episode-metadata columns of ``dataset`` that still hold statistics or video locations
     of ``removed``."""
     return sorted({c for _, table in _episode_tables(dataset) for c in _stale(table.columns, removed)})
 
 
-def drop_stale_episode_stats(dataset, removed: list[str]):
+def drop_stale_episode_columns(dataset, removed: list[str]):
     """``dataset`` (the output of ``remove_feature(..., removed)``) reopened without the removed
     features' per-episode statistics and video locations."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset

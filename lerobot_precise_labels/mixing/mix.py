@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_precise_labels.compat.lerobot_remove_feature import drop_stale_episode_stats
+from lerobot_precise_labels.compat.lerobot_remove_feature import drop_stale_episode_columns
 from lerobot_precise_labels.contract import (
     ACTION_KEY,
     ENVIRONMENT_STATE_KEY,
@@ -171,7 +171,7 @@ def mix(cfg: MixConfig, show_progress: bool = True) -> dict:
         drop = [k for k in dataset.meta.features if k not in _policy_keys(dataset.meta.features, cfg.images)
                 and k not in ("timestamp", "frame_index", "episode_index", "index", "task_index")]
         slim = remove_feature(dataset, drop, output_dir=partial / f"{role}_slim", repo_id=f"mix/{role}_slim")
-        slim = drop_stale_episode_stats(slim, drop)  # compat: LeRobot 0.6.1 keeps their stats
+        slim = drop_stale_episode_columns(slim, drop)  # compat: LeRobot 0.6.1 keeps their stats and video columns
         unpicked = [e for e in range(dataset.meta.total_episodes) if e not in set(picked)]
         part = (delete_episodes(slim, unpicked, output_dir=partial / f"{role}_picked", repo_id=f"mix/{role}_picked")
                 if unpicked else slim)
