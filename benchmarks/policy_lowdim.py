@@ -65,7 +65,7 @@ from lerobot_precise_labels.training import NORMALIZATION_MAPPING
 ENV_PLUGIN = "lerobot_precise_labels.envs"
 # Per task: TD (and HD) demonstrations, training steps, U-Net widths, evaluation interval. The aim
 # is a TD policy that clears 80% (docs/actions.md). lift: 50 demos x ~120 frames, 4,000 steps of 64
-# (~42 epochs) with widths 64/128/256: TD 86% with the object state raw, 100% normalised (HD 98%). square is NOT sized yet: 100 demos / 64-128-256
+# (~42 epochs) with widths 64/128/256: TD 86% with the object state raw, 100% normalised (HD 98%). square: 100 demos / 64-128-256
 # reached 0 / 0 / 8 / 18% at 2k-8k steps, and 50 demos / 32-64-128 (3.1x faster a step; a step is
 # compute-bound, the data query is fixed in compat/) 0 / 0 / 8% at 3k / 6k / 9k steps (~36
 # epochs, loss still falling), and 20,000 steps (~80 epochs, evaluated twice: an evaluation of 50
@@ -73,15 +73,16 @@ ENV_PLUGIN = "lerobot_precise_labels.envs"
 # state un-normalised (LeRobot's default for ENV features); normalised (NORMALIZATION_MAPPING),
 # 50 demos / 32-64-128 reached 16-18% at 10k and 56% at 20k (2026-12-19): still not sized; 200 demos
 # were no better at 10k or 20k (14 / 58%); 40k steps reached 66 / 78% at 20k / 40k (--steps=40000
-# --eval_every=20000, 6,007 s with both evaluations): the default stays until 80% (docs/actions.md;
-# benchmarks/action_precision.py measures the policy's error at the grasp and the release against
-# a linear floor). stack is NOT sized yet either: 50 demos (~189 frames each) / 32-64-128
+# --eval_every=20000, 6,007 s with both evaluations), and 87% [0.79, 0.92] at 40k on 100 held-out
+# scenes (seeds 1050-1149; 84% pooled over 150): the default since 2026-12-20, with which every
+# square HD/TD row in docs/actions.md was measured (benchmarks/action_precision.py measures the
+# policy's error at the grasp and the release against a linear floor). stack is NOT sized yet: 50 demos (~189 frames each) / 32-64-128
 # (TD, normalised, 2026-12-17): 8,000 steps reached 6 / 38% at 4k / 8k, 16,000 steps 36 / 68% at 8k / 16k
 # (7,219 s with both evaluations, shared cores); 80% needs more steps still.
 TASK_DEFAULTS = {
     "lift": {"demos": 50, "steps": 4000, "down_dims": (64, 128, 256), "eval_every": 1000},
     "stack": {"demos": 50, "steps": 16000, "down_dims": (32, 64, 128), "eval_every": 8000},
-    "square": {"demos": 50, "steps": 20000, "down_dims": (32, 64, 128), "eval_every": 10000},
+    "square": {"demos": 50, "steps": 40000, "down_dims": (32, 64, 128), "eval_every": 20000},
 }
 
 
