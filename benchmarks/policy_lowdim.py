@@ -76,12 +76,15 @@ ENV_PLUGIN = "lerobot_precise_labels.envs"
 # --eval_every=20000, 6,007 s with both evaluations), and 87% [0.79, 0.92] at 40k on 100 held-out
 # scenes (seeds 1050-1149; 84% pooled over 150): the default since 2026-12-20, with which every
 # square HD/TD row in docs/actions.md was measured (benchmarks/action_precision.py measures the
-# policy's error at the grasp and the release against a linear floor). stack is NOT sized yet: 50 demos (~189 frames each) / 32-64-128
+# policy's error at the grasp and the release against a linear floor). stack: 50 demos (~189 frames each) / 32-64-128
 # (TD, normalised, 2026-12-17): 8,000 steps reached 6 / 38% at 4k / 8k, 16,000 steps 36 / 68% at 8k / 16k
-# (7,219 s with both evaluations, shared cores); 80% needs more steps still.
+# (7,219 s with both evaluations, shared cores); 2026-12-20: 24,000 steps 28 / 72% at 12k / 24k,
+# 40,000 steps 64 / 78% at 20k / 40k, and 100 demos (18,821 frames) with 24,000 steps 60 / 84% at
+# 12k / 24k (3,264 s with both evaluations): the default, by a rule fixed before these runs
+# (the first to reach 80% on the 50 training-time scenes; no held-out block yet).
 TASK_DEFAULTS = {
     "lift": {"demos": 50, "steps": 4000, "down_dims": (64, 128, 256), "eval_every": 1000},
-    "stack": {"demos": 50, "steps": 16000, "down_dims": (32, 64, 128), "eval_every": 8000},
+    "stack": {"demos": 100, "steps": 24000, "down_dims": (32, 64, 128), "eval_every": 12000},
     "square": {"demos": 50, "steps": 40000, "down_dims": (32, 64, 128), "eval_every": 20000},
 }
 
