@@ -65,3 +65,20 @@ def paired_sign_test(x: Sequence[bool], y: Sequence[bool]) -> dict:
     return {"scenes": len(x), "x_only": x_only, "y_only": y_only,
             # three significant digits: 40 scenes against none is p = 1.8e-12, not 0
             "p_two_sided": float(f"{min(1.0, 2 * tail):.3g}") if n else 1.0}
+
+
+def paired_ratio(x: Sequence[bool], y: Sequence[bool], z: float = 1.96) -> dict:
+    """Success rate of ``x`` over that of ``y`` on the same scenes, with a 95% interval.
+
+    The delta method on the log of the ratio of two paired proportions: with ``b`` scenes won by
+    ``x`` alone, ``c`` by ``y`` alone and ``a`` by both, var(log r) = (b + c) / ((a + b)(a + c)).
+    Half a scene is added to an arm with no success so that the interval stays finite."""
+    both, x_only, y_only, _ = _paired_counts(x, y)
+    sx, sy = both + x_only, both + y_only
+    if not len(x) or (sx == 0 and sy == 0):
+        return {"ratio": None, "ci95": (None, None)}
+    fx, fy = (sx or 0.5), (sy or 0.5)
+    ratio = fx / fy
+    se = math.sqrt(max(x_only + y_only, 0.5) / (fx * fy))
+    return {"ratio": round(sx / sy, 4) if sy else None,
+            "ci95": (round(ratio * math.exp(-z * se), 4), round(ratio * math.exp(z * se), 4))}

@@ -54,11 +54,12 @@ import subprocess
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from flags import parse
 from intervals import paired_difference, paired_sign_test, wilson
+from stagebook import StageBook
 
 from lerobot_precise_labels.training import NORMALIZATION_MAPPING
 
@@ -86,7 +87,23 @@ TASK_DEFAULTS = {
     "lift": {"demos": 50, "steps": 4000, "down_dims": (64, 128, 256), "eval_every": 1000},
     "stack": {"demos": 100, "steps": 24000, "down_dims": (32, 64, 128), "eval_every": 12000},
     "square": {"demos": 50, "steps": 40000, "down_dims": (32, 64, 128), "eval_every": 20000},
+    # not sized yet ("sized": False): square's configuration with stack's 100 demonstrations, the
+    # first run of benchmarks/paper_table.py on each tells whether its TD arm clears 80%
+    "coffee_d1": {"demos": 100, "steps": 40000, "down_dims": (32, 64, 128), "eval_every": 20000, "sized": False},
+    "threading_d0": {"demos": 100, "steps": 40000, "down_dims": (32, 64, 128), "eval_every": 20000, "sized": False},
+    "three_piece_assembly_d0": {"demos": 100, "steps": 40000, "down_dims": (32, 64, 128), "eval_every": 20000,
+                                "sized": False},
 }
+# the task registry's ids for the names the paper uses (lerobot_precise_labels.sim.tasks holds the
+# aliases too, but importing it loads the simulator, and --status answers without it;
+# tests/test_benchmark_flags.py checks this against the registry)
+TASK_ALIASES = {"stack_d0": "stack", "square_d0": "square", "coffee": "coffee_d1"}
+
+
+def canonical_task(name: str) -> str:
+    """The registry's id of ``name`` (``stack_d0`` -> ``stack``)."""
+    key = name.strip().lower()
+    return TASK_ALIASES.get(key, key)
 
 
 def _bin(name: str) -> str:
@@ -285,6 +302,10 @@ class PolicyLowdimConfig:
     task: str = "lift"  # one of TASK_DEFAULTS
     td_episodes: int | None = None  # TD (and HD) demonstrations per full set (default: the task's)
     small_td_episodes: int = 10  # TD demonstrations of the small sets (td_small, td_small_hd_best)
+    # HD demonstrations of td_small_hd_best (default: --td_episodes). More than --td_episodes
+    # generates that many HD demonstrations, and the HD-only sets train on the first
+    # --td_episodes of them (the paper's "50 TD + 400 HD" row beside its "200 HD" row)
+    mix_hd_episodes: int | None = None
     steps: int | None = None  # training steps per policy (default: the task's)
     down_dims: str | None = None  # U-Net widths, e.g. 64,128,256 (default: the task's)
     eval_every: int | None = None  # evaluate (and checkpoint) every this many steps (default: the task's, or steps/4)
@@ -306,6 +327,7 @@ class PolicyLowdimConfig:
     seed: int = 0  # training seed and episode pick, the same for every set
 
     def __post_init__(self):
+        self.task = canonical_task(self.task)
         if self.task not in TASK_DEFAULTS:
             raise ValueError(f"--task={self.task}: choose from {', '.join(sorted(TASK_DEFAULTS))}")
         self.heldout_sizes()
@@ -325,91 +347,190 @@ class PolicyLowdimConfig:
         return sizes
 
 
+@dataclass(frozen=True)
+class SetSpec:
+    """What a training set holds: its TD part (source, size) and its HD part (labels, size)."""
+
+    td: str | None  # "full" (--td_episodes) or "small" (--small_td_episodes)
+    hd: str | None  # key of Plan.labelled, or None
+    hd_size: str | None = None  # "full" (--td_episodes) or "mix" (--mix_hd_episodes)
+
+
+SETS = {"td": SetSpec("full", None), "hd_next_pose_1": SetSpec(None, "next_pose_1", "full"),
+        "hd_best": SetSpec(None, "best", "full"), "hd_best_oracle": SetSpec(None, "best_oracle", "full"),
+        "td_small": SetSpec("small", None), "td_small_hd_best": SetSpec("small", "best", "mix")}
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A run's resolved sizes and paths: every output a set or stage writes is named here."""
+
+    config: PolicyLowdimConfig  # with the task's defaults filled in (the user's config is not changed)
+    work: Path
+    sets: tuple[str, ...]
+    n: int  # TD (and HD-only) demonstrations
+    k: int  # TD demonstrations of the small sets
+    n_mix_hd: int  # HD demonstrations of td_small_hd_best
+    labelled: dict
+
+    @property
+    def n_hd_data(self) -> int:
+        """HD demonstrations generated, converted and labelled (those the chosen sets need)."""
+        sizes = [self.n_mix_hd if SETS[s].hd_size == "mix" else self.n for s in self.sets if SETS[s].hd]
+        return max(sizes, default=self.n)
+
+    def mix_args(self, name: str) -> tuple[str | None, int, Path | None, int, str]:
+        """(TD source folder, TD episodes, HD source, HD episodes, pick) of set ``name``'s mix."""
+        spec = SETS[name]
+        n_td = {"full": self.n, "small": self.k, None: 0}[spec.td]
+        n_hd = {"full": self.n, "mix": self.n_mix_hd, None: 0}[spec.hd_size]
+        # an HD-only set of a larger generated HD set takes its first demonstrations, the same
+        # ones whatever the mix row's size
+        pick = "first" if spec.td is None and n_hd < self.n_hd_data else "seeded"
+        return ("td" if spec.td else None, n_td, self.labelled[spec.hd] if spec.hd else None, n_hd, pick)
+
+    @property
+    def runs(self) -> dict[str, str]:
+        """Each chosen set's run name: its mix, training and held-out folders are named by it."""
+        t, out = self.config.task, {}
+        for name in self.sets:
+            _, n_td, _, n_hd, _ = self.mix_args(name)
+            plain = name in ("td", "td_small", "td_small_hd_best")
+            out[name] = f"{t}_{n_td}td_{n_hd}hd" + ("" if plain else f"_{name}")
+        return out
+
+
+def resolve(a: PolicyLowdimConfig) -> Plan:
+    """The task's defaults for what ``a`` leaves unset, the chosen sets, and the workdir's paths."""
+    from lerobot_precise_labels.labelling.actions import DEFAULT_RULE
+
+    sizing = TASK_DEFAULTS[a.task]
+    steps = a.steps or sizing["steps"]
+    down_dims = tuple(int(w) for w in a.down_dims.split(",")) if isinstance(a.down_dims, str) else (
+        a.down_dims or sizing["down_dims"])
+    eval_every = a.eval_every or (sizing["eval_every"] if steps == sizing["steps"] else max(1, steps // 4))
+    resolved = replace(a, steps=steps, down_dims=down_dims, eval_every=eval_every)
+    n = a.td_episodes or sizing["demos"]
+    chosen = tuple(s for s in a.sets.split(",") if s)
+    unknown = set(chosen) - set(SETS)
+    if unknown:
+        raise SystemExit(f"unknown --sets {sorted(unknown)}; choose from {', '.join(SETS)}")
+    work = a.workdir or Path("runs/policy_lowdim") / a.task
+    best = a.best_rule or DEFAULT_RULE
+    labelled = {"next_pose_1": work / "hd_next_pose_1", "best": work / f"hd_{best}",
+                "best_oracle": work / f"hd_{best}_oracle"}
+    return Plan(resolved, work, chosen, n, a.small_td_episodes, a.mix_hd_episodes or n, labelled)
+
+
+def _check_episodes(path: Path, needed: int) -> None:
+    """Refuse an HD file with fewer demonstrations than the chosen sets need (a workdir made for
+    smaller sets): generating more would change which demonstrations the finished sets saw."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        have = len([k for k in f["data"] if k.startswith("demo_")])
+    if have < needed:
+        raise SystemExit(f"{path}: {have} demonstrations, the chosen sets need {needed}; extend it with "
+                         f"`lerobot-precise-labels generate ... --episodes={needed} --resume=true` and delete the "
+                         f"HD datasets made from it, or use another --workdir")
+
+
 def main() -> None:
-    a = parse(PolicyLowdimConfig)
+    run_sets(parse(PolicyLowdimConfig))
+
+
+def run_sets(a: PolicyLowdimConfig) -> dict:
+    """Prepare the data, train and evaluate ``a.sets``; returns (and writes) the benchmark's JSON."""
     from lerobot_precise_labels.labelling.actions import DEFAULT_RULE
     from lerobot_precise_labels.sim.object_state import environment_state_dim
     from lerobot_precise_labels.sim.tasks import get_task
 
-    sizing = TASK_DEFAULTS[a.task]
-    n = a.td_episodes or sizing["demos"]
-    a.steps = a.steps or sizing["steps"]
-    a.down_dims = tuple(int(w) for w in a.down_dims.split(",")) if a.down_dims else sizing["down_dims"]
-    a.eval_every = a.eval_every or (sizing["eval_every"] if a.steps == sizing["steps"] else max(1, a.steps // 4))
-    best = a.best_rule or DEFAULT_RULE
+    plan = resolve(a)
+    a = plan.config
+    n, k, best = plan.n, plan.k, a.best_rule or DEFAULT_RULE
     spec = get_task(a.task)
     env_dim = environment_state_dim(spec.task_id)
-    work = a.workdir or Path("runs/policy_lowdim") / a.task
+    work = plan.work
     work.mkdir(parents=True, exist_ok=True)
     log = work / "commands.log"
+    book = StageBook(work)
     cli = [_bin("lerobot-precise-labels")]
     seconds: dict[str, float] = {}
 
     def once(name: str, target: Path, cmd: list[str], threads: int | None = None, stage_log: Path | None = None):
         if target.exists():
+            book.mark_done(name)
             return
         if cmd[1] == "label" and target.with_name(target.name + ".partial").exists():
             cmd = [*cmd, "--resume=true"]  # an interrupted labelling run continues
-        seconds[name] = round(seconds.get(name, 0.0) + run_logged(cmd, stage_log or log, threads), 1)
+        with book.stage(name):
+            seconds[name] = round(seconds.get(name, 0.0) + run_logged(cmd, stage_log or log, threads), 1)
 
     t = a.task
-    for stage, (target, cmd) in zip(("generate", "convert"), td_lowdim_stages(t, n, a.seed + 100, work / "td.hdf5",
-                                                                               work / "td", f"local/{t}_td"), strict=True):
-        once(stage, target, cmd)
-    labelled = {"next_pose_1": work / "hd_next_pose_1", "best": work / f"hd_{best}",
-                "best_oracle": work / f"hd_{best}_oracle"}
-    chosen = [s for s in a.sets.split(",") if s]
-    # HD stages only when a chosen set holds HD episodes: `--sets=td` trains while another
-    # invocation (same workdir, other sets) is still converting and labelling the HD episodes
-    accuracy = {}
-    if any("hd" in s for s in chosen):
+    chosen = plan.sets
+    labelled = plan.labelled
+
+    def td_data() -> None:
+        for stage, (target, cmd) in zip(("td.generate", "td.convert"),
+                                        td_lowdim_stages(t, n, a.seed + 100, work / "td.hdf5", work / "td",
+                                                         f"local/{t}_td"), strict=True):
+            once(stage, target, cmd)
+
+    accuracy: dict = {}
+
+    def hd_data() -> None:
         hd_start = [] if a.hd_start_at_home_of == "own" else [f"--start_at_home_of={a.hd_start_at_home_of}"]
-        once("generate", work / "hd.hdf5", cli + ["generate", f"--task={t}", "--robot=iiwa", f"--episodes={n}",
-                                                 f"--seed={a.seed + 200}", f"--output={work / 'hd.hdf5'}", "--workers=2",
-                                                 *hd_start])
+        once("hd.generate", work / "hd.hdf5", cli + ["generate", f"--task={t}", "--robot=iiwa",
+                                                    f"--episodes={plan.n_hd_data}", f"--seed={a.seed + 200}",
+                                                    f"--output={work / 'hd.hdf5'}", "--workers=2", *hd_start])
         _check_hd_start(work / "hd.hdf5", a.hd_start_at_home_of)
-        once("convert", work / "hd", cli + ["convert", f"--input={work / 'hd.hdf5'}", f"--output_root={work / 'hd'}",
-                                            f"--repo_id=local/{t}_hd", "--role=hd", "--workers=2", "--policy_views=false",
-                                            f"--resume={(work / 'hd.partial').exists()}"])
+        _check_episodes(work / "hd.hdf5", plan.n_hd_data)
+        once("hd.convert", work / "hd", cli + ["convert", f"--input={work / 'hd.hdf5'}", f"--output_root={work / 'hd'}",
+                                               f"--repo_id=local/{t}_hd", "--role=hd", "--workers=2",
+                                               "--policy_views=false", f"--resume={(work / 'hd.partial').exists()}"])
         rule_flags = {"next_pose_1": ["--labeller.action.type=next_pose", "--labeller.action.frames=1"],
                       best: [f"--labeller.action.type={best}"]}
         if best == "fitted":
             model = work / "action_model.json"
-            once("fit_action_model", model, cli + ["fit-action-model", f"--td_root={work / 'td'}", f"--output={model}"])
+            once("hd.fit_action_model", model, cli + ["fit-action-model", f"--td_root={work / 'td'}",
+                                                      f"--output={model}"])
             rule_flags[best].append(f"--labeller.action.model={model}")
         # the best rule's `label` run tracks the tool; the next_pose_1 labels reuse its poses
         # (`label --poses_from`), so the two datasets hold the same estimated poses and differ only
         # in their actions, and the tracking is paid once
-        once("label", labelled["best"], cli + ["label", f"--input_root={work / 'hd'}", f"--output_root={labelled['best']}",
-                                               "--workers=2", *rule_flags[best]])
-        once("label", labelled["next_pose_1"], cli + ["label", f"--input_root={work / 'hd'}",
-                                                      f"--output_root={labelled['next_pose_1']}",
-                                                      f"--poses_from={labelled['best']}", *rule_flags["next_pose_1"]])
-        if "hd_best_oracle" in a.sets.split(","):
-            once("label_oracle", labelled["best_oracle"], cli + ["label", f"--input_root={work / 'hd'}", "--oracle=true",
-                                                                 f"--output_root={labelled['best_oracle']}",
-                                                                 *rule_flags[best]])
+        once(f"hd.label.{best}", labelled["best"], cli + ["label", f"--input_root={work / 'hd'}",
+                                                          f"--output_root={labelled['best']}", "--workers=2",
+                                                          *rule_flags[best]])
+        if "hd_next_pose_1" in chosen:
+            once("hd.label.next_pose_1", labelled["next_pose_1"],
+                 cli + ["label", f"--input_root={work / 'hd'}", f"--output_root={labelled['next_pose_1']}",
+                        f"--poses_from={labelled['best']}", *rule_flags["next_pose_1"]])
+        if "hd_best_oracle" in chosen:
+            once("hd.label.oracle", labelled["best_oracle"], cli + ["label", f"--input_root={work / 'hd'}",
+                                                                    "--oracle=true",
+                                                                    f"--output_root={labelled['best_oracle']}",
+                                                                    *rule_flags[best]])
         accuracy_json = labelled["best"] / "meta" / "label_accuracy.json"
-        once("eval_labels", accuracy_json, cli + ["eval-labels", f"--root={labelled['best']}", "--json=true"])
-        accuracy = json.loads(accuracy_json.read_text())
+        once("hd.eval_labels", accuracy_json, cli + ["eval-labels", f"--root={labelled['best']}", "--json=true"])
+        accuracy.update(json.loads(accuracy_json.read_text()))
 
-    k = a.small_td_episodes
-    sets = {"td": ("td", n, None, 0), "hd_next_pose_1": (None, 0, labelled["next_pose_1"], n),
-            "hd_best": (None, 0, labelled["best"], n), "hd_best_oracle": (None, 0, labelled["best_oracle"], n),
-            "td_small": ("td", k, None, 0), "td_small_hd_best": ("td", k, labelled["best"], n)}
-    unknown = set(chosen) - set(sets)
-    if unknown:
-        raise SystemExit(f"unknown --sets {sorted(unknown)}; choose from {', '.join(sets)}")
+    # TD data first (every TD set waits for it); the HD data (the costly depth conversion and
+    # the tracking) is made beside the TD-only trainings, which start as soon as their data exists
+    td_data()
+    data_pool = ThreadPoolExecutor(max_workers=1)
+    hd_ready = data_pool.submit(hd_data) if any(SETS[s].hd for s in chosen) else None
 
     def arm(name: str) -> dict:
-        td, n_td, hd, n_hd = sets[name]
-        run = f"{t}_{n_td}td_{n_hd}hd" + ("" if name in ("td", "td_small", "td_small_hd_best") else f"_{name}")
+        if SETS[name].hd:
+            hd_ready.result()  # re-raises the HD data's failure in every set that needs it
+        run, (td, n_td, hd, n_hd, pick) = plan.runs[name], plan.mix_args(name)
         root = work / "mix" / run
         mix_cmd = cli + ["mix", f"--td_episodes={n_td}", f"--hd_episodes={n_hd}", f"--seed={a.seed}",
                          f"--output_root={root}", f"--repo_id=local/{run}", "--images=false"]
+        mix_cmd += [f"--pick={pick}"] if pick != "seeded" else []
         mix_cmd += [f"--td_root={work / td}"] if td else []
         mix_cmd += [f"--hd_root={hd}"] if hd else []
-        once(f"mix_{name}", root, mix_cmd, stage_log=work / "train" / f"{run}.mix.log")
+        once(f"mix.{run}", root, mix_cmd, stage_log=work / "train" / f"{run}.mix.log")
         out = work / "train" / run
         cfg_file = work / "train" / f"{run}.json"
         config = json.loads(json.dumps(train_config(t, spec.horizon_steps, env_dim, root, f"local/{run}", out, a)))
@@ -429,8 +550,12 @@ def main() -> None:
                 shutil.rmtree(out, ignore_errors=True)
                 train_log.unlink(missing_ok=True)
                 cmd = [_bin("lerobot-train"), f"--config_path={cfg_file}"]
-            seconds[f"train_{name}"] = round(run_logged([*cmd, f"--env.discover_packages_path={ENV_PLUGIN}"],
-                                                        train_log, threads=1), 1)
+            with book.stage(f"train.{run}"):
+                seconds[f"train_{name}"] = round(run_logged([*cmd, f"--env.discover_packages_path={ENV_PLUGIN}"],
+                                                            train_log, threads=1), 1)
+        else:
+            book.mark_done(f"train.{run}")
+
         parsed = parse_log(train_log)
         if not parsed["curve"]:
             raise SystemExit(f"{train_log}: no evaluation found")
@@ -444,8 +569,9 @@ def main() -> None:
         heldout = []
         for first, size in heldout_blocks(config["seed"] + a.rollouts, a.heldout_sizes()):
             dest = work / "heldout" / f"{run}_from{first}_n{size}"
-            ok, ran_s = heldout_eval(out / "checkpoints" / "last" / "pretrained_model", config["env"], first,
-                                     size, a.eval_batch, dest, work / "heldout" / f"{run}.log")
+            with book.stage(f"heldout.{run}_from{first}_n{size}"):
+                ok, ran_s = heldout_eval(out / "checkpoints" / "last" / "pretrained_model", config["env"], first,
+                                         size, a.eval_batch, dest, work / "heldout" / f"{run}.log")
             if ran_s is not None:
                 seconds[f"heldout_{name}_from{first}"] = round(ran_s, 1)
             heldout.append({"step": trained_steps(out), "seeds": [first, first + size - 1], "successes": sum(ok),
@@ -460,8 +586,10 @@ def main() -> None:
                 "update_s_per_step": parsed["update_s_per_step"], "data_s_per_step": parsed["data_s_per_step"],
                 "heldout": heldout}
 
+
     with ThreadPoolExecutor(max_workers=a.parallel) as pool:
         results = dict(zip(chosen, pool.map(arm, chosen), strict=False))
+    data_pool.shutdown()
 
     def contrast(rx: dict, ry: dict) -> dict:
         separated = rx["wilson95"][0] > ry["wilson95"][1] or ry["wilson95"][0] > rx["wilson95"][1]
@@ -501,7 +629,7 @@ def main() -> None:
         "benchmark": "policy_lowdim", "task": t, "horizon_steps": spec.horizon_steps,
         "variant": "low-dim (observation.state + observation.environment_state), diffusion U-Net "
                    + "/".join(map(str, a.down_dims)),
-        "td_episodes": n, "small_td_episodes": k, "hd_start_at_home_of": a.hd_start_at_home_of, "training_steps": a.steps, "eval_every": a.eval_every,
+        "td_episodes": n, "small_td_episodes": k, "mix_hd_episodes": plan.n_mix_hd, "hd_start_at_home_of": a.hd_start_at_home_of, "training_steps": a.steps, "eval_every": a.eval_every,
         "rollouts_per_evaluation": a.rollouts, "heldout_rollouts": list(a.heldout_sizes()), "best_rule": best,
         "sets": results,
         "comparisons": {"hd_best_over_td": compare("hd_best", "td"),
@@ -518,6 +646,7 @@ def main() -> None:
     }
     print(json.dumps(report, indent=1))
     (work / "policy_lowdim.json").write_text(json.dumps(report, indent=1))
+    return report
 
 
 if __name__ == "__main__":

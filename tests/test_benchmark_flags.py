@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from conftest import BENCHMARKS, load_benchmark
 
-HELPERS = {"flags.py", "intervals.py"}  # modules the benchmarks import, not benchmarks
+HELPERS = {"flags.py", "intervals.py", "stagebook.py"}  # modules the benchmarks import, not benchmarks
 SCRIPTS = sorted(p for p in BENCHMARKS.glob("*.py") if p.name not in HELPERS)
 
 
@@ -40,7 +40,7 @@ def _load(path: Path):
 
 
 def test_every_benchmark_is_covered():
-    assert len(SCRIPTS) == 11 and all("argparse" not in p.read_text() for p in SCRIPTS)
+    assert len(SCRIPTS) == 12 and all("argparse" not in p.read_text() for p in SCRIPTS)
 
 
 @pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.stem)

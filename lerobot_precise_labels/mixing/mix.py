@@ -41,6 +41,9 @@ SOURCE_RECORD_KEYS = ("repo_id", "role", "robot", "labelled", "labelling", "scen
                       "source_sha256", "converter_version")
 
 
+PICKS = ("seeded", "first")
+
+
 class MixError(ValueError):
     """Sources that cannot be mixed as asked; the message names the source and the problem."""
 
@@ -63,8 +66,14 @@ class MixConfig:
     # false: no camera streams at all, for low-dimensional policies (observation.state +
     # observation.environment_state): training then decodes no video
     images: bool = True
+    # how each source's episodes are picked: "seeded" (a seeded draw without replacement) or
+    # "first" (its first N episodes in recorded order: N demonstrations of a larger generated
+    # set are then the same ones whatever the set's size)
+    pick: str = "seeded"
 
     def __post_init__(self):
+        if self.pick not in PICKS:
+            raise MixError(f"--pick={self.pick!r}: choose from {', '.join(PICKS)}")
         self.output_root = Path(self.output_root)
         self.td_root = Path(self.td_root) if self.td_root not in (None, "") else None
         self.hd_root = Path(self.hd_root) if self.hd_root not in (None, "") else None
@@ -77,10 +86,13 @@ class MixConfig:
                 raise MixError(f"--{role}_episodes={n} needs --{role}_root")
 
 
-def select_episodes(total: int, count: int, seed: int, stream: int) -> list[int]:
-    """``count`` distinct episode indices out of ``total``, sorted; reproducible per (seed, stream)."""
+def select_episodes(total: int, count: int, seed: int, stream: int, pick: str = "seeded") -> list[int]:
+    """``count`` distinct episode indices out of ``total``, sorted; reproducible per (seed, stream)
+    (``pick="first"``: the first ``count``)."""
     if count > total:
         raise MixError(f"asked for {count} episodes, the source has {total}")
+    if pick == "first":
+        return list(range(count))
     rng = np.random.default_rng([seed, stream])
     return sorted(int(i) for i in rng.choice(total, size=count, replace=False))
 
@@ -159,7 +171,7 @@ def mix(cfg: MixConfig, show_progress: bool = True) -> dict:
             continue
         dataset, sidecar = _open_source(root, role, cfg.require_labelled_hd, cfg.images)
         try:
-            picked = select_episodes(dataset.meta.total_episodes, count, cfg.seed, stream)
+            picked = select_episodes(dataset.meta.total_episodes, count, cfg.seed, stream, cfg.pick)
         except MixError as e:
             raise MixError(f"{role.upper()} source {root}: {e}") from None
         sources.append((role, root, dataset, sidecar, picked))
@@ -192,7 +204,7 @@ def mix(cfg: MixConfig, show_progress: bool = True) -> dict:
         offset += len(picked)
     first = sources[0][3]
     sidecar = Sidecar(repo_id=repo_id, task=first.task, instruction=first.instruction,
-                      mix={"seed": cfg.seed, "images": cfg.images, "td_episodes": cfg.td_episodes, "hd_episodes": cfg.hd_episodes,
+                      mix={"seed": cfg.seed, "pick": cfg.pick, "images": cfg.images, "td_episodes": cfg.td_episodes, "hd_episodes": cfg.hd_episodes,
                        # each source's provenance as its own sidecar records it: a mix keeps which
                        # robot, rig and labelling (action rule, labeller, calibration) made its episodes
                        "sources": {role: {"root": str(root.resolve()), "episodes": picked,
