@@ -374,6 +374,12 @@ def test_tool_point_settings_are_labeller_fields():
         ToolPointsConfig(depth_min_m=2.0, depth_max_m=1.0)
     with pytest.raises(ValueError, match="workspace_min_m must be below workspace_max_m"):
         ToolPointsConfig(workspace_min_m=(0, 0, 2.0))
+    with pytest.raises(ValueError, match=r"--labeller.tool_rgba must be 4 numbers in \[0, 1\].*got \[255, 0, 0, 1\]"):
+        LabellerConfig(tool_rgba=(255, 0, 0, 1))
+    with pytest.raises(ValueError, match=r"--labeller.hue_tolerance_deg must be in \(0, 180\], got -5"):
+        LabellerConfig(hue_tolerance_deg=-5)
+    with pytest.raises(ValueError, match=r"--labeller.min_saturation must be in \[0, 1\]"):
+        LabellerConfig(min_saturation=1.5)
 
 
 def test_next_pose_rule_uses_the_pose_k_frames_later():
@@ -525,3 +531,75 @@ def test_axes_acquisition_finds_the_pose_without_ransac(episode):
     box[np.arange(4000), face] = np.sign(box[np.arange(4000), face]) * np.array([0.1, 0.03, 0.05])[face]
     fit = axes_only.axes_acquisition(box + [0.0, 0.0, 1.0])
     assert not axes_only._good(fit), f"a box passed: fitness {fit.fitness:.3f}, rmse {fit.rmse_m * 1000:.2f} mm"
+
+
+def test_another_object_of_the_tool_colour_is_flagged_not_labelled(episode):
+    """The lift cube's red given as the tool colour: the cube fits inside the gripper model
+    (fitness near 1), so without the identity check every frame is a confident wrong label; with
+    it, no frame is trusted and the run says why."""
+    from lerobot_precise_labels.labelling.identity import IdentityCheckConfig
+
+    _, frames, truth, _ = episode
+    red = (1.0, 0.0, 0.0, 1.0)
+    unchecked = label_episode(frames[:12], LabellerConfig(tool_rgba=red, identity=IdentityCheckConfig(enabled=False)))
+    pos, _, _ = _errors(unchecked.state, truth[:12])
+    assert (~unchecked.flagged).sum() >= 10 and np.median(pos[~unchecked.flagged]) > 50.0  # the defect
+    with pytest.raises(LabellingError, match=r"episode 0: what has the tool's colour rgba=\(1\.0, 0\.0, 0\.0, 1\.0\) "
+                                             r"is not the gripper: in 12 of 12 frames"):
+        label_episode(frames[:12], LabellerConfig(tool_rgba=red), episode_name="episode 0")
+
+
+def test_identity_check_passes_every_right_fit_under_depth_noise(episode):
+    """The right colour under each simulated depth sensor: no right fit (< 5 mm) is flagged by
+    the identity check, and every frame is right or flagged."""
+    from lerobot_precise_labels.labelling.gripper_model import panda_gripper_model
+    from lerobot_precise_labels.labelling.identity import IdentityCheckConfig, model_explained, view_masks
+    from lerobot_precise_labels.labelling.observe import fuse_tool_points
+    from lerobot_precise_labels.labelling.rig_model import RigDegrader, RigModelConfig
+    from lerobot_precise_labels.labelling.tracker import GripperTracker
+
+    _, frames, truth, _ = episode
+    cfg = LabellerConfig()
+    colour, check = cfg.colour_range(), IdentityCheckConfig()
+    for sensor in ("structured_light", "tof"):
+        degrade = RigDegrader(RigModelConfig(sensor=sensor))
+        tracker = GripperTracker(panda_gripper_model(cfg.model_spacing_m), cfg.tracker)
+        fractions = []
+        for t in range(0, FRAMES, 4):
+            views = degrade(frames[t])
+            e = tracker.update(fuse_tool_points(views, colour, points=cfg.points))
+            v = model_explained(views, view_masks(views, colour, check.mask_dilation_px), e.world_from_tool,
+                                e.opening_m, tracker.model, check, (0.1, 2.99))
+            err_mm = 1000 * np.linalg.norm(e.world_from_tool[:3, 3] - truth[t, :3])
+            assert err_mm < 5.0 or e.flagged or not v.passes(check), (sensor, t, err_mm)
+            if err_mm < 5.0:
+                fractions.append(v.explained_fraction)
+        assert len(fractions) >= 15 and min(fractions) > check.min_explained + 0.1, (sensor, min(fractions))
+
+
+def test_a_tool_painted_like_the_cube_is_right_or_flagged_in_every_frame(tmp_path):
+    """A real scene where the tool and the cube share one red: the static cube is a second
+    object of the tool's colour beside the moving tool until the grasp joins them."""
+    d = tmp_path
+    full = d / "lift_red_full.hdf5"
+    generate(GenerateConfig(task="lift", robot="iiwa", episodes=1, seed=0, output=full, tool_rgba=(1.0, 0.0, 0.0, 1.0)),
+             show_progress=False)
+    src = _shorten(full, d / "lift_red.hdf5", frames=FRAMES)
+    convert(ConvertConfig(input=src, output_root=d / "hd", repo_id="local/red_hd", workers=2), show_progress=False)
+    ds = LeRobotDataset("local/red_hd", root=d / "hd", depth_output_unit="m")
+    truth = np.stack([ds[i]["audit.true_state"].numpy() for i in range(FRAMES)])
+    labels = label_episode(list(dataset_camera_frames(ds, 0)), LabellerConfig(tool_rgba=(1.0, 0.0, 0.0, 1.0)))
+    pos, rot, _ = _errors(labels.raw_state, truth)
+    wrong = (pos > 5.0) | (rot > 5.0)
+    assert not (wrong & ~labels.flagged).any(), f"frames {np.flatnonzero(wrong & ~labels.flagged)} wrong, unflagged"
+    assert (~labels.flagged).sum() >= FRAMES // 2  # most frames are still labelled
+
+
+def test_an_already_labelled_input_is_refused_before_any_work(lift_td_hd, tmp_path):
+    from lerobot_precise_labels.labelling.transform import LabelConfig, label_dataset
+
+    out = tmp_path / "again"
+    with pytest.raises(LabellingError, match=r"hd_labelled: already labelled \(meta/precise_labels.json labelled=True, "
+                                             r"columns label\.fitness.*--poses_from=.*hd_labelled"):
+        label_dataset(LabelConfig(input_root=lift_td_hd["hd_labelled"], output_root=out), show_progress=False)
+    assert not out.exists() and not out.with_name("again.partial").exists()

@@ -148,3 +148,44 @@ def test_a_source_with_the_old_object_state_layout_is_refused_naming_it(lift_td_
         mix(MixConfig(td_root=old, td_episodes=1, hd_root=lift_td_hd["hd_labelled"], hd_episodes=1,
                       output_root=out, images=False), show_progress=False)
     assert not out.exists()
+
+
+def test_sources_without_a_role_mixes_and_repeated_episodes_are_refused(lift_td_hd, tmp_path):
+    """A source's role comes from its sidecar, never from the flag it was given under; a mix is
+    not a source; one demonstration is never in a mix twice, whatever the paths say."""
+    import shutil
+
+    out = tmp_path / "mix"
+    first = tmp_path / "first_mix"
+    mix(MixConfig(td_root=lift_td_hd["td"], td_episodes=1, hd_root=lift_td_hd["hd_labelled"], hd_episodes=1,
+                  output_root=first, images=False), show_progress=False)
+    with pytest.raises(MixError, match=r"TD source .*first_mix is itself a mix .*sources \['hd', 'td'\]"):
+        mix(MixConfig(td_root=first, td_episodes=1, hd_root=lift_td_hd["hd_labelled"], hd_episodes=1,
+                      output_root=out, images=False), show_progress=False)
+    bare = tmp_path / "bare"
+    shutil.copytree(lift_td_hd["td"], bare)
+    (bare / "meta" / "precise_labels.json").unlink()
+    with pytest.raises(MixError, match=r"TD source .*bare has no role .*--role=td"):
+        mix(MixConfig(td_root=bare, td_episodes=1, hd_root=lift_td_hd["hd_labelled"], hd_episodes=1,
+                      output_root=out, images=False), show_progress=False)
+    with pytest.raises(MixError, match=r"HD source .*bare has no role"):
+        mix(MixConfig(td_root=lift_td_hd["td"], td_episodes=1, hd_root=bare, hd_episodes=1, require_labelled_hd=False,
+                      output_root=out, images=False), show_progress=False)
+    # the TD demonstrations again, their sidecar claiming HD: caught by their content
+    twin = tmp_path / "twin"
+    shutil.copytree(lift_td_hd["td"], twin)
+    sidecar = json.loads((twin / "meta" / "precise_labels.json").read_text())
+    sidecar.update(role="hd", labelled=True)
+    (twin / "meta" / "precise_labels.json").write_text(json.dumps(sidecar))
+    with pytest.raises(MixError, match=r"HD source .*twin episode (\d) is the same demonstration as TD source .*td "
+                                       r"episode \1"):
+        mix(MixConfig(td_root=lift_td_hd["td"], td_episodes=3, hd_root=twin, hd_episodes=3, output_root=out,
+                      images=False), show_progress=False)
+    assert not out.exists() and not out.with_name("mix.partial").exists()
+
+
+def test_first_pick_takes_the_first_episodes_whatever_the_source_size():
+    assert select_episodes(200, 100, seed=0, stream=1, pick="first") == list(range(100))
+    assert select_episodes(100, 100, seed=0, stream=1, pick="first") == select_episodes(100, 100, seed=0, stream=1)
+    with pytest.raises(MixError, match="--pick='last'"):
+        MixConfig(pick="last")

@@ -159,4 +159,16 @@ def test_bad_calibrations_are_refused_naming_camera_and_file(recorded, tmp_path)
         read_rig_calibration(write({names[-1]: {**inline, "camera_to_world": sheared.tolist()}}))
     with pytest.raises(CalibrationError, match="no such calibration file"):
         read_rig_calibration(tmp_path / "missing.yaml")
+    K = np.array(inline["K"], dtype=float)
+    for bad, says in ((("K", 0, 0), "nan"), (("K", 0, 2), "inf"), (("camera_to_world", 0, 3), "nan")):
+        key, i, j = bad
+        m = np.array(inline[key], dtype=float)
+        m[i, j] = float(says)
+        path = write({names[-1]: {**inline, key: m.tolist()}})
+        with pytest.raises(CalibrationError, match=rf"bad.yaml.*{names[-1]}.*{key} has non-finite entries"):
+            calibrate(CalibrateConfig(root=root, calibration=path))
+    off = K.copy()
+    off[0, 2] = inline["width"] + 5
+    with pytest.raises(CalibrationError, match=r"principal point \(cx, cy\) = \(\d+, [\d.]+\) px lies outside"):
+        calibrate(CalibrateConfig(root=root, calibration=write({names[-1]: {**inline, "K": off.tolist()}})))
     assert (root / "meta" / "info.json").read_text() == before  # nothing half-written

@@ -145,7 +145,7 @@ def test_sharded_conversion_equals_single_process(converted):
 class _Spy:
     """Records which episodes each task was given and which were converted; can fail on demand."""
 
-    def __init__(self, monkeypatch, fail_episode=None, fail_times=0):
+    def __init__(self, monkeypatch, fail_episode=None, fail_times=0, error=RuntimeError):
         self.tasks, self.converted, self.fail = [], [], {fail_episode: fail_times}
         real_process, real_convert = ConversionPlan.process, convert_module.convert_episode
 
@@ -158,7 +158,7 @@ class _Spy:
             self.converted.append(episode)
             if self.fail.get(episode, 0) > 0:
                 self.fail[episode] -= 1
-                raise RuntimeError(f"injected failure in episode {episode}")
+                raise error(f"injected failure in episode {episode}")
             return real_convert(job)
 
         monkeypatch.setattr(ConversionPlan, "process", process)
@@ -175,6 +175,16 @@ def test_failed_shard_is_retried_alone(source, tmp_path, monkeypatch):
     assert spy.tasks == [[0], [1], [2], [1]]  # the second attempt runs only the failed task
     assert spy.converted == [0, 1, 2, 1]
     assert summary["episodes"] == EPISODES and LeRobotDataset("local/fast", root=tmp_path / "out").num_episodes == 3
+
+
+def test_a_failure_on_the_input_is_not_retried(source, tmp_path, monkeypatch):
+    """An error about the input (a ValueError, as every input error of the package) repeats on
+    every try: the shard is not run again, and the message says so."""
+    spy = _Spy(monkeypatch, fail_episode=1, fail_times=99, error=ValueError)
+    with pytest.raises(ShardsFailed, match=r"1 of 3 shards failed on their input \(not retried\): task 1, episodes "
+                                           r"\[1\]: ValueError: injected failure in episode 1"):
+        convert(_fast(source, tmp_path / "out", scale=LocalScale(tasks=3, retries=2)), show_progress=False)
+    assert spy.tasks == [[0], [1], [2]] and spy.converted == [0, 1, 2]
 
 
 def test_rerun_skips_finished_shards(source, tmp_path, monkeypatch):

@@ -27,7 +27,7 @@ estimate that creeps while the fingers hold still is not a release. Measured on 
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import asdict, dataclass, field, fields, is_dataclass
+from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
 
 import numpy as np
 from scipy.ndimage import median_filter
@@ -43,6 +43,7 @@ from lerobot_precise_labels.labelling.actions import (
     setpoints,
 )
 from lerobot_precise_labels.labelling.gripper_model import MAX_OPENING_M, panda_gripper_model
+from lerobot_precise_labels.labelling.identity import IdentityCheckConfig, model_explained, view_masks
 from lerobot_precise_labels.labelling.observe import CameraFrame, ToolPointsConfig, fuse_tool_points
 from lerobot_precise_labels.labelling.rig_model import RigDegrader, RigModelConfig
 from lerobot_precise_labels.labelling.self_calibration import (
@@ -72,6 +73,10 @@ class LabellerConfig:
     points: ToolPointsConfig = field(default_factory=ToolPointsConfig)
     model_spacing_m: float = 0.002
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    # every fit is checked the other way round too: the model's visible surface, seen from the
+    # calibrated cameras, must be where the tool's colour and depth are (labelling/identity.py);
+    # a fit of another object of the tool's colour is flagged instead of labelled
+    identity: IdentityCheckConfig = field(default_factory=IdentityCheckConfig)
     # off by default; on, clean simulated views are seen as a real rig would see them (sensor
     # model + calibration error, labelling/rig_model.py) before segmentation
     rig: RigModelConfig = field(default_factory=RigModelConfig)
@@ -105,6 +110,16 @@ class LabellerConfig:
 
     def __post_init__(self):
         self.action.validate()
+        if self.tool_rgba is not None:
+            rgba = tuple(self.tool_rgba)
+            if len(rgba) != 4 or not all(isinstance(c, int | float) and 0.0 <= c <= 1.0 for c in rgba):
+                raise ValueError(f"--labeller.tool_rgba must be 4 numbers in [0, 1] (red, green, blue, alpha), "
+                                 f"got {list(rgba)}")
+        if not 0.0 < self.hue_tolerance_deg <= 180.0:
+            raise ValueError(f"--labeller.hue_tolerance_deg must be in (0, 180], got {self.hue_tolerance_deg}")
+        for name in ("min_saturation", "min_value"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"--labeller.{name} must be in [0, 1], got {getattr(self, name)}")
         if self.opening_smoothing_frames < 1 or self.opening_smoothing_frames % 2 == 0:
             raise ValueError(f"--labeller.opening_smoothing_frames must be odd and >= 1, "
                              f"got {self.opening_smoothing_frames}")
@@ -128,6 +143,8 @@ class LabellerConfig:
         d["points"] = ToolPointsConfig(**d.get("points", {}))  # older records: the then fixed values
         d["self_calibration"] = SelfCalibrationConfig(**d.get("self_calibration", {}))
         d["rig"] = RigModelConfig(**d["rig"]) if "rig" in d else RigModelConfig()
+        # datasets labelled before the identity check: what made their labels had none
+        d["identity"] = IdentityCheckConfig(**d["identity"]) if "identity" in d else IdentityCheckConfig(enabled=False)
         old = d.pop("depth_noise", None)  # datasets labelled before rig_model.py: the white model
         if old and old.get("enabled"):
             d["rig"] = RigModelConfig(sensor="white", seed=int(old.get("seed", 0)))
@@ -236,11 +253,28 @@ def label_episode(frames: Iterable[list[CameraFrame]], config: LabellerConfig | 
     colour = cfg.colour_range()
     tracker = GripperTracker(panda_gripper_model(cfg.model_spacing_m), cfg.tracker)
     degrade = RigDegrader(cfg.rig, stream=episode_index)
-    estimates = [tracker.update(fuse_tool_points(apply_corrections(degrade(views), corrections), colour,
-                                                 erode_px=cfg.erode_px, points=cfg.points)) for views in frames]
+    depth_range = (cfg.points.depth_min_m, cfg.points.depth_max_m)
+    estimates, not_the_tool = [], 0
+    for views in frames:
+        views = apply_corrections(degrade(views), corrections)
+        estimate = tracker.update(fuse_tool_points(views, colour, erode_px=cfg.erode_px, points=cfg.points))
+        if cfg.identity.enabled and not estimate.flagged:
+            verdict = model_explained(views, view_masks(views, colour, cfg.identity.mask_dilation_px),
+                                      estimate.world_from_tool, estimate.opening_m, tracker.model, cfg.identity,
+                                      depth_range)
+            if not verdict.passes(cfg.identity):
+                estimate = replace(estimate, flagged=True)
+                not_the_tool += 1
+        estimates.append(estimate)
     if not estimates:
         raise LabellingError(f"{episode_name}: no frames")
     good = np.array([not e.flagged for e in estimates])
+    if not good.any() and not_the_tool:
+        raise LabellingError(
+            f"{episode_name}: what has the tool's colour rgba={tuple(cfg.resolved_tool_rgba)} is not the gripper: "
+            f"in {not_the_tool} of {len(estimates)} frames the fitted model's visible surface is not where the "
+            f"cameras see that colour (fewer than {cfg.identity.min_explained:.0%} of its samples explained). "
+            "Check --labeller.tool_rgba against the painted tool, and that no other object in view has its colour")
     if not good.any():
         most = max(e.num_points for e in estimates)
         raise LabellingError(

@@ -49,6 +49,11 @@ class CameraCalibration:
 
     def validate(self, where: str) -> None:
         K, T = np.asarray(self.K, dtype=np.float64), np.asarray(self.camera_to_world, dtype=np.float64)
+        # NaN passes every comparison below unnoticed (and is not JSON outside Python): refused first
+        for name, value in (("K", K), ("camera_to_world", T), ("distortion", np.asarray(self.distortion, float))):
+            if not np.all(np.isfinite(value)):
+                raise CalibrationError(f"{where}: {name} has non-finite entries (NaN or infinite): "
+                                       f"{np.asarray(value).tolist()}")
         if K.shape != (3, 3) or K[0, 0] <= 0 or K[1, 1] <= 0 or abs(K[2, 2] - 1) > 1e-9 or np.any(K[[1, 2, 2], [0, 0, 1]]):
             raise CalibrationError(f"{where}: K must be a 3x3 pinhole matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]] "
                                    f"with fx, fy > 0; got {K.tolist()}")
@@ -61,6 +66,11 @@ class CameraCalibration:
                                    f"with det +1, or last row not [0, 0, 0, 1]): {T.round(6).tolist()}")
         if self.height <= 0 or self.width <= 0:
             raise CalibrationError(f"{where}: height and width must be > 0, got {self.height}x{self.width}")
+        cx, cy = K[0, 2], K[1, 2]
+        if not (0 <= cx <= self.width - 1 and 0 <= cy <= self.height - 1):
+            raise CalibrationError(f"{where}: the principal point (cx, cy) = ({cx:g}, {cy:g}) px lies outside the "
+                                   f"{self.width}x{self.height} image (0 <= cx <= {self.width - 1}, "
+                                   f"0 <= cy <= {self.height - 1}): are the image size and K from the same resolution?")
         if len(self.distortion) not in (0, 4, 5, 8):
             raise CalibrationError(f"{where}: distortion must have 4, 5 or 8 OpenCV coefficients, "
                                    f"got {len(self.distortion)}")

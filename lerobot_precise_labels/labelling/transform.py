@@ -272,6 +272,14 @@ def plan_labelling(cfg: LabelConfig) -> LabellingPlan:
         PushConfig(root=out, repo_id=cfg.repo_id)  # validates the repo id
         check_hub_access()
     dataset, sidecar = _open(cfg.input_root)
+    already = sorted(k for k in QUALITY_FEATURES if k in dataset.meta.features)
+    if sidecar.labelled or already:
+        # refused here, not after tracking every episode (LeRobot refuses the columns at the end)
+        raise LabellingError(
+            f"{cfg.input_root}: already labelled (meta/precise_labels.json labelled={sidecar.labelled}"
+            f"{', columns ' + ', '.join(already) if already else ''}): label the unlabelled dataset it was made "
+            f"from; for another action rule on the same poses, pass that dataset as --input_root and this one as "
+            f"--poses_from={cfg.input_root}")
     labeller = cfg.labeller
     anchor_ds = None
     recorded = sidecar.recorded_tool_rgba

@@ -23,6 +23,7 @@ import numpy as np
 from lerobot_precise_labels.compat.lerobot_remove_feature import drop_stale_episode_columns
 from lerobot_precise_labels.contract import (
     ACTION_KEY,
+    AUDIT_TRUE_STATE,
     ENVIRONMENT_STATE_KEY,
     POLICY_CAMERAS,
     STATE_KEY,
@@ -103,9 +104,18 @@ def _open_source(root: Path, role: str, require_labelled: bool, images: bool = T
     if not (root / "meta" / "info.json").exists():
         raise MixError(f"{role.upper()} source {root}: not a LeRobot dataset (no meta/info.json)")
     sidecar = read_sidecar(root)
-    if sidecar.role not in (None, role):
-        raise MixError(f"{role.upper()} source {root} holds {sidecar.role.upper()} episodes "
-                       f"(meta/precise_labels.json role={sidecar.role!r})")
+    if sidecar.mix:
+        raise MixError(f"{role.upper()} source {root} is itself a mix (meta/precise_labels.json has a 'mix' record, "
+                       f"sources {sorted(sidecar.mix.get('sources', {}))}): give the datasets it was mixed from")
+    # a labelled dataset holds HD episodes whatever its origin (a lerobot-record recording has no role)
+    held = sidecar.role or ("hd" if sidecar.labelled else None)
+    if held is None:
+        raise MixError(f"{role.upper()} source {root} has no role (meta/precise_labels.json: role missing), so its "
+                       f"episodes cannot be counted as {role.upper()}: make it with `lerobot-precise-labels convert "
+                       f"--role={role}` (or `label` it, for HD)")
+    if held != role:
+        raise MixError(f"{role.upper()} source {root} holds {held.upper()} episodes "
+                       f"(meta/precise_labels.json role={sidecar.role!r}{', labelled' if sidecar.labelled else ''})")
     if role == "hd" and require_labelled and not sidecar.labelled:
         raise MixError(f"HD source {root} is not labelled: run `lerobot-precise-labels label --input_root={root} "
                        "...` first (or pass --require_labelled_hd=false to train on ground-truth labels)")
@@ -121,6 +131,42 @@ def _open_source(root: Path, role: str, require_labelled: bool, images: bool = T
         if key not in dataset.meta.features:
             raise MixError(f"{role.upper()} source {root} has no {key!r} feature")
     return dataset, sidecar
+
+
+def episode_fingerprints(root: Path, episodes: list[int]) -> dict[int, str]:
+    """A content hash per episode: of the simulator's true tool states where the dataset keeps
+    them (the same demonstration whatever its labels), else of its state and action columns."""
+    import hashlib
+
+    import pyarrow.dataset as pads
+
+    data = pads.dataset(str(root / "data"), format="parquet")
+    names = set(data.schema.names)
+    keys = [AUDIT_TRUE_STATE] if AUDIT_TRUE_STATE in names else [k for k in (STATE_KEY, ACTION_KEY) if k in names]
+    table = data.to_table(columns=["episode_index", "frame_index", *keys],
+                          filter=pads.field("episode_index").isin(list(episodes)))
+    frame = table.to_pandas().sort_values(["episode_index", "frame_index"])
+    out = {}
+    for e, rows in frame.groupby("episode_index"):
+        h = hashlib.sha256()
+        for k in keys:
+            h.update(np.ascontiguousarray(np.stack(rows[k].to_numpy()), dtype=np.float32).tobytes())
+        out[int(e)] = h.hexdigest()
+    return out
+
+
+def _refuse_repeated_episodes(sources: list[tuple[str, Path, list[int]]]) -> None:
+    """The same demonstration twice (one dataset given as both sources, a merged copy, the same
+    recording labelled twice): refused by content, whatever the paths."""
+    seen: dict[str, tuple[str, Path, int]] = {}
+    for role, root, picked in sources:
+        for e, digest in episode_fingerprints(root, picked).items():
+            if digest in seen:
+                r0, root0, e0 = seen[digest]
+                raise MixError(f"{role.upper()} source {root} episode {e} is the same demonstration as "
+                               f"{r0.upper()} source {root0} episode {e0} (equal content): a mix holds each "
+                               "demonstration once")
+            seen[digest] = (role, root, e)
 
 
 def _policy_keys(features: dict, images: bool = True) -> list[str]:
@@ -176,6 +222,7 @@ def mix(cfg: MixConfig, show_progress: bool = True) -> dict:
             raise MixError(f"{role.upper()} source {root}: {e}") from None
         sources.append((role, root, dataset, sidecar, picked))
     _check_compatible([(r, root, ds) for r, root, ds, _, _ in sources], cfg.images)
+    _refuse_repeated_episodes([(r, root, picked) for r, root, _, _, picked in sources])
 
     partial = fresh_stage(out)
     parts = []

@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 import os
 import shlex
+import shutil
 import sys
 import threading
 from contextlib import contextmanager
@@ -32,7 +33,13 @@ from datatrove.utils.logging import logger
 from datatrove.utils.stats import PipelineStats
 
 from lerobot_precise_labels.scale.config import ScaleConfig
-from lerobot_precise_labels.scale.steps import EpisodeShard, FinishDataset, shard_episodes
+from lerobot_precise_labels.scale.steps import (
+    DETERMINISTIC_FAILURES,
+    EpisodeShard,
+    FinishDataset,
+    deterministic_failures,
+    shard_episodes,
+)
 
 
 class ShardsFailed(RuntimeError):
@@ -140,13 +147,21 @@ def run_local(plan, scale: ScaleConfig, workers: int, root: Path, show_progress:
     failed: list[int] = []
     try:
         with _frame_progress(plan, f"{plan.stage} {plan.partial.name.removesuffix('.partial')}", show_progress):
+            shutil.rmtree(Path(plan.partial) / DETERMINISTIC_FAILURES, ignore_errors=True)
             for _attempt in range(1 + scale.retries):
                 executor.run()
                 failed = executor.get_incomplete_ranks()
-                if not failed:
+                # a shard that failed on its input fails again: no retry when every failure is one
+                if not failed or len(deterministic_failures(plan.partial, failed)) == len(failed):
                     break
     finally:
         plan.release()  # the scenes / datasets that this process opened (workers == 1)
+    on_input = deterministic_failures(plan.partial, failed)
+    if failed and len(on_input) == len(failed):
+        first = min(on_input)
+        raise ShardsFailed(f"{plan.stage}: {len(failed)} of {tasks} shards failed on their input (not retried): "
+                           f"task {first}, episodes {list(shard_episodes(plan.num_episodes, first, tasks))}: "
+                           f"{on_input[first].strip()} (log {folder / 'logs' / f'task_{first:05d}.log'})")
     if failed:
         shards = "; ".join(f"task {r}: episodes {list(shard_episodes(plan.num_episodes, r, tasks))}: "
                            f"{task_error(folder / 'logs' / f'task_{r:05d}.log')} "

@@ -9,9 +9,12 @@ executor logs.
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import shutil
+import sys
+import time
 from pathlib import Path
 
 from lerobot_precise_labels.scale.config import attempt_id
@@ -22,6 +25,57 @@ JOB_FILE = "job.json"
 def partial_dir(out: Path) -> Path:
     out = Path(out)
     return out.with_name(out.name + ".partial")
+
+
+class OutputBusy(FileExistsError):
+    """Another live process is writing this output root."""
+
+
+_HELD: dict[str, int] = {}  # lock file -> open descriptor, for the outputs this process writes
+
+
+def lock_path(out: Path) -> Path:
+    out = Path(out)
+    return out.with_name(out.name + ".lock")
+
+
+def hold_writer_lock(out: Path) -> None:
+    """Make this process the one writer of ``out`` until :func:`release_writer_lock` (or its exit).
+
+    An exclusive ``flock`` on ``<out>.lock``: the kernel drops it when the process dies, however it
+    dies, so a crashed or killed run never blocks the next one, while a live one refuses a second
+    run (which would otherwise label everything twice and race it to the final rename). The file
+    names the holder for the message.
+    """
+    lock = lock_path(out)
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    key = str(lock.resolve())
+    if key in _HELD:
+        return
+    fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        try:
+            holder = json.loads(os.read(fd, 65536) or b"{}")
+        except ValueError:
+            holder = {}
+        os.close(fd)
+        since = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(holder["started"])) if "started" in holder else "?"
+        raise OutputBusy(f"{out} is being written by another run: process {holder.get('pid', '?')} "
+                         f"({' '.join(holder.get('argv', []))[:200]}), since {since} (lock {lock}); wait for it to "
+                         "end or stop it. A run whose process is gone holds no lock: then rerun with --resume=true") from None
+    os.ftruncate(fd, 0)
+    os.write(fd, json.dumps({"pid": os.getpid(), "started": time.time(), "argv": sys.argv}).encode())
+    _HELD[key] = fd
+
+
+def release_writer_lock(out: Path) -> None:
+    lock = lock_path(out)
+    fd = _HELD.pop(str(lock.resolve()), None)
+    if fd is not None:
+        lock.unlink(missing_ok=True)
+        os.close(fd)
 
 
 def refuse_existing(out: Path) -> None:
@@ -37,6 +91,16 @@ def open_stage(out: Path, job_record: dict, resume: bool, *, what: str, subdirs:
     ``what`` names the run in the refusal ("conversion", "labelling run"); ``subdirs`` are created
     with a new stage.
     """
+    hold_writer_lock(out)
+    try:
+        return _open_stage(out, job_record, resume, what, subdirs, mismatch)
+    except BaseException:
+        release_writer_lock(out)  # refused: the next run is not kept waiting on this one
+        raise
+
+
+def _open_stage(out: Path, job_record: dict, resume: bool, what: str, subdirs: tuple[str, ...],
+                mismatch: str) -> tuple[Path, str]:
     refuse_existing(out)
     partial = partial_dir(out)
     record = json.loads(json.dumps(job_record, default=str))
@@ -57,7 +121,12 @@ def open_stage(out: Path, job_record: dict, resume: bool, *, what: str, subdirs:
 
 def fresh_stage(out: Path) -> Path:
     """``<out>.partial`` emptied, for a run that is not resumable (mix)."""
-    refuse_existing(out)
+    hold_writer_lock(out)
+    try:
+        refuse_existing(out)
+    except FileExistsError:
+        release_writer_lock(out)
+        raise
     partial = partial_dir(out)
     shutil.rmtree(partial, ignore_errors=True)
     partial.mkdir(parents=True)
@@ -69,3 +138,4 @@ def publish(built: Path, out: Path, partial: Path) -> None:
     refuse_existing(out)
     os.replace(built, out)
     shutil.rmtree(partial)
+    release_writer_lock(out)

@@ -18,8 +18,10 @@ from datatrove.pipeline.base import PipelineStep
 from datatrove.utils.logging import logger
 
 from lerobot_precise_labels.compat import datatrove_quiet, ffmpeg_quiet, lerobot_bars_quiet
+from lerobot_precise_labels.scale.processes import die_with_parent
 
 # here because every worker process imports this module (unpickling its pipeline) before it runs
+die_with_parent()
 datatrove_quiet.install()
 ffmpeg_quiet.install()
 lerobot_bars_quiet.install()
@@ -28,6 +30,21 @@ lerobot_bars_quiet.install()
 def shard_episodes(num_episodes: int, rank: int, world_size: int) -> range:
     """The contiguous range of episodes that task ``rank`` of ``world_size`` processes."""
     return range(rank * num_episodes // world_size, (rank + 1) * num_episodes // world_size)
+
+
+DETERMINISTIC_FAILURES = "failed_on_input"  # <partial>/failed_on_input/<rank>: the error, one file per task
+
+
+def mark_deterministic_failure(partial: Path, rank: int, message: str) -> None:
+    folder = Path(partial) / DETERMINISTIC_FAILURES
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / f"{rank:05d}").write_text(message)
+
+
+def deterministic_failures(partial: Path, ranks: list[int]) -> dict[int, str]:
+    """The errors of those ``ranks`` that failed on their input (see :class:`EpisodeShard`)."""
+    folder = Path(partial) / DETERMINISTIC_FAILURES
+    return {r: (folder / f"{r:05d}").read_text() for r in ranks if (folder / f"{r:05d}").exists()}
 
 
 class EpisodeShard(PipelineStep):
@@ -43,7 +60,13 @@ class EpisodeShard(PipelineStep):
     def run(self, data=None, rank: int = 0, world_size: int = 1):
         episodes = shard_episodes(self.plan.num_episodes, rank, world_size)
         with self.track_time(unit="task"):
-            done = self.plan.process(episodes)
+            try:
+                done = self.plan.process(episodes)
+            except ValueError as e:
+                # an error about the input (ours all derive from ValueError) repeats on every try:
+                # recorded, so that the executor does not run the shard again
+                mark_deterministic_failure(self.plan.partial, rank, f"{type(e).__name__}: {e}")
+                raise
         logger.info(f"{self.plan.stage} task {rank}/{world_size}: episodes {list(episodes)}, "
                     f"{len(done)} processed, {len(episodes) - len(done)} already finished")
         self.stat_update("episodes", value=len(done), unit="task")

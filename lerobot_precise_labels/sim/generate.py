@@ -96,6 +96,9 @@ _WORKER = {}
 
 
 def _worker_init(args: dict, task: str, seed: int) -> None:
+    from lerobot_precise_labels.scale.processes import die_with_parent
+
+    die_with_parent()
     sim_args = json.loads(json.dumps(args))
     sim_args["env_kwargs"]["has_offscreen_renderer"] = False  # generation needs physics only
     env = make_env_from_args(sim_args)

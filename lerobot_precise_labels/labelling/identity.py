@@ -1,0 +1,115 @@
+"""Is the fitted object the gripper? The model must explain the observation *and* the
+observation must explain the model.
+
+The tracker's fitness asks one way: are the observed tool-coloured points on the model? A
+smaller object of the tool's colour (the lift cube labelled with the cube's red) fits inside the
+gripper model with a fitness near 1, so fitness alone gives a confident wrong label. This
+module asks the other way: seen from each calibrated camera at the fitted pose and opening, is
+the gripper model's visible surface where that camera sees a tool-coloured surface?
+
+Per camera, each model sample facing the camera is projected into the view and compared with
+the observed depth at its pixel:
+
+- at the surface (a depth within ``depth_tolerance_m`` in the pixel's 3x3 neighbourhood):
+  explained if the pixel (or one within ``mask_dilation_px``) has the tool's colour,
+  unexplained otherwise;
+- in front of every depth of that neighbourhood by more than the tolerance: the camera sees
+  through where the model claims a surface (free space): unexplained;
+- otherwise hidden by something else (an object, the arm) or on a depth edge: no evidence.
+
+The frame's *explained fraction* is explained / (explained + unexplained) over all cameras; a
+fit below ``min_explained`` is flagged. Frames where fewer than ``min_evidence_points`` model
+samples give evidence (the tool nearly hidden) get no verdict from this test.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import binary_dilation
+
+
+@dataclass
+class IdentityCheckConfig:
+    """``--labeller.identity.*``: the model-explained-by-observation test of every fit."""
+
+    enabled: bool = True
+    # a right fit of the gripper explains 0.90-1.0 of its visible model samples, on clean depth
+    # and under the structured_light, stereo and tof sensor models; the lift cube fitted as the
+    # gripper 0.15-0.69 (docs/results/2026-12-23-identity_check.md)
+    min_explained: float = 0.8
+    depth_tolerance_m: float = 0.01  # +- around the observed depth that counts as "at the surface"
+    mask_dilation_px: int = 1  # silhouette pixels of thin fingers blend with the background
+    max_model_points: int = 1500  # model samples tested per camera (evenly strided)
+    min_evidence_points: int = 30  # fewer model samples with evidence: no verdict
+
+    def __post_init__(self):
+        if not 0.0 <= self.min_explained <= 1.0:
+            raise ValueError(f"--labeller.identity.min_explained must be in [0, 1], got {self.min_explained}")
+        if self.depth_tolerance_m <= 0 or self.mask_dilation_px < 0 or self.max_model_points < 1 \
+                or self.min_evidence_points < 1:
+            raise ValueError("--labeller.identity: depth_tolerance_m must be > 0, mask_dilation_px >= 0, "
+                             "max_model_points and min_evidence_points >= 1")
+
+
+@dataclass(frozen=True)
+class IdentityVerdict:
+    explained_fraction: float  # NaN: no verdict (too little evidence)
+    evidence_points: int
+    per_camera: tuple[tuple[int, int], ...]  # (explained, unexplained) per camera, in view order
+
+    def passes(self, cfg: IdentityCheckConfig) -> bool:
+        return not (self.evidence_points >= cfg.min_evidence_points and self.explained_fraction < cfg.min_explained)
+
+
+def view_masks(views, colour, dilation_px: int) -> list[np.ndarray]:
+    """Each view's tool-colour mask, dilated by ``dilation_px``."""
+    masks = []
+    for v in views:
+        m = colour.contains(v.rgb)
+        masks.append(binary_dilation(m, iterations=dilation_px) if dilation_px else m)
+    return masks
+
+
+def model_explained(views, masks, world_from_tool: np.ndarray, opening_m: float, model,
+                    cfg: IdentityCheckConfig, depth_range_m: tuple[float, float]) -> IdentityVerdict:
+    """The explained fraction of the model posed at ``world_from_tool`` / ``opening_m`` in ``views``
+    (``masks``: :func:`view_masks` of the same views)."""
+    pts, nrm = model.points(opening_m)
+    stride = max(1, int(np.ceil(len(pts) / cfg.max_model_points)))
+    pts, nrm = pts[::stride], nrm[::stride]
+    R, t = world_from_tool[:3, :3], world_from_tool[:3, 3]
+    pw, nw = pts @ R.T + t, nrm @ R.T
+    per_camera, explained, unexplained = [], 0, 0
+    for view, mask in zip(views, masks, strict=True):
+        cam_from_world = np.linalg.inv(view.camera_to_world)
+        pc = pw @ cam_from_world[:3, :3].T + cam_from_world[:3, 3]
+        nc = nw @ cam_from_world[:3, :3].T
+        z = pc[:, 2]
+        facing = (z > 1e-3) & (np.einsum("ij,ij->i", pc, nc) < 0)
+        h, w = view.depth_m.shape
+        u = np.rint(view.K[0, 0] * pc[:, 0] / np.where(facing, z, 1.0) + view.K[0, 2]).astype(np.int64)
+        v = np.rint(view.K[1, 1] * pc[:, 1] / np.where(facing, z, 1.0) + view.K[1, 2]).astype(np.int64)
+        inside = facing & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        u, v, z = u[inside], v[inside], z[inside]
+        # the 3x3 neighbourhood of each pixel: a silhouette pixel's depth (background, or a flying
+        # pixel between the two) next to the tool's is no evidence of free space
+        du, dv = np.meshgrid((-1, 0, 1), (-1, 0, 1))
+        nu = np.clip(u[:, None] + du.ravel()[None], 0, w - 1)
+        nv = np.clip(v[:, None] + dv.ravel()[None], 0, h - 1)
+        d = view.depth_m[nv, nu]
+        valid = np.isfinite(d) & (d > depth_range_m[0]) & (d < depth_range_m[1])
+        seen = valid.any(axis=1)
+        near = (valid & (np.abs(d - z[:, None]) <= cfg.depth_tolerance_m)).any(axis=1)
+        nearest_m = np.where(valid, d, np.inf).min(axis=1)
+        free = seen & ~near & (z < nearest_m - cfg.depth_tolerance_m)
+        coloured = mask[v, u]
+        e = int(np.count_nonzero(near & coloured))
+        x = int(np.count_nonzero(free) + np.count_nonzero(near & ~coloured))
+        per_camera.append((e, x))
+        explained += e
+        unexplained += x
+    evidence = explained + unexplained
+    fraction = explained / evidence if evidence else float("nan")
+    return IdentityVerdict(float(fraction), int(evidence), tuple(per_camera))
