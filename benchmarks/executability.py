@@ -412,7 +412,9 @@ def across_tasks(results: list[dict]) -> dict:
                               for m in ("open", "closed"))]
                 for rule in complete if rule != best}
     return {"tasks": [res["task"] for res in results], "meets_target_on": meets, "tasks_run": ran_on,
-            "median_setpoint_error_mm": {k: round(v, 3) for k, v in error.items()}, "most_tasks": best,
+            # null for a rule run on no task: JSON has no Infinity that other tools read
+            "median_setpoint_error_mm": {k: (round(v, 3) if np.isfinite(v) else None) for k, v in error.items()},
+            "most_tasks": best,
             "most_tasks_resolved_against": resolved}
 
 

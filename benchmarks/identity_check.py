@@ -48,7 +48,7 @@ def main() -> None:
     from lerobot_precise_labels.contract import AUDIT_TRUE_STATE
     from lerobot_precise_labels.labelling.episode import LabellerConfig, dataset_camera_frames
     from lerobot_precise_labels.labelling.gripper_model import panda_gripper_model
-    from lerobot_precise_labels.labelling.identity import model_explained, view_masks
+    from lerobot_precise_labels.labelling.identity import model_explained
     from lerobot_precise_labels.labelling.observe import fuse_tool_points
     from lerobot_precise_labels.labelling.rig_model import CalibrationErrorConfig, RigDegrader, RigModelConfig
     from lerobot_precise_labels.labelling.tracker import GripperTracker
@@ -77,7 +77,7 @@ def main() -> None:
                         check_flags.append(True)
                         continue
                     t0 = time.perf_counter()
-                    v = model_explained(views, view_masks(views, colour, check.mask_dilation_px), est.world_from_tool,
+                    v = model_explained(views, colour, est.world_from_tool,
                                         est.opening_m, tracker.model, check, (cfg.points.depth_min_m, cfg.points.depth_max_m))
                     times.append(time.perf_counter() - t0)
                     fractions.append(v.explained_fraction)

@@ -69,7 +69,8 @@ def test_booleans_and_validation(monkeypatch):
     assert flags.parse(executability, ["--markdown=true", "--tasks=lift,square"]).markdown is True
     _, policy = _load(BENCHMARKS / "policy_lowdim.py")
     assert flags.parse(policy, ["--task=square", "--steps=300"]).steps == 300
-    with pytest.raises(SystemExit, match=r"policy_lowdim.py: error: --task=bogus: choose from lift, square, stack"):
+    with pytest.raises(SystemExit, match=r"policy_lowdim.py: error: --task=bogus: choose from coffee_d1, lift, square, stack, "
+                       r"threading_d0, three_piece_assembly_d0"):
         monkeypatch.setattr(sys, "argv", ["policy_lowdim.py"])
         flags.parse(policy, ["--task=bogus"])
     # held-out blocks: consecutive seed ranges after the training-time evaluation's 50 scenes
@@ -128,6 +129,9 @@ def test_executability_rows_subset_and_its_verdict():
     assert summary["meets_target_on"]["next_pose_4"] == ["a"] and summary["meets_target_on"]["ilc"] == ["b"]
     assert summary["most_tasks"] == "ilc" and summary["tasks_run"]["fitted"] == 0  # tie: lower setpoint error
     assert summary["most_tasks_resolved_against"] == {"next_pose_4": []}  # 1 of 2 or 4 scenes: noise
+    # a rule run on no task has no median error: null, so the printed JSON is JSON (no Infinity)
+    assert summary["median_setpoint_error_mm"]["fitted"] is None
+    json.loads(json.dumps(summary, allow_nan=False))
 
 
 def test_action_precision_phases_and_linear_floor():
@@ -366,3 +370,16 @@ def test_scene_figure_shows_each_sets_outcome_per_scene(tmp_path):
     assert green.sum() > 2 * red.sum() > 0 and grey.sum() > 0.5 * red.sum()
     rows_green, rows_red = green.any(axis=1).nonzero()[0], red.any(axis=1).nonzero()[0]
     assert rows_green.max() < rows_red.min()  # 'all' is drawn above 'none'
+
+
+def test_policy_benchmarks_know_every_paper_task_by_the_registrys_names():
+    """policy_lowdim's alias table (kept so that --status needs no simulator) agrees with the
+    task registry, and every task of the paper's table has a declared scale."""
+    from lerobot_precise_labels.sim.tasks import get_task
+
+    _load(BENCHMARKS / "policy_lowdim.py")
+    pl = sys.modules["bench_policy_lowdim"]
+    for alias, task in pl.TASK_ALIASES.items():
+        assert get_task(alias).task_id == task
+    for name in ("square_d0", "stack_d0", "coffee_d1", "threading_d0", "three_piece_assembly_d0", "lift"):
+        assert pl.canonical_task(name) == get_task(name).task_id and pl.canonical_task(name) in pl.TASK_DEFAULTS

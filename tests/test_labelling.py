@@ -553,7 +553,7 @@ def test_identity_check_passes_every_right_fit_under_depth_noise(episode):
     """The right colour under each simulated depth sensor: no right fit (< 5 mm) is flagged by
     the identity check, and every frame is right or flagged."""
     from lerobot_precise_labels.labelling.gripper_model import panda_gripper_model
-    from lerobot_precise_labels.labelling.identity import IdentityCheckConfig, model_explained, view_masks
+    from lerobot_precise_labels.labelling.identity import IdentityCheckConfig, model_explained
     from lerobot_precise_labels.labelling.observe import fuse_tool_points
     from lerobot_precise_labels.labelling.rig_model import RigDegrader, RigModelConfig
     from lerobot_precise_labels.labelling.tracker import GripperTracker
@@ -568,7 +568,7 @@ def test_identity_check_passes_every_right_fit_under_depth_noise(episode):
         for t in range(0, FRAMES, 4):
             views = degrade(frames[t])
             e = tracker.update(fuse_tool_points(views, colour, points=cfg.points))
-            v = model_explained(views, view_masks(views, colour, check.mask_dilation_px), e.world_from_tool,
+            v = model_explained(views, colour, e.world_from_tool,
                                 e.opening_m, tracker.model, check, (0.1, 2.99))
             err_mm = 1000 * np.linalg.norm(e.world_from_tool[:3, 3] - truth[t, :3])
             assert err_mm < 5.0 or e.flagged or not v.passes(check), (sensor, t, err_mm)

@@ -41,8 +41,22 @@ def test_rig_file_reads_yaml_and_json_and_refuses_nonsense(tmp_path):
     with pytest.raises(ValueError, match="policy_cameras \\['frontview'\\] differ from the dataset contract"):
         load_rig_file(bad)
     bad.write_text("reconstruction_cameras:\n  - {name: c, pos_m: [1, 0], lookat_m: [0, 0, 1]}\n")
-    with pytest.raises(ValueError, match="camera 'c': pos_m and lookat_m need 3 values"):
+    with pytest.raises(ValueError, match=r"camera 'c': pos_m needs 3 finite numbers \(metres\), got \[1, 0\]"):
         load_rig_file(bad)
+    for text, says in (("reconstruction_height_px: 0\n", r"reconstruction_height_px must be an even whole number of "
+                                                          r"pixels >= 16, got 0"),
+                       ("reconstruction_width_px: -64\n", r"reconstruction_width_px .* got -64"),
+                       ("reconstruction_width_px: 65\n", r"reconstruction_width_px .* got 65"),
+                       ("policy_height_px: big\n", r"policy_height_px .* got 'big'"),
+                       ("reconstruction_cameras:\n  - {name: c, lookat_m: [0, 0, 1]}\n",
+                        r"reconstruction_cameras\[0\] \('c'\) lacks \['pos_m'\]"),
+                       ("reconstruction_cameras:\n  - {name: c, pos_m: [1, 0, 1], lookat_m: [0, 0, 1], fovy_deg: 0}\n",
+                        r"camera 'c': fovy_deg must be in \(0, 180\)")):
+        bad.write_text(text)
+        with pytest.raises(ValueError, match=rf"--rig=.*bad\.yaml: {says}"):
+            load_rig_file(bad)
+    with pytest.raises(ValueError, match=r"--reconstruction_size_px=65: reconstruction_height_px must be an even"):
+        GenerateConfig(reconstruction_size_px=65, output=tmp_path / "x.hdf5")
     with pytest.raises(ValueError, match="contradicts --rig="):
         GenerateConfig(rig=y, reconstruction_size_px=128, output=tmp_path / "x.hdf5")
     assert not (tmp_path / "x.hdf5").exists()

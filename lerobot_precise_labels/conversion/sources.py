@@ -118,7 +118,10 @@ def open_source(path: Path, scene_state_dim: Callable[[dict], int] | None = None
         except ValueError as e:
             raise ConversionInputError(str(e)) from e
         if env_name.startswith(OUR_ENV_PREFIX) and "rig" in env_kwargs:
-            own = RigConfig.from_dict(env_kwargs["rig"])
+            try:
+                own = RigConfig.from_dict(env_kwargs["rig"]).validate()
+            except (KeyError, TypeError, ValueError) as e:
+                raise ConversionInputError(f"{path}: env_args.env_kwargs.rig: {e}") from e
             if wanted is not None and own.to_dict() != wanted.to_dict():
                 raise ConversionInputError(
                     f"{path} was recorded with its own camera rig, which differs from --rig={rig_file}: its depth "

@@ -43,7 +43,7 @@ from lerobot_precise_labels.labelling.actions import (
     setpoints,
 )
 from lerobot_precise_labels.labelling.gripper_model import MAX_OPENING_M, panda_gripper_model
-from lerobot_precise_labels.labelling.identity import IdentityCheckConfig, model_explained, view_masks
+from lerobot_precise_labels.labelling.identity import IdentityCheckConfig, model_explained
 from lerobot_precise_labels.labelling.observe import CameraFrame, ToolPointsConfig, fuse_tool_points
 from lerobot_precise_labels.labelling.rig_model import RigDegrader, RigModelConfig
 from lerobot_precise_labels.labelling.self_calibration import (
@@ -259,7 +259,7 @@ def label_episode(frames: Iterable[list[CameraFrame]], config: LabellerConfig | 
         views = apply_corrections(degrade(views), corrections)
         estimate = tracker.update(fuse_tool_points(views, colour, erode_px=cfg.erode_px, points=cfg.points))
         if cfg.identity.enabled and not estimate.flagged:
-            verdict = model_explained(views, view_masks(views, colour, cfg.identity.mask_dilation_px),
+            verdict = model_explained(views, colour,
                                       estimate.world_from_tool, estimate.opening_m, tracker.model, cfg.identity,
                                       depth_range)
             if not verdict.passes(cfg.identity):

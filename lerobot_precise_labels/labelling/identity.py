@@ -10,8 +10,9 @@ the gripper model's visible surface where that camera sees a tool-coloured surfa
 Per camera, each model sample facing the camera is projected into the view and compared with
 the observed depth at its pixel:
 
-- at the surface (a depth within ``depth_tolerance_m`` in the pixel's 3x3 neighbourhood):
-  explained if the pixel (or one within ``mask_dilation_px``) has the tool's colour,
+- at the surface (a depth within ``depth_tolerance_m`` in the pixel's neighbourhood,
+  ``neighbourhood_px`` around it):
+  explained if a pixel of that neighbourhood has the tool's colour,
   unexplained otherwise;
 - in front of every depth of that neighbourhood by more than the tolerance: the camera sees
   through where the model claims a surface (free space): unexplained;
@@ -27,7 +28,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import binary_dilation
 
 
 @dataclass
@@ -40,16 +40,18 @@ class IdentityCheckConfig:
     # gripper 0.15-0.69 (docs/results/2026-12-23-identity_check.md)
     min_explained: float = 0.8
     depth_tolerance_m: float = 0.01  # +- around the observed depth that counts as "at the surface"
-    mask_dilation_px: int = 1  # silhouette pixels of thin fingers blend with the background
+    # a sample's pixel and those within this many pixels are its evidence: silhouette pixels of
+    # thin fingers blend with the background in colour and depth
+    neighbourhood_px: int = 1
     max_model_points: int = 1500  # model samples tested per camera (evenly strided)
     min_evidence_points: int = 30  # fewer model samples with evidence: no verdict
 
     def __post_init__(self):
         if not 0.0 <= self.min_explained <= 1.0:
             raise ValueError(f"--labeller.identity.min_explained must be in [0, 1], got {self.min_explained}")
-        if self.depth_tolerance_m <= 0 or self.mask_dilation_px < 0 or self.max_model_points < 1 \
+        if self.depth_tolerance_m <= 0 or self.neighbourhood_px < 0 or self.max_model_points < 1 \
                 or self.min_evidence_points < 1:
-            raise ValueError("--labeller.identity: depth_tolerance_m must be > 0, mask_dilation_px >= 0, "
+            raise ValueError("--labeller.identity: depth_tolerance_m must be > 0, neighbourhood_px >= 0, "
                              "max_model_points and min_evidence_points >= 1")
 
 
@@ -63,26 +65,20 @@ class IdentityVerdict:
         return not (self.evidence_points >= cfg.min_evidence_points and self.explained_fraction < cfg.min_explained)
 
 
-def view_masks(views, colour, dilation_px: int) -> list[np.ndarray]:
-    """Each view's tool-colour mask, dilated by ``dilation_px``."""
-    masks = []
-    for v in views:
-        m = colour.contains(v.rgb)
-        masks.append(binary_dilation(m, iterations=dilation_px) if dilation_px else m)
-    return masks
-
-
-def model_explained(views, masks, world_from_tool: np.ndarray, opening_m: float, model,
+def model_explained(views, colour, world_from_tool: np.ndarray, opening_m: float, model,
                     cfg: IdentityCheckConfig, depth_range_m: tuple[float, float]) -> IdentityVerdict:
-    """The explained fraction of the model posed at ``world_from_tool`` / ``opening_m`` in ``views``
-    (``masks``: :func:`view_masks` of the same views)."""
+    """The explained fraction of the model posed at ``world_from_tool`` / ``opening_m`` in ``views``;
+    ``colour`` is the tool's :class:`~lerobot_precise_labels.tool_colour.HsvColourRange`. Only the
+    pixels the samples land on are tested for colour, not whole images."""
     pts, nrm = model.points(opening_m)
     stride = max(1, int(np.ceil(len(pts) / cfg.max_model_points)))
     pts, nrm = pts[::stride], nrm[::stride]
     R, t = world_from_tool[:3, :3], world_from_tool[:3, 3]
     pw, nw = pts @ R.T + t, nrm @ R.T
     per_camera, explained, unexplained = [], 0, 0
-    for view, mask in zip(views, masks, strict=True):
+    r = cfg.neighbourhood_px
+    du, dv = np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1))
+    for view in views:
         cam_from_world = np.linalg.inv(view.camera_to_world)
         pc = pw @ cam_from_world[:3, :3].T + cam_from_world[:3, 3]
         nc = nw @ cam_from_world[:3, :3].T
@@ -93,9 +89,8 @@ def model_explained(views, masks, world_from_tool: np.ndarray, opening_m: float,
         v = np.rint(view.K[1, 1] * pc[:, 1] / np.where(facing, z, 1.0) + view.K[1, 2]).astype(np.int64)
         inside = facing & (u >= 0) & (u < w) & (v >= 0) & (v < h)
         u, v, z = u[inside], v[inside], z[inside]
-        # the 3x3 neighbourhood of each pixel: a silhouette pixel's depth (background, or a flying
-        # pixel between the two) next to the tool's is no evidence of free space
-        du, dv = np.meshgrid((-1, 0, 1), (-1, 0, 1))
+        # each pixel's neighbourhood: a silhouette pixel's depth (background, or a flying pixel
+        # between the two) next to the tool's is no evidence of free space
         nu = np.clip(u[:, None] + du.ravel()[None], 0, w - 1)
         nv = np.clip(v[:, None] + dv.ravel()[None], 0, h - 1)
         d = view.depth_m[nv, nu]
@@ -104,7 +99,7 @@ def model_explained(views, masks, world_from_tool: np.ndarray, opening_m: float,
         near = (valid & (np.abs(d - z[:, None]) <= cfg.depth_tolerance_m)).any(axis=1)
         nearest_m = np.where(valid, d, np.inf).min(axis=1)
         free = seen & ~near & (z < nearest_m - cfg.depth_tolerance_m)
-        coloured = mask[v, u]
+        coloured = colour.contains(view.rgb[nv, nu]).any(axis=1)
         e = int(np.count_nonzero(near & coloured))
         x = int(np.count_nonzero(free) + np.count_nonzero(near & ~coloured))
         per_camera.append((e, x))

@@ -112,9 +112,12 @@ class LabelConfig:
 def _open(root: Path):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    info = json.loads((root / "meta" / "info.json").read_text()) if (root / "meta" / "info.json").exists() else None
-    if info is None:
-        raise LabellingError(f"{root}: not a LeRobot dataset (no meta/info.json)")
+    from lerobot_precise_labels.io.local_dataset import DatasetFilesError, check_local_dataset
+
+    try:
+        info = check_local_dataset(root)  # missing or damaged files named here, never fetched from the Hub
+    except DatasetFilesError as e:
+        raise LabellingError(str(e)) from None
     try:
         check_environment_state(info.get("features", {}), root)
     except DatasetLayoutError as e:

@@ -101,8 +101,12 @@ def select_episodes(total: int, count: int, seed: int, stream: int, pick: str = 
 def _open_source(root: Path, role: str, require_labelled: bool, images: bool = True):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    if not (root / "meta" / "info.json").exists():
-        raise MixError(f"{role.upper()} source {root}: not a LeRobot dataset (no meta/info.json)")
+    from lerobot_precise_labels.io.local_dataset import DatasetFilesError, check_local_dataset
+
+    try:
+        check_local_dataset(root)  # missing or damaged files named here, never fetched from the Hub
+    except DatasetFilesError as e:
+        raise MixError(f"{role.upper()} source {e}") from None
     sidecar = read_sidecar(root)
     if sidecar.mix:
         raise MixError(f"{role.upper()} source {root} is itself a mix (meta/precise_labels.json has a 'mix' record, "

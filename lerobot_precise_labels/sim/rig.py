@@ -89,16 +89,43 @@ class RigConfig:
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
+    def validate(self) -> RigConfig:
+        """Refuse sizes and camera fields that would fail late, inside the rendering shards; the
+        message names the field (callers add the file)."""
+        for name in ("reconstruction_height_px", "reconstruction_width_px", "policy_height_px", "policy_width_px"):
+            value = getattr(self, name)
+            # video encoders take even sizes only (4:2:0 chroma)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 16 or value % 2:
+                raise ValueError(f"{name} must be an even whole number of pixels >= 16, got {value!r}")
+        for cam in self.reconstruction_cameras:
+            for field_name in ("pos_m", "lookat_m"):
+                v = getattr(cam, field_name)
+                if len(v) != 3 or not all(isinstance(x, int | float) and np.isfinite(x) for x in v):
+                    raise ValueError(f"camera {cam.name!r}: {field_name} needs 3 finite numbers (metres), got {list(v)}")
+            if np.allclose(cam.pos_m, cam.lookat_m):
+                raise ValueError(f"camera {cam.name!r}: lookat_m equals pos_m (no viewing direction)")
+            if not isinstance(cam.fovy_deg, int | float) or not 0 < cam.fovy_deg < 180:
+                raise ValueError(f"camera {cam.name!r}: fovy_deg must be in (0, 180), got {cam.fovy_deg!r}")
+        return self
+
     @classmethod
     def from_dict(cls, d: dict | None) -> RigConfig:
         if d is None:
             return cls()
         d = dict(d)
-        d["reconstruction_cameras"] = [
-            FixedCameraSpec(name=c["name"], pos_m=tuple(c["pos_m"]), lookat_m=tuple(c["lookat_m"]),
-                            fovy_deg=c.get("fovy_deg", FixedCameraSpec.fovy_deg))
-            for c in d.get("reconstruction_cameras", [dataclasses.asdict(c) for c in default_reconstruction_cameras()])
-        ]
+        cams = d.get("reconstruction_cameras", [dataclasses.asdict(c) for c in default_reconstruction_cameras()])
+        if not isinstance(cams, list | tuple):
+            raise ValueError(f"reconstruction_cameras must be a list of cameras, got {type(cams).__name__}")
+        d["reconstruction_cameras"] = []
+        for i, c in enumerate(cams):
+            if not isinstance(c, dict):
+                raise ValueError(f"reconstruction_cameras[{i}] must be a mapping, got {type(c).__name__}")
+            missing = [k for k in ("name", "pos_m", "lookat_m") if k not in c]
+            if missing:
+                raise ValueError(f"reconstruction_cameras[{i}] ({c.get('name', 'unnamed')!r}) lacks {missing}")
+            d["reconstruction_cameras"].append(
+                FixedCameraSpec(name=c["name"], pos_m=tuple(c["pos_m"]), lookat_m=tuple(c["lookat_m"]),
+                                fovy_deg=c.get("fovy_deg", FixedCameraSpec.fovy_deg)))
         if "wrist_camera" in d:
             w = d["wrist_camera"]
             d["wrist_camera"] = WristCameraSpec(
@@ -151,10 +178,7 @@ def load_rig_file(path) -> RigConfig:
     if unknown := sorted(set(data) - known):
         raise ValueError(f"--rig={path}: unknown field(s) {unknown}; RigConfig has {sorted(known)}")
     try:
-        rig = RigConfig.from_dict(data)
-        for cam in rig.reconstruction_cameras:
-            if len(cam.pos_m) != 3 or len(cam.lookat_m) != 3:
-                raise ValueError(f"camera {cam.name!r}: pos_m and lookat_m need 3 values")
+        rig = RigConfig.from_dict(data).validate()
     except KeyError as e:
         raise ValueError(f"--rig={path}: a camera lacks its {e} field") from e
     except (TypeError, ValueError) as e:
@@ -182,5 +206,8 @@ def rig_with_size(rig: RigConfig, size_px: int | None, rig_file=None) -> RigConf
                          f"({own[0]} x {own[1]} px); set the size in one of them")
     rig = dataclasses.replace(rig)
     rig.reconstruction_height_px = rig.reconstruction_width_px = size_px
-    return rig
+    try:
+        return rig.validate()
+    except ValueError as e:
+        raise ValueError(f"--reconstruction_size_px={size_px}: {e}") from None
 
