@@ -285,11 +285,17 @@ def _git(*args: str) -> str:
         return "unknown"
 
 
-def _cell(entry: dict | None, key: str = "heldout") -> str:
-    if not entry or key not in entry:
-        return "missing"
-    e = entry[key]
-    return f"{e['successes']}/{e['rollouts']} [{e['wilson95'][0]:.2f}, {e['wilson95'][1]:.2f}]"
+def _cell(entry: dict | None) -> str:
+    """The held-out result; a row trained but not yet evaluated there shows its training-time
+    scenes, said so (they are not the decisive block)."""
+    if entry and "heldout" in entry:
+        e = entry["heldout"]
+        return f"{e['successes']}/{e['rollouts']} [{e['wilson95'][0]:.2f}, {e['wilson95'][1]:.2f}]"
+    if entry and "training_time" in entry:
+        e = entry["training_time"]
+        return (f"held-out block missing; training-time scenes {e['successes']}/{e['rollouts']} "
+                f"[{e['wilson95'][0]:.2f}, {e['wilson95'][1]:.2f}]")
+    return "missing"
 
 
 def format_report(doc: dict) -> str:
@@ -343,8 +349,8 @@ def format_report(doc: dict) -> str:
               "| task | data (shared by the rows) | " + " | ".join(ROWS[r][1] for r in doc["rows"]) + " |",
               "|---|---|" + "---|" * len(doc["rows"])]
     for t in doc["tasks"]:
-        lines.append(f"| {t['task']} | {_fmt_seconds(t['seconds']['data'])} | "
-                     + " | ".join(_fmt_seconds(t["seconds"]["rows"].get(r)) or "-" for r in doc["rows"]) + " |")
+        lines.append(f"| {t['task']} | {_fmt_seconds(t['seconds']['data'] or None) or '-'} | "
+                     + " | ".join(_fmt_seconds(t["seconds"]["rows"].get(r) or None) or "-" for r in doc["rows"]) + " |")
     lines.append("")
     return "\n".join(lines)
 

@@ -215,6 +215,18 @@ def heldout_blocks(first_seed: int, sizes: tuple[int, ...]) -> list[tuple[int, i
 HELDOUT_SOURCE = "evaluated_weights.json"  # beside lerobot-eval's eval_info.json: which weights it ran
 
 
+def _heldout_source(checkpoint: Path) -> dict:
+    weights = hashlib.sha256((checkpoint / "model.safetensors").read_bytes()).hexdigest()
+    return {"checkpoint": str(checkpoint), "model_sha256": weights}
+
+
+def heldout_done(checkpoint: Path, dest: Path) -> bool:
+    """Whether ``dest`` holds a finished evaluation of these very weights (see :func:`heldout_eval`)."""
+    info_file, source_file = dest / "eval_info.json", dest / HELDOUT_SOURCE
+    return (info_file.exists() and source_file.exists()
+            and json.loads(source_file.read_text()) == _heldout_source(checkpoint))
+
+
 def heldout_eval(checkpoint: Path, env: dict, first_seed: int, rollouts: int, batch: int, dest: Path,
                  log: Path) -> tuple[list[bool], float | None]:
     """Per-scene success of ``lerobot-eval`` on ``checkpoint`` for the ``rollouts`` scenes from
@@ -223,10 +235,9 @@ def heldout_eval(checkpoint: Path, env: dict, first_seed: int, rollouts: int, ba
     (a set retrained since: ``HELDOUT_SOURCE`` holds the weights' sha256). Also returns the
     seconds the evaluation ran (None: a finished one was read)."""
     info_file, source_file = dest / "eval_info.json", dest / HELDOUT_SOURCE
-    weights = hashlib.sha256((checkpoint / "model.safetensors").read_bytes()).hexdigest()
-    source = {"checkpoint": str(checkpoint), "model_sha256": weights}
+    source = _heldout_source(checkpoint)
     ran_s = None
-    if not (info_file.exists() and source_file.exists() and json.loads(source_file.read_text()) == source):
+    if not heldout_done(checkpoint, dest):
         shutil.rmtree(dest, ignore_errors=True)
         cmd = [_bin("lerobot-eval"), f"--policy.path={checkpoint}", *(f"--env.{k}={v}" for k, v in env.items()),
                f"--env.discover_packages_path={ENV_PLUGIN}", f"--eval.n_episodes={rollouts}",
@@ -569,9 +580,16 @@ def run_sets(a: PolicyLowdimConfig) -> dict:
         heldout = []
         for first, size in heldout_blocks(config["seed"] + a.rollouts, a.heldout_sizes()):
             dest = work / "heldout" / f"{run}_from{first}_n{size}"
-            with book.stage(f"heldout.{run}_from{first}_n{size}"):
-                ok, ran_s = heldout_eval(out / "checkpoints" / "last" / "pretrained_model", config["env"], first,
-                                         size, a.eval_batch, dest, work / "heldout" / f"{run}.log")
+            checkpoint = out / "checkpoints" / "last" / "pretrained_model"
+            stage = f"heldout.{run}_from{first}_n{size}"
+            if heldout_done(checkpoint, dest):  # read, not run again: not a new run of the stage
+                book.mark_done(stage)
+                ok, ran_s = heldout_eval(checkpoint, config["env"], first, size, a.eval_batch, dest,
+                                         work / "heldout" / f"{run}.log")
+            else:
+                with book.stage(stage):
+                    ok, ran_s = heldout_eval(checkpoint, config["env"], first, size, a.eval_batch, dest,
+                                             work / "heldout" / f"{run}.log")
             if ran_s is not None:
                 seconds[f"heldout_{name}_from{first}"] = round(ran_s, 1)
             heldout.append({"step": trained_steps(out), "seeds": [first, first + size - 1], "successes": sum(ok),

@@ -23,7 +23,7 @@ from lerobot_precise_labels.conversion.schema import build_features
 from lerobot_precise_labels.conversion.sources import SourceFile, open_source
 from lerobot_precise_labels.scale.config import LocalScale, ScaleConfig
 from lerobot_precise_labels.scale.plan import EpisodePlan
-from lerobot_precise_labels.scale.staging import open_stage, publish, refuse_existing
+from lerobot_precise_labels.scale.staging import open_stage, publish, refuse_existing, releases_writer_lock
 from lerobot_precise_labels.sim.cameras import camera_to_world, intrinsic_matrix
 from lerobot_precise_labels.sim.factory import CONTROL_FREQ_HZ, make_env_from_args
 from lerobot_precise_labels.sim.ground_truth import tool_state
@@ -231,6 +231,7 @@ def plan_conversion(cfg: ConvertConfig) -> ConversionPlan:
     return ConversionPlan(cfg, out, partial, run_id, jobs, sidecar, summary)
 
 
+@releases_writer_lock(lambda cfg: cfg.output_root)
 def convert(cfg: ConvertConfig, show_progress: bool = True) -> dict:
     """Convert every demo (shards of episodes on the configured executor), then aggregate.
 

@@ -67,10 +67,12 @@ class CameraCalibration:
         if self.height <= 0 or self.width <= 0:
             raise CalibrationError(f"{where}: height and width must be > 0, got {self.height}x{self.width}")
         cx, cy = K[0, 2], K[1, 2]
-        if not (0 <= cx <= self.width - 1 and 0 <= cy <= self.height - 1):
+        # pixel centres at integer coordinates: the image spans -0.5 .. W - 0.5
+        if not (-0.5 <= cx <= self.width - 0.5 and -0.5 <= cy <= self.height - 0.5):
             raise CalibrationError(f"{where}: the principal point (cx, cy) = ({cx:g}, {cy:g}) px lies outside the "
-                                   f"{self.width}x{self.height} image (0 <= cx <= {self.width - 1}, "
-                                   f"0 <= cy <= {self.height - 1}): are the image size and K from the same resolution?")
+                                   f"{self.width}x{self.height} image (-0.5 <= cx <= {self.width - 0.5:g}, "
+                                   f"-0.5 <= cy <= {self.height - 0.5:g}): are the image size and K from the same "
+                                   "resolution?")
         if len(self.distortion) not in (0, 4, 5, 8):
             raise CalibrationError(f"{where}: distortion must have 4, 5 or 8 OpenCV coefficients, "
                                    f"got {len(self.distortion)}")

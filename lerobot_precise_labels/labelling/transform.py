@@ -62,7 +62,7 @@ from lerobot_precise_labels.labelling.tracker import FrameEstimate
 from lerobot_precise_labels.scale.config import LocalScale, ScaleConfig
 from lerobot_precise_labels.scale.plan import EpisodePlan
 from lerobot_precise_labels.scale.progress import counted
-from lerobot_precise_labels.scale.staging import open_stage, publish, refuse_existing
+from lerobot_precise_labels.scale.staging import open_stage, publish, refuse_existing, releases_writer_lock
 
 QUALITY_FEATURES = {
     "label.fitness": ("float32", "fraction of the tool's points explained by the fitted model"),
@@ -508,6 +508,7 @@ def _world_anchor(anchor, labeller: LabellerConfig, model, corrections, show_pro
         raise LabellingError(f"{_anchor_where(labeller)}: {e}") from e
 
 
+@releases_writer_lock(lambda cfg: cfg.output_root)
 def label_dataset(cfg: LabelConfig, show_progress: bool = True) -> dict:
     """Label every episode (shards of episodes on the configured executor), then write the dataset.
 

@@ -34,7 +34,7 @@ from lerobot_precise_labels.contract import (
     rgb_key,
     write_sidecar,
 )
-from lerobot_precise_labels.scale.staging import fresh_stage, publish, refuse_existing
+from lerobot_precise_labels.scale.staging import fresh_stage, publish, refuse_existing, releases_writer_lock
 
 PROVENANCE_KEYS = ("audit.embodiment", "audit.role", "audit.state_source", "audit.source_episode")
 # sidecar entries of a source that its mix keeps (under mix.sources.<role>)
@@ -202,6 +202,7 @@ def _check_compatible(parts: list[tuple[str, Path, object]], images: bool) -> No
             raise MixError(f"{root} holds task {sidecars[1].task!r}, {root0} holds {sidecars[0].task!r}")
 
 
+@releases_writer_lock(lambda cfg: cfg.output_root)
 def mix(cfg: MixConfig, show_progress: bool = True) -> dict:
     from lerobot.datasets.dataset_tools import (
         delete_episodes,

@@ -10,6 +10,7 @@ executor logs.
 from __future__ import annotations
 
 import fcntl
+import functools
 import json
 import os
 import shutil
@@ -76,6 +77,24 @@ def release_writer_lock(out: Path) -> None:
     if fd is not None:
         lock.unlink(missing_ok=True)
         os.close(fd)
+
+
+def releases_writer_lock(output_of):
+    """Decorate a command ``fn(cfg, ...)``: whatever way it ends, the writer lock it took on
+    ``output_of(cfg)`` is released (a failed run does not keep a resume in the same process, or
+    a later command, waiting; a killed one holds nothing anyway)."""
+
+    def wrap(fn):
+        @functools.wraps(fn)
+        def command(cfg, *args, **kwargs):
+            try:
+                return fn(cfg, *args, **kwargs)
+            finally:
+                release_writer_lock(output_of(cfg))
+
+        return command
+
+    return wrap
 
 
 def refuse_existing(out: Path) -> None:
