@@ -40,11 +40,13 @@ from flags import parse, quiet_libraries
 from intervals import paired_difference, paired_ratio, paired_sign_test, wilson
 from policy_lowdim import (
     HELDOUT_SOURCE,
+    SETS,
     TASK_DEFAULTS,
     PolicyLowdimConfig,
     heldout_blocks,
     parse_log,
     resolve,
+    trained_steps,
 )
 from stagebook import DONE, LEFT, RUNNING, StageBook
 
@@ -122,11 +124,6 @@ def task_config(a: PaperTableConfig, task: str) -> PolicyLowdimConfig:
                               workdir=a.workdir / task)
 
 
-def _trained_steps(out: Path) -> int:
-    f = out / "checkpoints" / "last" / "training_state" / "training_step.json"
-    return int(json.loads(f.read_text())["step"]) if f.exists() else 0
-
-
 def stage_plan(a: PaperTableConfig, task: str) -> list[dict]:
     """Every stage of one task's rows, in the order they run: name, output, and for a training
     its steps done and due."""
@@ -134,7 +131,7 @@ def stage_plan(a: PaperTableConfig, task: str) -> list[dict]:
     cfg, work = plan.config, plan.work
     best = plan.labelled["best"]
     stages = [{"name": "td.generate", "output": work / "td.hdf5"}, {"name": "td.convert", "output": work / "td"}]
-    if any(ROWS[r][0] != "td" and ROWS[r][0] != "td_small" for r in a.row_list()):
+    if any(SETS[ROWS[r][0]].hd for r in a.row_list()):
         stages += [{"name": "hd.generate", "output": work / "hd.hdf5"}, {"name": "hd.convert", "output": work / "hd"},
                    {"name": f"hd.label.{best.name.removeprefix('hd_')}", "output": best},
                    {"name": "hd.eval_labels", "output": best / "meta" / "label_accuracy.json"}]
@@ -143,7 +140,7 @@ def stage_plan(a: PaperTableConfig, task: str) -> list[dict]:
         run = plan.runs[ROWS[row][0]]
         stages.append({"name": f"mix.{run}", "output": work / "mix" / run, "row": row})
         out = work / "train" / run
-        stages.append({"name": f"train.{run}", "output": out, "row": row, "steps_done": _trained_steps(out),
+        stages.append({"name": f"train.{run}", "output": out, "row": row, "steps_done": trained_steps(out),
                        "steps": cfg.steps})
         for first, size in heldout_blocks(first_heldout, (a.heldout_rollouts,)):
             name = f"{run}_from{first}_n{size}"
@@ -195,7 +192,7 @@ def read_row(a: PaperTableConfig, task: str, row: str) -> dict | None:
     cfg, work = plan.config, plan.work
     run = plan.runs[ROWS[row][0]]
     log = work / "train" / f"{run}.log"
-    if _trained_steps(work / "train" / run) < cfg.steps or not log.exists():
+    if trained_steps(work / "train" / run) < cfg.steps or not log.exists():
         return None
     parsed = parse_log(log)
     curve = {str(k): v / 100.0 for k, v in sorted(parsed["curve"].items())}

@@ -54,6 +54,7 @@ import subprocess
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import nullcontext
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -582,14 +583,12 @@ def run_sets(a: PolicyLowdimConfig) -> dict:
             dest = work / "heldout" / f"{run}_from{first}_n{size}"
             checkpoint = out / "checkpoints" / "last" / "pretrained_model"
             stage = f"heldout.{run}_from{first}_n{size}"
-            if heldout_done(checkpoint, dest):  # read, not run again: not a new run of the stage
+            done = heldout_done(checkpoint, dest)  # read, not run again: not a new run of the stage
+            if done:
                 book.mark_done(stage)
+            with nullcontext() if done else book.stage(stage):
                 ok, ran_s = heldout_eval(checkpoint, config["env"], first, size, a.eval_batch, dest,
                                          work / "heldout" / f"{run}.log")
-            else:
-                with book.stage(stage):
-                    ok, ran_s = heldout_eval(checkpoint, config["env"], first, size, a.eval_batch, dest,
-                                             work / "heldout" / f"{run}.log")
             if ran_s is not None:
                 seconds[f"heldout_{name}_from{first}"] = round(ran_s, 1)
             heldout.append({"step": trained_steps(out), "seeds": [first, first + size - 1], "successes": sum(ok),

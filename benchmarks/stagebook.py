@@ -15,7 +15,7 @@ import fcntl
 import json
 import os
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -120,10 +120,3 @@ class StageBook:
                                     e.get("pid"), e.get("error"))
         return out
 
-
-def run_stage(book: StageBook | None, name: str, work: Callable[[], object]) -> object:
-    """``work()`` inside ``book.stage(name)`` (no book: just ``work()``)."""
-    if book is None:
-        return work()
-    with book.stage(name):
-        return work()
