@@ -9,7 +9,6 @@ PY312 ?= $(shell ls -d /root/.pyenv/versions/3.12*/bin/python3 2>/dev/null | tai
 UV_PYTHON := $(if $(PY312),--python $(PY312),--python 3.12)
 RUN := $(UV) run --frozen --no-sync
 QUICKSTART_DIR ?= runs/quickstart
-ENV_PLUGIN := lerobot_precise_labels.envs
 
 # Debian packages: libusb for open3d; EGL/Mesa for MuJoCo's offscreen rendering on CPU;
 # FFmpeg shared libraries so torchcodec can decode videos (LeRobot otherwise falls back to PyAV).
@@ -58,11 +57,11 @@ quickstart-steps:
 		--hd_root=$(QUICKSTART_DIR)/lift_hd_labelled --hd_episodes=2 --seed=0 \
 		--output_root=$(QUICKSTART_DIR)/mix_lift_2td_2hd --repo_id=local/lift_2td_2hd
 	rm -rf $(QUICKSTART_DIR)/train $(QUICKSTART_DIR)/eval
-	$(RUN) lerobot-train --config_path=recipes/smoke/lift_smoke.yaml --env.discover_packages_path=$(ENV_PLUGIN) \
+	$(RUN) lerobot-train --config_path=recipes/smoke/lift_smoke.yaml \
 		--dataset.root=$(QUICKSTART_DIR)/mix_lift_2td_2hd --output_dir=$(QUICKSTART_DIR)/train \
 		--steps=20 --save_freq=20 --env_eval_freq=20
 	$(RUN) lerobot-eval --policy.path=$(QUICKSTART_DIR)/train/checkpoints/last/pretrained_model \
-		--env.type=robosuite_precise --env.task=lift --env.robot=panda --env.discover_packages_path=$(ENV_PLUGIN) \
+		--env.type=robosuite_precise --env.task=lift --env.robot=panda \
 		--env.episode_length=60 --eval.n_episodes=2 --eval.batch_size=2 --policy.device=cpu \
 		--eval.use_async_envs=false --output_dir=$(QUICKSTART_DIR)/eval
 	@echo ""

@@ -64,7 +64,6 @@ from stagebook import StageBook
 
 from lerobot_precise_labels.training import NORMALIZATION_MAPPING
 
-ENV_PLUGIN = "lerobot_precise_labels.envs"
 # Per task: TD (and HD) demonstrations, training steps, U-Net widths, evaluation interval. The aim
 # is a TD policy that clears 80% (docs/actions.md). lift: 50 demos x ~120 frames, 4,000 steps of 64
 # (~42 epochs) with widths 64/128/256: TD 86% with the object state raw, 100% normalised (HD 98%). square: 100 demos / 64-128-256
@@ -241,7 +240,7 @@ def heldout_eval(checkpoint: Path, env: dict, first_seed: int, rollouts: int, ba
     if not heldout_done(checkpoint, dest):
         shutil.rmtree(dest, ignore_errors=True)
         cmd = [_bin("lerobot-eval"), f"--policy.path={checkpoint}", *(f"--env.{k}={v}" for k, v in env.items()),
-               f"--env.discover_packages_path={ENV_PLUGIN}", f"--eval.n_episodes={rollouts}",
+               f"--eval.n_episodes={rollouts}",
                f"--eval.batch_size={batch}", "--eval.use_async_envs=false", "--policy.device=cpu",
                f"--seed={first_seed}", f"--output_dir={dest}"]
         ran_s = run_logged(cmd, log, threads=1)
@@ -563,8 +562,7 @@ def run_sets(a: PolicyLowdimConfig) -> dict:
                 train_log.unlink(missing_ok=True)
                 cmd = [_bin("lerobot-train"), f"--config_path={cfg_file}"]
             with book.stage(f"train.{run}"):
-                seconds[f"train_{name}"] = round(run_logged([*cmd, f"--env.discover_packages_path={ENV_PLUGIN}"],
-                                                            train_log, threads=1), 1)
+                seconds[f"train_{name}"] = round(run_logged(cmd, train_log, threads=1), 1)
         else:
             book.mark_done(f"train.{run}")
 

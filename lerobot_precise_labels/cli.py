@@ -53,7 +53,8 @@ class Subcommand:
         return getattr(importlib.import_module(self.module), self.config)
 
     def __call__(self, argv: list[str]) -> None:
-        cfg = draccus.parse(config_class=self.config_class(), args=argv)
+        cfg = draccus.parse(config_class=self.config_class(), args=argv)  # --help prints and exits here
+        _quiet_libraries()  # imports LeRobot's dataset stack: only for a run, never for --help
         self.show(cfg, getattr(importlib.import_module(self.module), self.function)(cfg))
 
 
@@ -103,7 +104,7 @@ def _take_verbose(name: str, args: list[str]) -> list[str]:
     that compat/ filters out stays on, in this process and in its workers (environment)."""
     import os
 
-    from lerobot_precise_labels.compat import VERBOSE_ENV, ffmpeg_quiet, lerobot_bars_quiet
+    from lerobot_precise_labels.compat import VERBOSE_ENV
 
     rest, flag = [], None
     for a in args:
@@ -116,9 +117,15 @@ def _take_verbose(name: str, args: list[str]) -> list[str]:
             rest.append(a)
     if flag is not None:
         os.environ[VERBOSE_ENV] = "1" if flag else "0"
+    return rest
+
+
+def _quiet_libraries() -> None:
+    """FFmpeg's and LeRobot's console output off unless ``--verbose=true`` (compat/)."""
+    from lerobot_precise_labels.compat import ffmpeg_quiet, lerobot_bars_quiet
+
     ffmpeg_quiet.install()
     lerobot_bars_quiet.install()
-    return rest
 
 
 def main(argv: list[str] | None = None) -> None:

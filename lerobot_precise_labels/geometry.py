@@ -9,7 +9,13 @@ Gram-Schmidt, so a network's slightly-off output still maps to a rotation.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+
+
+def _rotation():
+    """scipy's ``Rotation`` (scipy.spatial takes seconds to import: only when a rotation is converted)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation
 
 
 def rot6d_from_matrix(rot: np.ndarray) -> np.ndarray:
@@ -30,21 +36,21 @@ def matrix_from_rot6d(r6: np.ndarray) -> np.ndarray:
 
 
 def rot6d_from_rotvec(rotvec: np.ndarray) -> np.ndarray:
-    return rot6d_from_matrix(Rotation.from_rotvec(np.asarray(rotvec, dtype=np.float64)).as_matrix())
+    return rot6d_from_matrix(_rotation().from_rotvec(np.asarray(rotvec, dtype=np.float64)).as_matrix())
 
 
 def rot6d_from_quat_xyzw(quat_xyzw: np.ndarray) -> np.ndarray:
-    return rot6d_from_matrix(Rotation.from_quat(np.asarray(quat_xyzw, dtype=np.float64)).as_matrix())
+    return rot6d_from_matrix(_rotation().from_quat(np.asarray(quat_xyzw, dtype=np.float64)).as_matrix())
 
 
 def rotvec_from_rot6d(r6: np.ndarray) -> np.ndarray:
-    return Rotation.from_matrix(matrix_from_rot6d(r6)).as_rotvec()
+    return _rotation().from_matrix(matrix_from_rot6d(r6)).as_rotvec()
 
 
 def world_rotvec_between(rot_a: np.ndarray, rot_b: np.ndarray) -> np.ndarray:
     """(T, 3) world-frame rotation vectors of ``R_a R_b^T`` for (T, 3, 3) rotations: the turn
     that takes ``rot_b`` to ``rot_a``."""
-    return Rotation.from_matrix(np.einsum("tab,tcb->tac", rot_a, rot_b)).as_rotvec()
+    return _rotation().from_matrix(np.einsum("tab,tcb->tac", rot_a, rot_b)).as_rotvec()
 
 
 def rotation_angle_deg(rot_a: np.ndarray, rot_b: np.ndarray) -> np.ndarray:

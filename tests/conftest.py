@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import lerobot_precise_labels.sim  # noqa: F401  (registers the Precise* environments)
+import lerobot_precise_labels.sim.tasks  # noqa: F401  (registers the Precise* environments)
 from lerobot_precise_labels.sim.factory import make_env
 
 TASKS = ("lift", "stack", "square")

@@ -74,3 +74,24 @@ def test_every_command_reads_a_config_file(tmp_path):
     cfg = draccus.parse(config_class=label_cls, config_path=path, args=["--workers=4"])
     assert cfg.workers == 4 and cfg.labeller.opening_smoothing_frames == 7 and cfg.labeller.action.frames == 2
     assert "workers" in {f.name for f in fields(label_cls)}
+
+
+# what a `--help` must not import: LeRobot's dataset stack, torch, the simulator, Open3D and the
+# compiled kernels (each costs seconds; the help answers at once: benchmarks/cli_startup.py)
+HEAVY_MODULES = ("torch", "torchvision", "lerobot.datasets", "datasets", "robosuite", "mujoco", "open3d", "numba",
+                 "scipy.spatial", "cv2")
+
+
+@pytest.mark.parametrize("name", sorted(SUBCOMMANDS))
+def test_help_imports_no_heavy_library(name):
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom lerobot_precise_labels.cli import main\n"
+            f"try:\n    main([{name!r}, '--help'])\nexcept SystemExit as e:\n    assert not e.code, e.code\n"
+            f"print('LOADED', [m for m in {HEAVY_MODULES!r} if m in sys.modules])")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "usage:" in proc.stdout
+    loaded = proc.stdout.rsplit("LOADED", 1)[1].strip()
+    assert loaded == "[]", f"`{name} --help` imports {loaded}"

@@ -78,7 +78,7 @@ def test_robosuite_quiet_hooks_the_logger_it_was_written_for():
         import os
 
         env = {**os.environ, **env_extra}
-        proc = subprocess.run([sys.executable, "-c", "import lerobot_precise_labels.sim"], capture_output=True,
+        proc = subprocess.run([sys.executable, "-c", "import lerobot_precise_labels.sim.tasks"], capture_output=True,
                               text=True, timeout=300, env=env)
         assert proc.returncode == 0, proc.stderr[-2000:]
         return proc.stderr

@@ -11,7 +11,7 @@ import pytest
 import robosuite
 from conftest import ROBOTS, TASKS
 
-import lerobot_precise_labels.sim  # noqa: F401 (registers the Precise* environments)
+import lerobot_precise_labels.sim.tasks  # noqa: F401 (registers the Precise* environments)
 from lerobot_precise_labels.io.robomimic_hdf5 import demo_names, partial_path
 from lerobot_precise_labels.sim.episode import run_attempt
 from lerobot_precise_labels.sim.factory import make_env

@@ -603,3 +603,51 @@ def test_an_already_labelled_input_is_refused_before_any_work(lift_td_hd, tmp_pa
                                              r"columns label\.fitness.*--poses_from=.*hd_labelled"):
         label_dataset(LabelConfig(input_root=lift_td_hd["hd_labelled"], output_root=out), show_progress=False)
     assert not out.exists() and not out.with_name("again.partial").exists()
+
+
+def test_a_camera_whose_depth_disagrees_is_named_and_its_frames_flagged(episode):
+    """One camera's depth read 0.5% long (a factory depth-scale error; ~5 mm at its range): its
+    median depth offset against the fits stands out, its frames are flagged, and the run names
+    the camera and the fix. On the true depth no frame is flagged for it."""
+    from dataclasses import asdict, replace
+
+    from lerobot_precise_labels.labelling.identity import DepthAgreementConfig
+    from lerobot_precise_labels.labelling.transform import (
+        depth_disagreement,
+        depth_disagreement_text,
+        episode_summary,
+    )
+
+    _, frames, truth, _ = episode
+    clean = label_episode(frames[:40])
+    assert clean.camera_depth_offset_m.shape == (40, len(frames[0]))
+    assert not clean.depth_disagreement.any() and not clean.flagged.any()
+    assert np.nanmax(np.abs(clean.camera_depth_offset_m)) < 0.0015  # measured 0.5 mm
+    biased = [[replace(v, depth_m=v.depth_m * 1.005) if i == 1 else v for i, v in enumerate(views)]
+              for views in frames[:40]]
+    unchecked = label_episode(biased, LabellerConfig(depth_agreement=DepthAgreementConfig(enabled=False)))
+    median_mm = np.nanmedian(unchecked.camera_depth_offset_m, axis=0) * 1000
+    assert median_mm[1] > 3.0 and np.all(np.abs(np.delete(median_mm, 1)) < 1.0), median_mm  # measured +4.2, < 0.6
+    assert not unchecked.flagged.any()  # what the tracker alone says of it
+    with pytest.raises(LabellingError, match=r"episode 0: the cameras disagree on the tool's depth .*camera 1 \+\d\.\d mm.*"
+                                             r"--labeller.self_calibration.enabled=true"):
+        label_episode(biased, LabellerConfig(), episode_name="episode 0")
+    # a bound at that camera's median offset: the frames beyond it flagged (about half), the rest
+    # labelled, and `label`'s summary names the camera
+    bound_m = float(np.nanmedian(unchecked.camera_depth_offset_m[:, 1]))
+    loose = label_episode(biased, LabellerConfig(depth_agreement=DepthAgreementConfig(max_camera_offset_m=bound_m)))
+    assert loose.depth_disagreement.any() and (loose.flagged == loose.depth_disagreement).all()
+    names = ["a", "b", "c", "d"][:len(frames[0])]
+    summary = episode_summary([asdict(loose)], names)
+    assert summary[0]["camera_depth_offset_median_mm"]["b"] > 3.0
+    assert summary[0]["depth_disagreement_frames"] == int(loose.depth_disagreement.sum())
+    assert 10 <= loose.flagged.sum() <= 30, loose.flagged.sum()
+    found = depth_disagreement(summary, 0.003)
+    assert list(found) == ["b"] and "camera b's depth disagrees" in depth_disagreement_text(found)
+
+
+def test_a_simulated_dataset_is_not_self_calibrated_by_default(lift_td_hd):
+    """Self-calibration is on by default only for recordings without the simulator's ground truth
+    (test_rig_calibration covers that side): a simulated dataset's labels keep its exact cameras."""
+    labelling = json.loads((lift_td_hd["hd_labelled"] / "meta" / "precise_labels.json").read_text())["labelling"]
+    assert labelling["labeller"]["self_calibration"]["enabled"] is False and "self_calibration" not in labelling

@@ -163,7 +163,25 @@ def test_readme_lists_every_recipe():
         assert f"recipes/{t.name}/{td}td_{hd}hd.yaml" in readme or f"{t.name}/{td}td_{hd}hd.yaml" in readme
     for t in make_recipes.TASKS:
         assert f"| {t.name} | {t.frames_per_episode} |" in readme
-    assert "--env.discover_packages_path=lerobot_precise_labels.envs" in readme
+    assert "lerobot_env_precise_labels" in readme  # how lerobot-train finds the env, with no flag
+
+
+def test_the_env_plugin_is_installed_under_a_name_lerobot_imports():
+    """LeRobot imports each installed distribution whose name starts with lerobot_env_, by that
+    name: the plugin's distribution name and its module must be the same string."""
+    import importlib
+    import importlib.metadata
+    import inspect
+
+    from lerobot.utils import import_utils
+
+    assert '"lerobot_env_"' in inspect.getsource(import_utils.register_third_party_plugins)
+    names = [d.metadata["Name"] for d in importlib.metadata.distributions()]
+    assert "lerobot_env_precise_labels" in names
+    importlib.import_module("lerobot_env_precise_labels")
+    from lerobot.envs.configs import EnvConfig
+
+    assert "robosuite_precise" in EnvConfig.get_known_choices()
 
 
 def test_json_is_not_needed_but_would_be_rejected_with_comment_fields():

@@ -121,7 +121,12 @@ def test_recorded_dataset_is_calibrated_then_labelled(recorded):
     from lerobot_precise_labels.labelling.transform import LabelConfig, label_dataset
 
     out = root.parent / "recorded_labelled"
-    label_dataset(LabelConfig(input_root=root, output_root=out), show_progress=False)
+    cfg = LabelConfig(input_root=root, output_root=out)
+    label_dataset(cfg, show_progress=False)
+    assert cfg.labeller.self_calibration.enabled is None  # the user's config is resolved, not changed
+    # a recording without ground truth is self-calibrated by default (the sidecar keeps the result)
+    labelling = json.loads((out / "meta" / "precise_labels.json").read_text())["labelling"]
+    assert labelling["labeller"]["self_calibration"]["enabled"] is True and "self_calibration" in labelling
     labelled = LeRobotDataset("local/recorded_labelled", root=out)
     state = np.asarray(labelled.hf_dataset.with_format("numpy")["observation.state"])
     assert state.shape == (len(truth), 10)

@@ -13,7 +13,6 @@ import pytest
 from lerobot_precise_labels.mixing.mix import MixConfig, mix
 
 REPO = Path(__file__).resolve().parents[1]
-PLUGIN = "--env.discover_packages_path=lerobot_precise_labels.envs"
 
 
 def _bin(name: str) -> str:
@@ -28,11 +27,13 @@ def _run(cmd: list[str], cwd: Path) -> subprocess.CompletedProcess:
 
 @pytest.mark.parametrize("recipe, images", [("lift_smoke.yaml", True), ("lift_smoke_lowdim.yaml", False)])
 def test_smoke_recipe_trains_evaluates_and_checkpoints(lift_td_hd, tmp_path, recipe, images):
+    """lerobot-train and lerobot-eval as a user runs them: no --env.discover_packages_path, the env
+    found through the installed plugin lerobot_env_precise_labels (plugins/)."""
     data = tmp_path / "mix"
     mix(MixConfig(td_root=lift_td_hd["td"], td_episodes=2, hd_root=lift_td_hd["hd_labelled"], hd_episodes=2,
                   output_root=data, repo_id="local/lift_2td_2hd", images=images), show_progress=False)
     out = tmp_path / "train"
-    proc = _run([_bin("lerobot-train"), f"--config_path={REPO / 'recipes' / 'smoke' / recipe}", PLUGIN,
+    proc = _run([_bin("lerobot-train"), f"--config_path={REPO / 'recipes' / 'smoke' / recipe}",
                  f"--dataset.root={data}", f"--output_dir={out}"], cwd=tmp_path)
     log = proc.stdout + proc.stderr
     assert "Eval policy at step 4" in log and "pc_success" in log  # evaluation ran on our env during training
@@ -44,7 +45,7 @@ def test_smoke_recipe_trains_evaluates_and_checkpoints(lift_td_hd, tmp_path, rec
 
     eval_dir = tmp_path / "eval"
     obs_type = "pixels_agent_pos" if images else "environment_state_agent_pos"
-    _run([_bin("lerobot-eval"), f"--policy.path={model_dir}", PLUGIN, "--env.type=robosuite_precise",
+    _run([_bin("lerobot-eval"), f"--policy.path={model_dir}", "--env.type=robosuite_precise",
           "--env.task=lift", "--env.robot=panda", f"--env.obs_type={obs_type}", "--env.episode_length=8",
           "--eval.n_episodes=2", "--eval.batch_size=2", "--eval.use_async_envs=false", "--policy.device=cpu",
           f"--output_dir={eval_dir}"], cwd=tmp_path)

@@ -46,8 +46,12 @@ def test_anchor_correction_recovers_the_rigs_motion_and_drops_wrong_frames():
 
 
 def test_anchor_needs_self_calibration():
+    """An anchor is a step of self-calibration: an explicit enabled=false with one is refused, and
+    the default (decided per dataset) becomes on."""
     with pytest.raises(ValueError, match="anchor_root is set but self_calibration.enabled is false"):
-        SelfCalibrationConfig(anchor_root="runs/lift_td")
+        SelfCalibrationConfig(anchor_root="runs/lift_td", enabled=False)
+    assert SelfCalibrationConfig(anchor_root="runs/lift_td").enabled is True
+    assert SelfCalibrationConfig().enabled is None
 
 
 def _position_errors_mm(root) -> np.ndarray:

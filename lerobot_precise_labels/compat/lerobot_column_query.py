@@ -14,7 +14,7 @@ indexes them. The result is the same tensors (same dtype, values and shape: test
 the original on a real dataset); video keys are untouched.
 
 Installed by :func:`install` when ``lerobot_precise_labels.envs`` is imported, which
-``lerobot-train --env.discover_packages_path=lerobot_precise_labels.envs`` does; set
+``lerobot-train`` does through the plugin ``lerobot_env_precise_labels`` (plugins/); set
 ``LEROBOT_PRECISE_LABELS_COMPAT=0`` to keep LeRobot's original.
 """
 

@@ -13,20 +13,21 @@ import json
 import shutil
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from lerobot_precise_labels.checks import require_at_least
 from lerobot_precise_labels.contract import ROLE_CODES, Sidecar, calibration_entry, write_sidecar
-from lerobot_precise_labels.conversion.render_episode import EpisodeJob, close_scenes, convert_episode
-from lerobot_precise_labels.conversion.schema import build_features
-from lerobot_precise_labels.conversion.sources import SourceFile, open_source
 from lerobot_precise_labels.scale.config import LocalScale, ScaleConfig
 from lerobot_precise_labels.scale.plan import EpisodePlan
 from lerobot_precise_labels.scale.staging import open_stage, publish, refuse_existing, releases_writer_lock
-from lerobot_precise_labels.sim.cameras import camera_to_world, intrinsic_matrix
-from lerobot_precise_labels.sim.factory import CONTROL_FREQ_HZ, make_env_from_args
-from lerobot_precise_labels.sim.ground_truth import tool_state
+from lerobot_precise_labels.sim.robots import CONTROL_FREQ_HZ
+
+# the simulator, the renderer and the source readers are imported where a conversion runs, not
+# here: `convert --help` and the config's input checks stay instant
+if TYPE_CHECKING:
+    from lerobot_precise_labels.conversion.render_episode import EpisodeJob
 
 CONVERTER_VERSION = 2  # 2: observation.environment_state
 
@@ -98,6 +99,10 @@ def _file_digest(path: Path) -> str:
 
 def scene_calibration(scene_args: dict) -> tuple[dict, int]:
     """Per-camera calibration of our scene and its state dimension 1 + nq + nv."""
+    from lerobot_precise_labels.sim.cameras import camera_to_world, intrinsic_matrix
+    from lerobot_precise_labels.sim.factory import make_env_from_args
+    from lerobot_precise_labels.sim.ground_truth import tool_state
+
     args = json.loads(json.dumps(scene_args))
     args["env_kwargs"]["has_offscreen_renderer"] = False
     env = make_env_from_args(args)
@@ -153,9 +158,13 @@ class ConversionPlan(EpisodePlan):
         self.outputs = [Path(job.shard_dir) for job in jobs]
 
     def run_episode(self, episode: int) -> None:
+        from lerobot_precise_labels.conversion.render_episode import convert_episode
+
         convert_episode(self.jobs[episode])
 
     def release(self) -> None:
+        from lerobot_precise_labels.conversion.render_episode import close_scenes
+
         close_scenes()
 
     def finish(self) -> dict:
@@ -179,6 +188,10 @@ class ConversionPlan(EpisodePlan):
 
 def plan_conversion(cfg: ConvertConfig) -> ConversionPlan:
     """Validate the whole input, prepare ``<output_root>.partial/`` and list the episode jobs."""
+    from lerobot_precise_labels.conversion.render_episode import EpisodeJob
+    from lerobot_precise_labels.conversion.schema import build_features
+    from lerobot_precise_labels.conversion.sources import SourceFile, open_source
+
     out = Path(cfg.output_root)
     refuse_existing(out)
     # Validate the whole input before anything is written; the scene is built once, to learn

@@ -28,9 +28,9 @@ import h5py
 import numpy as np
 
 from lerobot_precise_labels.io.robomimic_hdf5 import demo_order
-from lerobot_precise_labels.sim.factory import ROBOTS
 from lerobot_precise_labels.sim.factory import env_args as our_env_args
 from lerobot_precise_labels.sim.rig import RigConfig, load_rig_file, rig_with_size
+from lerobot_precise_labels.sim.robots import ROBOTS
 from lerobot_precise_labels.sim.tasks import TaskSpec, available_tasks, get_task, task_for_source_env
 
 OUR_ENV_PREFIX = "Precise"

@@ -2,18 +2,17 @@
 
 Importing this package registers the config with LeRobot's ``EnvConfig`` registry.
 
-How ``lerobot-train`` / ``lerobot-eval`` (LeRobot 0.6.1) find it: their argument parser
-imports the package named by any CLI flag whose name contains ``discover_packages_path``
-(and every submodule of it) before it parses the rest, so pass, on the command line::
+How ``lerobot-train`` / ``lerobot-eval`` (LeRobot 0.6.1) find it: before parsing their flags
+they import every installed distribution named ``lerobot_env_*``
+(``lerobot.utils.import_utils.register_third_party_plugins``). ``make setup`` installs this
+repository's ``lerobot_env_precise_labels`` (plugins/), which imports this package, so::
 
-    --env.discover_packages_path=lerobot_precise_labels.envs --env.type=robosuite_precise
+    lerobot-eval --policy.path=CKPT/pretrained_model --env.type=robosuite_precise \
+        --env.task=lift --env.robot=panda --eval.n_episodes=50 --eval.batch_size=10
 
-e.g. ``lerobot-eval --policy.path=CKPT/pretrained_model
---env.discover_packages_path=lerobot_precise_labels.envs --env.type=robosuite_precise
---env.task=lift --env.robot=panda --eval.n_episodes=50 --eval.batch_size=10``.
-The flag must be on the command line (it is not read from a ``--config_path`` file).
-LeRobot's other mechanism, auto-importing installed distributions named ``lerobot_env_*``,
-does not apply: this distribution is ``lerobot-precise-labels``.
+needs no other flag. Where the plugin is not installed, LeRobot's parser still imports the
+package named by ``--env.discover_packages_path=lerobot_precise_labels.envs`` (a command-line
+flag only; it is not read from a ``--config_path`` file).
 
 Importing it also installs :mod:`lerobot_precise_labels.compat.lerobot_column_query`, which
 makes LeRobot's ``delta_timestamps`` queries ~20x faster for low-dim training (the same

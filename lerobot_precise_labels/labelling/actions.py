@@ -38,7 +38,6 @@ from typing import ClassVar
 
 import draccus
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from lerobot_precise_labels.checks import require_at_least
 from lerobot_precise_labels.geometry import matrix_from_rot6d, rot6d_from_matrix, world_rotvec_between
@@ -263,6 +262,8 @@ class WindowFilter:
 def window_coordinates(pos_m: np.ndarray, rot: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(T, J, 3) position offsets and (T, J, 3) world-frame rotation vectors of frame t+j
     relative to frame t; frames past either end repeat the end frame (the tool rests there)."""
+    from scipy.spatial.transform import Rotation  # scipy.spatial: 2 s of import, only when labels are built
+
     T = len(pos_m)
     idx = np.clip(np.arange(T)[:, None] + np.asarray(offsets)[None, :], 0, T - 1)
     dpos = pos_m[idx] - pos_m[:, None, :]
@@ -273,6 +274,8 @@ def window_coordinates(pos_m: np.ndarray, rot: np.ndarray, offsets: np.ndarray) 
 
 def apply_window_filter(pos_m: np.ndarray, rot: np.ndarray, filt: WindowFilter) -> tuple[np.ndarray, np.ndarray]:
     """Setpoint positions (T, 3) and rotations (T, 3, 3) of a trajectory under a window filter."""
+    from scipy.spatial.transform import Rotation  # scipy.spatial: 2 s of import, only when labels are built
+
     dpos, drot = window_coordinates(pos_m, rot, filt.offsets)
     goal_pos = pos_m + np.einsum("tjc,j->tc", dpos, filt.position_weights) + filt.position_bias_m
     goal_rotvec = np.einsum("tjc,j->tc", drot, filt.rotation_weights)
@@ -441,6 +444,8 @@ def refine_by_ilc(action: np.ndarray, pos_m: np.ndarray, rot: np.ndarray, rule: 
     """Actions (T, 10) whose setpoints make ``rule.robot``'s simulated arm follow the trajectory
     ``pos_m`` / ``rot`` (T frames; action t should bring the tool to frame t+1), and the
     tracking error of each pass (the last entry: after the final update)."""
+    from scipy.spatial.transform import Rotation  # scipy.spatial: 2 s of import, only when labels are built
+
     from lerobot_precise_labels.sim.free_space import track_in_free_space  # the simulator, only for this rule
 
     rule.validate()

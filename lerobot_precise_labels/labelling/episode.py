@@ -30,7 +30,6 @@ from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
 
 import numpy as np
-from scipy.ndimage import median_filter
 
 from lerobot_precise_labels.checks import require_at_least
 from lerobot_precise_labels.geometry import rot6d_from_matrix
@@ -43,7 +42,11 @@ from lerobot_precise_labels.labelling.actions import (
     setpoints,
 )
 from lerobot_precise_labels.labelling.gripper_model import MAX_OPENING_M, panda_gripper_model
-from lerobot_precise_labels.labelling.identity import IdentityCheckConfig, model_explained
+from lerobot_precise_labels.labelling.identity import (
+    DepthAgreementConfig,
+    IdentityCheckConfig,
+    model_explained,
+)
 from lerobot_precise_labels.labelling.observe import CameraFrame, ToolPointsConfig, fuse_tool_points
 from lerobot_precise_labels.labelling.rig_model import RigDegrader, RigModelConfig
 from lerobot_precise_labels.labelling.self_calibration import (
@@ -77,6 +80,9 @@ class LabellerConfig:
     # calibrated cameras, must be where the tool's colour and depth are (labelling/identity.py);
     # a fit of another object of the tool's colour is flagged instead of labelled
     identity: IdentityCheckConfig = field(default_factory=IdentityCheckConfig)
+    # the same projection gives each camera's depth offset against the fit: a frame where one
+    # camera sees the tool nearer or farther than the others is flagged (labelling/identity.py)
+    depth_agreement: DepthAgreementConfig = field(default_factory=DepthAgreementConfig)
     # off by default; on, clean simulated views are seen as a real rig would see them (sensor
     # model + calibration error, labelling/rig_model.py) before segmentation
     rig: RigModelConfig = field(default_factory=RigModelConfig)
@@ -141,10 +147,13 @@ class LabellerConfig:
         d = dict(record)
         d["tracker"] = TrackerConfig.from_record(d["tracker"])
         d["points"] = ToolPointsConfig(**d.get("points", {}))  # older records: the then fixed values
-        d["self_calibration"] = SelfCalibrationConfig(**d.get("self_calibration", {}))
+        # a record holds the resolved choice; one without it had no self-calibration
+        d["self_calibration"] = SelfCalibrationConfig(**{"enabled": False, **d.get("self_calibration", {})})
         d["rig"] = RigModelConfig(**d["rig"]) if "rig" in d else RigModelConfig()
         # datasets labelled before the identity check: what made their labels had none
         d["identity"] = IdentityCheckConfig(**d["identity"]) if "identity" in d else IdentityCheckConfig(enabled=False)
+        d["depth_agreement"] = (DepthAgreementConfig(**d["depth_agreement"]) if "depth_agreement" in d
+                                else DepthAgreementConfig(enabled=False))
         old = d.pop("depth_noise", None)  # datasets labelled before rig_model.py: the white model
         if old and old.get("enabled"):
             d["rig"] = RigModelConfig(sensor="white", seed=int(old.get("seed", 0)))
@@ -179,6 +188,10 @@ class EpisodeLabels:
     # (P, 3) float32, one ``IlcPass.as_row()`` per refinement pass of the action rule (ilc; none for the window
     # filters): the simulated arm's tracking error, position median and p95 (mm), rotation median (deg)
     refinement: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
+    # (T, C) float32: per frame and camera, the median observed - model depth of the tool (NaN: not
+    # measured); labelling/identity.py. Empty for labels not tracked from views
+    camera_depth_offset_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), np.float32))
+    depth_disagreement: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # (T,): flagged, cameras disagree
 
 
 # frames after a finger event's lead within which the fingers must travel
@@ -223,6 +236,7 @@ def gripper_commands(opening_m: np.ndarray, leads: GripperLeads | None = None, o
     """-1 (open) / +1 (close) per frame from an opening trajectory; see the module docstring."""
     leads = leads or GripperLeads()
     raw = np.asarray(opening_m, dtype=np.float64)
+    from scipy.ndimage import median_filter
     o = median_filter(raw, size=smoothing_frames, mode="nearest") if smoothing_frames > 1 else raw
     close_change, close_future = _window_change(o, leads.close_frames)
     release_change, _ = _window_change(o, leads.release_frames)
@@ -254,17 +268,24 @@ def label_episode(frames: Iterable[list[CameraFrame]], config: LabellerConfig | 
     tracker = GripperTracker(panda_gripper_model(cfg.model_spacing_m), cfg.tracker)
     degrade = RigDegrader(cfg.rig, stream=episode_index)
     depth_range = (cfg.points.depth_min_m, cfg.points.depth_max_m)
-    estimates, not_the_tool = [], 0
+    estimates, offsets, disagreement, not_the_tool = [], [], [], 0
+    checked = cfg.identity.enabled or cfg.depth_agreement.enabled
     for views in frames:
         views = apply_corrections(degrade(views), corrections)
         estimate = tracker.update(fuse_tool_points(views, colour, erode_px=cfg.erode_px, points=cfg.points))
-        if cfg.identity.enabled and not estimate.flagged:
+        offsets.append(np.full(len(views), np.nan, np.float32))
+        disagreement.append(False)
+        if checked and not estimate.flagged:
             verdict = model_explained(views, colour,
                                       estimate.world_from_tool, estimate.opening_m, tracker.model, cfg.identity,
                                       depth_range)
-            if not verdict.passes(cfg.identity):
+            offsets[-1][:] = verdict.camera_offset_m
+            if cfg.identity.enabled and not verdict.passes(cfg.identity):
                 estimate = replace(estimate, flagged=True)
                 not_the_tool += 1
+            elif cfg.depth_agreement.disagrees(verdict):
+                estimate = replace(estimate, flagged=True)
+                disagreement[-1] = True
         estimates.append(estimate)
     if not estimates:
         raise LabellingError(f"{episode_name}: no frames")
@@ -275,13 +296,33 @@ def label_episode(frames: Iterable[list[CameraFrame]], config: LabellerConfig | 
             f"in {not_the_tool} of {len(estimates)} frames the fitted model's visible surface is not where the "
             f"cameras see that colour (fewer than {cfg.identity.min_explained:.0%} of its samples explained). "
             "Check --labeller.tool_rgba against the painted tool, and that no other object in view has its colour")
+    if not good.any() and any(disagreement):
+        raise LabellingError(
+            f"{episode_name}: the cameras disagree on the tool's depth in every frame where it was fitted "
+            f"({sum(disagreement)} of {len(estimates)} frames; {camera_offsets_text(np.stack(offsets))}). "
+            "Enable self-calibration (--labeller.self_calibration.enabled=true) or recalibrate the cameras")
     if not good.any():
         most = max(e.num_points for e in estimates)
         raise LabellingError(
             f"{episode_name}: the tool was never found (at most {most} points of its colour "
             f"rgba={tuple(cfg.resolved_tool_rgba)} in a frame; need {cfg.tracker.min_tool_points} and a good fit)"
         )
-    return labels_from_estimates(estimates, cfg)
+    labels = labels_from_estimates(estimates, cfg)
+    if len({len(o) for o in offsets}) == 1:  # a rig whose camera count changes mid-episode keeps none
+        labels.camera_depth_offset_m = np.stack(offsets).astype(np.float32)
+    labels.depth_disagreement = np.array(disagreement)
+    return labels
+
+
+def camera_offsets_text(offsets_m: np.ndarray, names: list[str] | None = None) -> str:
+    """ "camera 0 +4.1 mm, camera 1 -0.3 mm": each camera's median depth offset over the frames
+    (``EpisodeLabels.camera_depth_offset_m``)."""
+    out = []
+    for c in range(offsets_m.shape[1] if offsets_m.ndim == 2 else 0):
+        col = offsets_m[:, c][np.isfinite(offsets_m[:, c])]
+        name = names[c] if names and c < len(names) else f"camera {c}"
+        out.append(f"{name} {np.median(col) * 1000:+.1f} mm" if len(col) else f"{name} not measured")
+    return ", ".join(out) or "no camera measured"
 
 
 def labels_from_ground_truth(true_state: np.ndarray, config: LabellerConfig | None = None) -> EpisodeLabels:
@@ -321,6 +362,7 @@ def labels_from_estimates(estimates: list[FrameEstimate], cfg: LabellerConfig) -
     raw_state = np.concatenate([poses[:, :3, 3], rot6d_from_matrix(poses[:, :3, :3]), raw_opening[:, None]], axis=1)
     pos, rot = smooth_track(poses[:, :3, 3], poses[:, :3, :3], cfg.pose_smoothing)
     w = cfg.opening_smoothing_frames
+    from scipy.ndimage import median_filter
     opening = median_filter(raw_opening, size=w, mode="nearest") if w > 1 and len(raw_opening) >= w else raw_opening
     state = np.concatenate([pos, rot6d_from_matrix(rot), opening[:, None]], axis=1).astype(np.float32)
     goal_pos, goal_rot = setpoints(pos, rot, cfg.action)
@@ -337,6 +379,7 @@ def labels_from_estimates(estimates: list[FrameEstimate], cfg: LabellerConfig) -
         flagged=~good,
         raw_state=raw_state.astype(np.float32),
         refinement=np.array([p.as_row() for p in passes], dtype=np.float32).reshape(-1, 3),
+        depth_disagreement=np.zeros(len(estimates), bool),
     )
 
 

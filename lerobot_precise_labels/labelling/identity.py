@@ -21,6 +21,11 @@ the observed depth at its pixel:
 The frame's *explained fraction* is explained / (explained + unexplained) over all cameras; a
 fit below ``min_explained`` is flagged. Frames where fewer than ``min_evidence_points`` model
 samples give evidence (the tool nearly hidden) get no verdict from this test.
+
+The same projection gives each camera's *depth offset*: the median of (observed depth - model
+depth) over its explained samples whose own pixel holds the tool. The fit is a compromise
+between the cameras, so a camera whose depth scale or extrinsics are off shows a signed offset
+that the others do not (labelling/episode.py flags such frames and names the camera).
 """
 
 from __future__ import annotations
@@ -45,14 +50,36 @@ class IdentityCheckConfig:
     neighbourhood_px: int = 1
     max_model_points: int = 1500  # model samples tested per camera (evenly strided)
     min_evidence_points: int = 30  # fewer model samples with evidence: no verdict
+    min_offset_points: int = 20  # fewer samples on a camera's tool pixels: no depth offset for it
 
     def __post_init__(self):
         if not 0.0 <= self.min_explained <= 1.0:
             raise ValueError(f"--labeller.identity.min_explained must be in [0, 1], got {self.min_explained}")
         if self.depth_tolerance_m <= 0 or self.neighbourhood_px < 0 or self.max_model_points < 1 \
-                or self.min_evidence_points < 1:
+                or self.min_evidence_points < 1 or self.min_offset_points < 1:
             raise ValueError("--labeller.identity: depth_tolerance_m must be > 0, neighbourhood_px >= 0, "
-                             "max_model_points and min_evidence_points >= 1")
+                             "max_model_points, min_evidence_points and min_offset_points >= 1")
+
+
+@dataclass
+class DepthAgreementConfig:
+    """``--labeller.depth_agreement.*``: do the cameras agree on the tool's depth? A camera whose
+    depth scale or extrinsics are off sees the fitted tool nearer or farther than the fit: a
+    frame with a camera's median offset (observed - model depth, ``IdentityVerdict.camera_offset_m``)
+    beyond ``max_camera_offset_m`` is flagged, and `label` names the camera and suggests
+    self-calibration."""
+
+    enabled: bool = True
+    max_camera_offset_m: float = 0.003
+
+    def __post_init__(self):
+        if self.max_camera_offset_m <= 0:
+            raise ValueError(f"--labeller.depth_agreement.max_camera_offset_m must be > 0, "
+                             f"got {self.max_camera_offset_m}")
+
+    def disagrees(self, verdict: IdentityVerdict) -> bool:
+        offsets = np.abs(np.asarray(verdict.camera_offset_m, dtype=np.float64))
+        return bool(self.enabled and np.any(offsets[np.isfinite(offsets)] > self.max_camera_offset_m))
 
 
 @dataclass(frozen=True)
@@ -60,6 +87,9 @@ class IdentityVerdict:
     explained_fraction: float  # NaN: no verdict (too little evidence)
     evidence_points: int
     per_camera: tuple[tuple[int, int], ...]  # (explained, unexplained) per camera, in view order
+    # per camera, in view order: median observed - model depth (m) of the samples on the tool's own
+    # pixels, NaN with fewer than ``min_offset_points`` of them
+    camera_offset_m: tuple[float, ...] = ()
 
     def passes(self, cfg: IdentityCheckConfig) -> bool:
         return not (self.evidence_points >= cfg.min_evidence_points and self.explained_fraction < cfg.min_explained)
@@ -75,7 +105,7 @@ def model_explained(views, colour, world_from_tool: np.ndarray, opening_m: float
     pts, nrm = pts[::stride], nrm[::stride]
     R, t = world_from_tool[:3, :3], world_from_tool[:3, 3]
     pw, nw = pts @ R.T + t, nrm @ R.T
-    per_camera, explained, unexplained = [], 0, 0
+    per_camera, offsets, explained, unexplained = [], [], 0, 0
     r = cfg.neighbourhood_px
     du, dv = np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1))
     for view in views:
@@ -103,8 +133,14 @@ def model_explained(views, colour, world_from_tool: np.ndarray, opening_m: float
         e = int(np.count_nonzero(near & coloured))
         x = int(np.count_nonzero(free) + np.count_nonzero(near & ~coloured))
         per_camera.append((e, x))
+        # the sample's own pixel: the neighbourhood's choice of the nearest depth would pull the
+        # offset towards zero
+        own = view.depth_m[v, u]
+        on_tool = near & np.isfinite(own) & (np.abs(own - z) <= cfg.depth_tolerance_m) & colour.contains(view.rgb[v, u])
+        offsets.append(float(np.median(own[on_tool] - z[on_tool])) if np.count_nonzero(on_tool) >= cfg.min_offset_points
+                       else float("nan"))
         explained += e
         unexplained += x
     evidence = explained + unexplained
     fraction = explained / evidence if evidence else float("nan")
-    return IdentityVerdict(float(fraction), int(evidence), tuple(per_camera))
+    return IdentityVerdict(float(fraction), int(evidence), tuple(per_camera), tuple(offsets))

@@ -17,13 +17,14 @@ actual sample, so they are never under-estimated.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 
 class NearestSampleGrid:
     """Tabulated nearest-sample index for points within ``margin_m`` of a part's samples."""
 
     def __init__(self, samples: np.ndarray, margin_m: float, cell_m: float = 0.001):
+        from scipy.spatial import cKDTree  # seconds of import: only when a model's grids are built
+
         self.samples = np.ascontiguousarray(samples, dtype=np.float64)
         self.cell_m = float(cell_m)
         self.origin = self.samples.min(axis=0) - margin_m

@@ -14,11 +14,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import binary_erosion
 
 from lerobot_precise_labels.camera_geometry import backproject_depth
-from lerobot_precise_labels.labelling.cluster_kernels import largest_cluster_mask, voxel_centroids
-from lerobot_precise_labels.labelling.segment_kernels import tool_points_compiled
 from lerobot_precise_labels.tool_colour import HsvColourRange
 
 
@@ -67,10 +64,12 @@ def tool_points_from_camera(frame: CameraFrame, colour: HsvColourRange, erode_px
                             depth_range_m: tuple[float, float]) -> np.ndarray:
     """World points of one camera's tool-coloured pixels with valid depth. Without erosion in
     one compiled pass (segment_kernels.py: the same points, 3x faster per view)."""
+    from lerobot_precise_labels.labelling.segment_kernels import tool_points_compiled
     if not erode_px:
         return tool_points_compiled(frame.rgb, frame.depth_m, frame.K, frame.camera_to_world, colour, depth_range_m)
     mask = colour.contains(frame.rgb)
     mask &= (frame.depth_m > depth_range_m[0]) & (frame.depth_m < depth_range_m[1])
+    from scipy.ndimage import binary_erosion
     mask = binary_erosion(mask, iterations=erode_px)
     return backproject_depth(frame.depth_m, frame.K, frame.camera_to_world, mask)
 
@@ -80,6 +79,7 @@ def largest_cluster(points: np.ndarray, eps_m: float, min_points: int = 10) -> n
     grid instead of a KD-tree (cluster_kernels.py: 4-5x faster on a frame's 2,000 points)."""
     if len(points) < min_points:
         return points
+    from lerobot_precise_labels.labelling.cluster_kernels import largest_cluster_mask
     return points[largest_cluster_mask(points, eps_m, min_points)]
 
 
@@ -99,6 +99,7 @@ def fuse_tool_points(frames: list[CameraFrame], colour: HsvColourRange, *, erode
     pts = pts[keep]
     if len(pts) == 0:
         return pts
+    from lerobot_precise_labels.labelling.cluster_kernels import voxel_centroids
     down = voxel_centroids(pts, p.cluster_voxel_m)
     anchor = largest_cluster(down, p.cluster_eps_m, min_points=p.cluster_min_points)
     if len(anchor) == 0:

@@ -35,7 +35,6 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
-from scipy.ndimage import gaussian_filter, map_coordinates, maximum_filter, minimum_filter
 
 from lerobot_precise_labels.checks import require_at_least
 
@@ -126,11 +125,19 @@ class RigModelConfig:
     calibration_error: CalibrationErrorConfig = field(default_factory=CalibrationErrorConfig)
     radial_k1: float = 0.0  # radial distortion left in the images (the stored K stays pinhole)
     seed: int = 0
+    # the per-camera depth-scale error's std, in place of the preset's (None: the preset's)
+    scale_bias_std: float | None = None
 
     def __post_init__(self):
         if isinstance(self.calibration_error, dict):
             self.calibration_error = CalibrationErrorConfig(**self.calibration_error)
         sensor_preset(self.sensor)
+        if self.scale_bias_std is not None:
+            require_at_least("RigModelConfig.scale_bias_std", self.scale_bias_std, 0)
+
+    def sensor_model(self) -> DepthSensorModel:
+        preset = sensor_preset(self.sensor)
+        return preset if self.scale_bias_std is None else replace(preset, scale_bias_std=self.scale_bias_std)
 
     @property
     def enabled(self) -> bool:
@@ -170,6 +177,7 @@ def perturbed_calibration(K: np.ndarray, camera_to_world: np.ndarray, err: Calib
 def distort_image(img: np.ndarray, K: np.ndarray, k1: float) -> np.ndarray:
     """The image a lens with radial coefficient ``k1`` would have produced (nearest sampling,
     so depth values are never blended across edges)."""
+    from scipy.ndimage import map_coordinates
     h, w = img.shape[:2]
     v, u = np.mgrid[0:h, 0:w].astype(np.float64)
     x, y = (u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1]
@@ -190,6 +198,7 @@ def degrade_depth(depth_m: np.ndarray, sensor: DepthSensorModel, scale_bias: flo
     """One frame of one camera through the sensor model (0 = no depth)."""
     d = np.asarray(depth_m, dtype=np.float64)
     valid = d > 0
+    from scipy.ndimage import gaussian_filter, maximum_filter, minimum_filter
     near, far = minimum_filter(d, size=3), maximum_filter(d, size=3)
     edge = (far - near) > sensor.edge_jump_m
     sigma = sensor.axial_sigma_m(d)
@@ -223,7 +232,7 @@ class RigDegrader:
         """``stream``: e.g. the episode index, so that episodes get different per-frame noise
         while the per-camera errors (a property of the rig) stay the same."""
         self.cfg = cfg
-        self.sensor = sensor_preset(cfg.sensor)
+        self.sensor = cfg.sensor_model()
         self._per_camera: dict[int, tuple[float, np.ndarray, np.ndarray]] = {}
         self._rng = np.random.default_rng([cfg.seed, 1, stream])
 

@@ -46,9 +46,13 @@ from lerobot_precise_labels.labelling.tracker import GripperTracker, TrackerConf
 
 @dataclass
 class SelfCalibrationConfig:
-    """``--labeller.self_calibration.enabled=true``: refine the rig's calibration from the tool."""
+    """``--labeller.self_calibration.*``: refine the rig's calibration from the tool."""
 
-    enabled: bool = False
+    # None (the default): on for a dataset without the simulator's ground truth (a real
+    # recording: its cameras' depth scales are not known to the tenth of a percent that the
+    # labels need, docs/results/2026-12-24-depth_agreement.md), off for a simulated one. An
+    # explicit true or false is always kept.
+    enabled: bool | None = None
     max_frames: int = 240  # frames sampled over the dataset's episodes (evenly, in runs)
     iterations: int = 4  # track -> solve -> apply rounds
     gauss_newton_steps: int = 6  # per camera and round
@@ -73,10 +77,12 @@ class SelfCalibrationConfig:
         require_at_least("self_calibration.iterations", self.iterations, 1)
         if self.anchor_root is not None:
             self.anchor_root = str(self.anchor_root)
-            if not self.enabled:
+            if self.enabled is False:
                 raise ValueError("self_calibration.anchor_root is set but self_calibration.enabled is false: "
                                  "the anchor is a step of self-calibration (pass --labeller.self_calibration."
                                  "enabled=true, or drop the anchor)")
+        if self.anchor_root is not None and self.enabled is None:
+            self.enabled = True  # the anchor is a step of self-calibration
         if self.anchor_max_frames < 10 or self.anchor_lever_m <= 0 or self.anchor_outlier_mm <= 0:
             raise ValueError(f"self_calibration.anchor_max_frames must be >= 10 and anchor_lever_m, "
                              f"anchor_outlier_mm > 0, got {self.anchor_max_frames}, {self.anchor_lever_m}, "

@@ -25,7 +25,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from lerobot_precise_labels.labelling.actions import WindowFilter, apply_window_filter
 
@@ -59,6 +58,8 @@ def smoothing_filter(cfg: PoseSmoothingConfig) -> WindowFilter:
 
 def _local_fit(pos_m: np.ndarray, rot: np.ndarray, t: int, lo: int, w: int, polyorder: int):
     """The polynomial through frames lo .. lo+w-1, evaluated at frame t (local coordinates of t)."""
+    from scipy.spatial.transform import Rotation  # seconds of import: only when a track is smoothed
+
     offsets = np.arange(lo, lo + w) - t
     weights = np.linalg.pinv(np.vander(offsets.astype(float), polyorder + 1, increasing=True))[0]
     dpos = pos_m[lo:lo + w] - pos_m[t]

@@ -24,9 +24,11 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from lerobot_precise_labels.labelling import icp_kernels
 from lerobot_precise_labels.labelling.gripper_model import MAX_OPENING_M, GripperModel
 from lerobot_precise_labels.labelling.nearest_grid import NearestSampleGrid
+from lerobot_precise_labels.lazy import lazy_module
+
+icp_kernels = lazy_module("lerobot_precise_labels.labelling.icp_kernels")  # numba: compiled on first use
 
 _HALF_TURN_Z = np.diag([-1.0, -1.0, 1.0])
 

@@ -224,7 +224,8 @@ class LabellingPlan(EpisodePlan):
             shutil.rmtree(partial / stale, ignore_errors=True)
         dataset, _ = _open(cfg.input_root)
         per_episode = [dict(np.load(f)) for f in self.outputs]
-        per_frame = [k for k in per_episode[0] if k != "refinement"]  # refinement: per pass, not per frame
+        # refinement: per pass; the camera offsets: per camera and frame, summarised per episode
+        per_frame = [k for k in per_episode[0] if k not in ("refinement", "camera_depth_offset_m")]
         cat = {k: np.concatenate([p[k] for p in per_episode]) for k in per_frame}
         n = len(cat["state"])
         if n != dataset.meta.total_frames:
@@ -252,17 +253,47 @@ class LabellingPlan(EpisodePlan):
         recompute_stats(labelled)
         shutil.rmtree(partial / "stage", ignore_errors=True)
 
-        summary = episode_summary(per_episode)
+        from lerobot_precise_labels.labelling.rig_calibration import dataset_cameras
+
+        cameras = list(dataset_cameras(dataset.meta.features))  # the order of the views and their offsets
+        summary = episode_summary(per_episode, cameras)
         (partial / "dataset" / LABEL_SUMMARY).write_text(json.dumps(summary, indent=1))
+        disagreeing = depth_disagreement(summary, self.labeller.depth_agreement.max_camera_offset_m)
         write_sidecar(partial / "dataset", self.sidecar)
         publish(partial / "dataset", self.out, partial)
         result = {"output_root": str(self.out), "repo_id": repo_id, "episodes": self.num_episodes, "frames": n,
                   "flagged_frames": int(cat["flagged"].sum()), "reinitialised_frames": int(cat["reinitialised"].sum())}
+        if disagreeing:
+            import sys
+
+            result["camera_depth_disagreement_mm"] = disagreeing
+            print(f"label: {depth_disagreement_text(disagreeing)}", file=sys.stderr)
         if cfg.push_to_hub:
             from lerobot_precise_labels.hub import PushConfig, push_dataset
 
             result["pushed"] = push_dataset(PushConfig(root=self.out, repo_id=repo_id, private=cfg.private))
         return result
+
+
+def depth_disagreement(summary: list[dict], max_offset_m: float) -> dict[str, dict[int, float]]:
+    """Cameras whose median depth offset in an episode exceeds ``max_offset_m``: camera -> episode -> mm."""
+    out: dict[str, dict[int, float]] = {}
+    for row in summary:
+        for cam, mm in (row.get("camera_depth_offset_median_mm") or {}).items():
+            if mm is not None and abs(mm) > max_offset_m * 1000:
+                out.setdefault(cam, {})[row["episode_index"]] = mm
+    return out
+
+
+def depth_disagreement_text(disagreeing: dict[str, dict[int, float]]) -> str:
+    """What `label` tells the user of cameras that see the tool nearer or farther than the fits."""
+    parts = []
+    for cam, episodes in disagreeing.items():
+        values = np.array(list(episodes.values()))
+        parts.append(f"camera {cam}'s depth disagrees with the other cameras by {np.median(values):+.1f} mm "
+                     f"(median over {len(values)} episode(s), e.g. episode {next(iter(episodes))})")
+    return ("; ".join(parts) + ". Its frames beyond the bound are flagged; enable self-calibration "
+            "(--labeller.self_calibration.enabled=true) or recalibrate that camera (docs/real_rig.md)")
 
 
 def plan_labelling(cfg: LabelConfig) -> LabellingPlan:
@@ -296,6 +327,12 @@ def plan_labelling(cfg: LabelConfig) -> LabellingPlan:
     import sys
 
     print(f"label: tool colour rgba={tuple(labeller.tool_rgba)} ({source})", file=sys.stderr)
+    if labeller.self_calibration.enabled is None:  # resolved into a new config: the user's stays as given
+        auto = AUDIT_TRUE_STATE not in dataset.meta.features and not cfg.oracle and cfg.poses_from is None
+        labeller = replace(labeller, self_calibration=replace(labeller.self_calibration, enabled=auto))
+        if auto:
+            print("label: self-calibration on (a recording without ground truth; "
+                  "--labeller.self_calibration.enabled=false turns it off)", file=sys.stderr)
     if cfg.oracle:
         if AUDIT_TRUE_STATE not in dataset.meta.features:
             raise LabellingError(f"{cfg.input_root}: --oracle=true needs the ground truth column {AUDIT_TRUE_STATE}")
@@ -520,15 +557,24 @@ def label_dataset(cfg: LabelConfig, show_progress: bool = True) -> dict:
     return execute(plan_labelling(cfg), cfg.scale, workers=cfg.workers, show_progress=show_progress)
 
 
-def episode_summary(per_episode: list[dict]) -> list[dict]:
-    """Per episode: tracking quality, and for a rule that refines its actions on the simulated
-    arm (``ilc``) the arm's tracking error after each pass (the first: before any update)."""
+def episode_summary(per_episode: list[dict], cameras: list[str] | None = None) -> list[dict]:
+    """Per episode: tracking quality, each camera's median depth offset against the fits
+    (labelling/identity.py) with the frames flagged because the cameras disagree, and for a rule
+    that refines its actions on the simulated arm (``ilc``) the arm's tracking error after each
+    pass (the first: before any update)."""
     summary = []
     for i, p in enumerate(per_episode):
         row = {"episode_index": i, "frames": int(len(p["state"])), "flagged_frames": int(p["flagged"].sum()),
                "reinitialised_frames": int(p["reinitialised"].sum()),
                "median_fitness": float(np.median(p["fitness"])), "median_rmse_mm": float(np.median(p["rmse_m"]) * 1000),
                "min_tool_points": int(p["num_points"].min())}
+        offsets = np.asarray(p.get("camera_depth_offset_m", np.zeros((0, 0))), dtype=np.float64)
+        if offsets.ndim == 2 and offsets.size:
+            names = cameras if cameras and len(cameras) == offsets.shape[1] else [str(c) for c in range(offsets.shape[1])]
+            row["camera_depth_offset_median_mm"] = {
+                name: (round(float(np.median(col[np.isfinite(col)])) * 1000, 2) if np.isfinite(col).any() else None)
+                for name, col in zip(names, offsets.T, strict=True)}
+            row["depth_disagreement_frames"] = int(np.asarray(p.get("depth_disagreement", [])).sum())
         if len(p.get("refinement", ())):
             row["action_refinement_passes"] = [asdict(IlcPass.from_row(r)) for r in p["refinement"]]
         summary.append(row)

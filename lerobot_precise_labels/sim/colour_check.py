@@ -14,11 +14,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.ndimage import binary_dilation
 
-from lerobot_precise_labels.sim.cameras import render_geom_segmentation, render_rgb
-from lerobot_precise_labels.sim.ground_truth import gripper_geom_ids
-from lerobot_precise_labels.sim.tasks import available_tasks
 from lerobot_precise_labels.tool_colour import HsvColourRange
 
 
@@ -26,7 +22,7 @@ from lerobot_precise_labels.tool_colour import HsvColourRange
 class ColourCheckConfig:
     """`lerobot-precise-labels check-colour`: is the tool colour unique in these scenes?"""
 
-    tasks: list[str] = field(default_factory=lambda: available_tasks())  # every registered task
+    tasks: list[str] | None = None  # None: every registered task
     robots: list[str] = field(default_factory=lambda: ["iiwa", "panda"])
     tool_rgba: list[float] = field(default_factory=lambda: [1.0, 0.0, 1.0, 1.0])
     hue_tolerance_deg: float = 20.0
@@ -37,10 +33,11 @@ def run_colour_check(cfg: ColourCheckConfig) -> dict:
     """Check every (task, robot, seed); returns per-scene results, clashes listed, never raises."""
     from lerobot_precise_labels.sim.episode import reseed_scene
     from lerobot_precise_labels.sim.factory import make_env
+    from lerobot_precise_labels.sim.tasks import available_tasks
 
     colour_range = HsvColourRange.around_rgba(cfg.tool_rgba, hue_tolerance_deg=cfg.hue_tolerance_deg)
     results = []
-    for task in cfg.tasks:
+    for task in cfg.tasks if cfg.tasks is not None else available_tasks():
         for robot in cfg.robots:
             env = make_env(task, robot, tool_rgba=cfg.tool_rgba)
             for seed in cfg.seeds:
@@ -78,6 +75,11 @@ def colour_report(env, colour_range: HsvColourRange, cameras: list[str] | None =
     sim = env.sim
     rig = env.rig
     cameras = cameras or [*rig.reconstruction_camera_names, *rig.policy_cameras]
+    from scipy.ndimage import binary_dilation
+
+    from lerobot_precise_labels.sim.cameras import render_geom_segmentation, render_rgb
+    from lerobot_precise_labels.sim.ground_truth import gripper_geom_ids
+
     tool_ids = np.array(sorted(gripper_geom_ids(sim)))
     reports = []
     for cam in cameras:

@@ -15,20 +15,16 @@ import robosuite
 from robosuite.controllers import load_composite_controller_config
 
 from lerobot_precise_labels.sim.rig import RigConfig
+from lerobot_precise_labels.sim.robots import (  # noqa: F401
+    CONTROL_FREQ_HZ,
+    GRIPPER,
+    ROBOTS,
+    robosuite_robot_name,
+)
 from lerobot_precise_labels.sim.tasks import get_task
 from lerobot_precise_labels.tool_colour import DEFAULT_TOOL_RGBA
 
-ROBOTS: dict[str, str] = {"iiwa": "IIWA", "panda": "Panda"}
-GRIPPER = "PandaGripper"
-CONTROL_FREQ_HZ = 20
 ROBOMIMIC_ENV_TYPE_ROBOSUITE = 1  # robomimic's EnvType.ROBOSUITE_TYPE
-
-
-def robosuite_robot_name(robot: str) -> str:
-    key = robot.strip().lower()
-    if key not in ROBOTS:
-        raise KeyError(f"unknown robot {robot!r}; choose one of {', '.join(ROBOTS)}")
-    return ROBOTS[key]
 
 
 def absolute_world_pose_controller(robot: str) -> dict:

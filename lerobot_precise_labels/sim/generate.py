@@ -18,13 +18,8 @@ from pathlib import Path
 from tqdm import tqdm
 
 from lerobot_precise_labels.checks import require_at_least
-from lerobot_precise_labels.io.robomimic_hdf5 import DemoFileWriter
-from lerobot_precise_labels.sim.episode import run_attempt
-from lerobot_precise_labels.sim.factory import env_args as make_env_args
-from lerobot_precise_labels.sim.factory import make_env_from_args, robosuite_robot_name
 from lerobot_precise_labels.sim.rig import RigConfig, load_rig_file, rig_with_size
-from lerobot_precise_labels.sim.start_pose import home_tool_pose
-from lerobot_precise_labels.sim.tasks import get_task
+from lerobot_precise_labels.sim.robots import robosuite_robot_name
 from lerobot_precise_labels.tool_colour import DEFAULT_TOOL_RGBA
 
 
@@ -68,6 +63,9 @@ class GenerateConfig:
                              self.reconstruction_size_px, self.rig)
 
     def scene_args(self) -> dict:
+        from lerobot_precise_labels.sim.factory import env_args as make_env_args
+        from lerobot_precise_labels.sim.start_pose import home_tool_pose
+
         rig = self.rig_config()
         start = None
         if self.start_at_home_of is not None and self.start_at_home_of.lower() != self.robot.lower():
@@ -97,6 +95,7 @@ _WORKER = {}
 
 def _worker_init(args: dict, task: str, seed: int) -> None:
     from lerobot_precise_labels.scale.processes import die_with_parent
+    from lerobot_precise_labels.sim.factory import make_env_from_args
 
     die_with_parent()
     sim_args = json.loads(json.dumps(args))
@@ -106,6 +105,8 @@ def _worker_init(args: dict, task: str, seed: int) -> None:
 
 
 def _worker_attempt(attempt_index: int):
+    from lerobot_precise_labels.sim.episode import run_attempt
+
     return run_attempt(_WORKER["env"], _WORKER["task"], _WORKER["seed"], attempt_index)
 
 
@@ -123,6 +124,9 @@ def _in_order(pool: ProcessPoolExecutor, attempts, window: int):
 
 
 def generate(cfg: GenerateConfig, show_progress: bool = True) -> GenerateSummary:
+    from lerobot_precise_labels.io.robomimic_hdf5 import DemoFileWriter
+    from lerobot_precise_labels.sim.tasks import get_task
+
     spec = get_task(cfg.task)
     args = cfg.scene_args()
     generation = {"task": spec.task_id, "robot": cfg.robot.lower(), "seed": cfg.seed,

@@ -21,7 +21,7 @@ Where the numbers come from (LeRobot 0.6.1, read from its source):
   Evaluating each checkpoint afterwards::
 
       lerobot-eval --policy.path=<run>/checkpoints/<step>/pretrained_model \\
-          --env.discover_packages_path=lerobot_precise_labels.envs --env.type=robosuite_precise \\
+          --env.type=robosuite_precise \\
           --env.task=<task> --env.robot=panda --eval.n_episodes=50 --eval.batch_size=10 \\
           --policy.device=cuda --output_dir=<run>/eval/<step>
 

@@ -2,7 +2,7 @@
 # 4 training steps with a tiny U-Net, then one 10-step evaluation episode and a checkpoint
 # (outputs/smoke/lift_smoke_lowdim/checkpoints/000004/). No download: backbone from scratch, GroupNorm.
 # Run:
-#   lerobot-train --config_path=recipes/smoke/lift_smoke_lowdim.yaml --env.discover_packages_path=lerobot_precise_labels.envs
+#   lerobot-train --config_path=recipes/smoke/lift_smoke_lowdim.yaml
 #   (the output_dir must not exist: rm -rf outputs/smoke/lift_smoke_lowdim or pass --output_dir=...)
 # Dataset data/mix/lift_2td_2hd (a few minutes on 2 cores):
 #   lerobot-precise-labels generate --task=lift --robot=panda --episodes=2 --seed=0 --output=data/lift_panda.hdf5

@@ -8,7 +8,10 @@ the recipes, the colour check) reads the registry.
 from __future__ import annotations
 
 import importlib
+import logging
 import pkgutil
+
+from robosuite.utils.log_utils import ROBOSUITE_DEFAULT_LOGGER
 
 from lerobot_precise_labels.sim.tasks.registry import (
     TaskSpec,
@@ -19,6 +22,9 @@ from lerobot_precise_labels.sim.tasks.registry import (
 )
 
 __all__ = ["TaskSpec", "available_tasks", "get_task", "register_task", "task_for_source_env"]
+
+# robosuite logs every controller-config load at INFO; keep our progress bars readable.
+ROBOSUITE_DEFAULT_LOGGER.setLevel(logging.WARNING)
 
 for _module in sorted(m.name for m in pkgutil.iter_modules(__path__)):
     if _module != "registry":
