@@ -75,3 +75,17 @@ def test_an_old_quaternion_object_state_is_refused_with_the_fix():
         check_environment_state({ENVIRONMENT_STATE_KEY: {"shape": [14], "names": old}}, "data/stack_td")
     with pytest.raises(DatasetLayoutError, match=r"weird: .*shape \[10\].*9 values per object"):
         check_environment_state({ENVIRONMENT_STATE_KEY: {"shape": [10], "names": None}}, "weird")
+
+
+def test_dataset_guide_names_the_camera_keys_the_converter_writes():
+    """docs/dataset.md: the reconstruction keys carry the rig's own camera names (a --rig file's
+    names as they are), and the built-in rig's names are the ones it lists."""
+    from pathlib import Path
+
+    from lerobot_precise_labels.sim.rig import RigConfig
+
+    guide = (Path(__file__).resolve().parents[1] / "docs" / "dataset.md").read_text()
+    assert "`observation.images.<camera>`" in guide and "`observation.depth.<camera>`" in guide
+    assert "rig_<name>" not in guide
+    for name in RigConfig().reconstruction_camera_names:
+        assert f"`{name}`" in guide, name

@@ -649,5 +649,8 @@ def test_a_camera_whose_depth_disagrees_is_named_and_its_frames_flagged(episode)
 def test_a_simulated_dataset_is_not_self_calibrated_by_default(lift_td_hd):
     """Self-calibration is on by default only for recordings without the simulator's ground truth
     (test_rig_calibration covers that side): a simulated dataset's labels keep its exact cameras."""
-    labelling = json.loads((lift_td_hd["hd_labelled"] / "meta" / "precise_labels.json").read_text())["labelling"]
+    sidecar = json.loads((lift_td_hd["hd_labelled"] / "meta" / "precise_labels.json").read_text())
+    labelling = sidecar["labelling"]
     assert labelling["labeller"]["self_calibration"]["enabled"] is False and "self_calibration" not in labelling
+    # the labelled dataset is named after its output root (input local/lift_hd, output .../hd_labelled)
+    assert sidecar["repo_id"] == "local/hd_labelled", sidecar["repo_id"]

@@ -79,7 +79,7 @@ class LabelConfig:
 
     input_root: Path = Path("data/lift_iiwa")
     output_root: Path = Path("data/lift_iiwa_labelled")
-    repo_id: str | None = None  # default: the input's repo id + "_labelled"
+    repo_id: str | None = None  # default: <the input repo id's namespace>/<the output root's name>
     workers: int = 1
     resume: bool = False
     # after the dataset is complete on disk, push it to the Hub as --repo_id (access is checked
@@ -347,7 +347,8 @@ def plan_labelling(cfg: LabelConfig) -> LabellingPlan:
         job_record["poses_from"] = str(cfg.poses_from.resolve())
     partial, run_id = open_stage(out, job_record, cfg.resume, what="labelling run", subdirs=("labels",),
                                  mismatch="another input or labeller configuration")
-    repo_id = cfg.repo_id or f"{dataset.repo_id}_labelled"
+    # the dataset is named after where it is written, as LeRobot names a local dataset after its root
+    repo_id = cfg.repo_id or f"{dataset.repo_id.split('/')[0] if '/' in dataset.repo_id else 'local'}/{out.name}"
     calibration = None
     if reused is not None:  # the poses were tracked with that run's calibration
         calibration = reused.get("self_calibration")
