@@ -16,6 +16,7 @@ import subprocess
 import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 from flags import parse
 
@@ -39,7 +40,9 @@ def main() -> None:
     from lerobot_precise_labels.cli import SUBCOMMANDS
 
     names = [c for c in a.commands.split(",") if c] or list(SUBCOMMANDS)
-    exe = shutil.which("lerobot-precise-labels") or "lerobot-precise-labels"
+    # the command of this interpreter's environment (a venv run without activating it included)
+    beside = Path(sys.executable).with_name("lerobot-precise-labels")
+    exe = str(beside) if beside.exists() else shutil.which("lerobot-precise-labels") or "lerobot-precise-labels"
     times: dict[str, list[float]] = {n: [] for n in ["python -c pass", *names]}
     for _ in range(a.runs):  # interleaved: every command sees the same load of the machine
         times["python -c pass"].append(_seconds([sys.executable, "-c", "pass"]))
