@@ -537,11 +537,13 @@ def test_another_object_of_the_tool_colour_is_flagged_not_labelled(episode):
     """The lift cube's red given as the tool colour: the cube fits inside the gripper model
     (fitness near 1), so without the identity check every frame is a confident wrong label; with
     it, no frame is trusted and the run says why."""
-    from lerobot_precise_labels.labelling.identity import IdentityCheckConfig
+    from lerobot_precise_labels.labelling.identity import DepthAgreementConfig, IdentityCheckConfig
 
     _, frames, truth, _ = episode
     red = (1.0, 0.0, 0.0, 1.0)
-    unchecked = label_episode(frames[:12], LabellerConfig(tool_rgba=red, identity=IdentityCheckConfig(enabled=False)))
+    # both checks of the fit off (the depth agreement, from the same projection, flags some of these fits too)
+    unchecked = label_episode(frames[:12], LabellerConfig(tool_rgba=red, identity=IdentityCheckConfig(enabled=False),
+                                                          depth_agreement=DepthAgreementConfig(enabled=False)))
     pos, _, _ = _errors(unchecked.state, truth[:12])
     assert (~unchecked.flagged).sum() >= 10 and np.median(pos[~unchecked.flagged]) > 50.0  # the defect
     with pytest.raises(LabellingError, match=r"episode 0: what has the tool's colour rgba=\(1\.0, 0\.0, 0\.0, 1\.0\) "
