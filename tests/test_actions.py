@@ -294,3 +294,23 @@ def test_an_hd_lift_episode_labelled_with_the_default_rule_replays_on_the_panda(
         env.close()
     assert success, f"not lifted after {t + 1} steps ({len(actions)} labelled frames)"
     assert t + 1 <= len(actions), (t + 1, len(actions))  # no slower than the demonstration
+
+
+@pytest.mark.parametrize("robot", ["panda", "iiwa"])
+def test_the_controller_gains_table_matches_robosuites_controller_config(robot):
+    """The default rule reads each arm's gains from sim/robots.py (no simulator import at label
+    time); they must be what robosuite's controller config gives the rollout env."""
+    import subprocess
+    import sys
+
+    from lerobot_precise_labels.sim.factory import controller_gains
+    from lerobot_precise_labels.sim.robots import controller_gains_data
+
+    g = controller_gains(robot)
+    assert controller_gains_data(robot) == (g.kp, g.damping_ratio, g.control_freq_hz)
+    code = ("import sys\nfrom lerobot_precise_labels.labelling.actions import ControllerInverseConfig\n"
+            f"r = ControllerInverseConfig(robot={robot!r}).resolved()\n"
+            "print(r.kp, r.damping_ratio, r.control_freq_hz, 'robosuite' in sys.modules, 'mujoco' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == [str(g.kp), str(g.damping_ratio), str(g.control_freq_hz), "False", "False"]

@@ -119,7 +119,7 @@ class ControllerInverseConfig(ActionRuleConfig):
     """The setpoint that the test robot's PD controller needs to follow the trajectory."""
 
     # whose controller: the rollout arm's robosuite OSC_POSE config supplies kp, damping ratio
-    # and the control rate (sim.factory.controller_gains), unless the gains are given here
+    # and the control rate (sim/robots.py's table of them), unless the gains are given here
     robot: str = "panda"
     kp: float | None = None
     damping_ratio: float | None = None
@@ -147,15 +147,15 @@ class ControllerInverseConfig(ActionRuleConfig):
         """A copy with the gains read from the robot's controller config where not given."""
         if None not in (self.kp, self.damping_ratio, self.control_freq_hz):
             return self
-        from lerobot_precise_labels.sim.factory import controller_gains  # only when gains are not given
+        from lerobot_precise_labels.sim.robots import controller_gains_data  # data: no simulator
 
-        gains = controller_gains(self.robot)
+        kp, zeta, freq = controller_gains_data(self.robot)
         return ControllerInverseConfig(
             gripper_lead_frames=self.gripper_lead_frames, gripper_release_lead_frames=self.gripper_release_lead_frames,
             robot=self.robot,
-            kp=self.kp if self.kp is not None else gains.kp,
-            damping_ratio=self.damping_ratio if self.damping_ratio is not None else gains.damping_ratio,
-            control_freq_hz=self.control_freq_hz if self.control_freq_hz is not None else gains.control_freq_hz,
+            kp=self.kp if self.kp is not None else kp,
+            damping_ratio=self.damping_ratio if self.damping_ratio is not None else zeta,
+            control_freq_hz=self.control_freq_hz if self.control_freq_hz is not None else freq,
             smoothing_window_frames=self.smoothing_window_frames, smoothing_polyorder=self.smoothing_polyorder)
 
 
