@@ -24,7 +24,9 @@ from _demo_files import shorten_demo_file  # noqa: E402  (tests/ helper)
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_precise_labels.contract import LABEL_SUMMARY, SIDECAR, depth_key, rgb_key
-from lerobot_precise_labels.conversion import convert as convert_module
+from lerobot_precise_labels.conversion import (
+    render_episode as render_module,  # where a shard's episodes render
+)
 from lerobot_precise_labels.conversion.convert import ConversionPlan, ConvertConfig, convert
 from lerobot_precise_labels.labelling.transform import LabelConfig, label_dataset
 from lerobot_precise_labels.scale.config import LocalScale, SlurmScale
@@ -147,7 +149,7 @@ class _Spy:
 
     def __init__(self, monkeypatch, fail_episode=None, fail_times=0, error=RuntimeError):
         self.tasks, self.converted, self.fail = [], [], {fail_episode: fail_times}
-        real_process, real_convert = ConversionPlan.process, convert_module.convert_episode
+        real_process, real_convert = ConversionPlan.process, render_module.convert_episode
 
         def process(plan, episodes):
             self.tasks.append(list(episodes))
@@ -162,7 +164,7 @@ class _Spy:
             return real_convert(job)
 
         monkeypatch.setattr(ConversionPlan, "process", process)
-        monkeypatch.setattr(convert_module, "convert_episode", convert_episode)
+        monkeypatch.setattr(render_module, "convert_episode", convert_episode)
 
 
 def _fast(source, out, **kw):  # policy views only: the shard logic is the same, three times faster
@@ -223,7 +225,9 @@ def test_rerun_skips_finished_shards(source, tmp_path, monkeypatch):
 
 def test_sharded_labelling_equals_single_process(labelled):
     (a, sa), (b, sb) = labelled["single"], labelled["sharded"]
-    assert sa == {**sb, "output_root": sa["output_root"]} and sa["frames"] == EPISODES * FRAMES
+    # each dataset is named after its own output root (label's default repo_id)
+    assert sa == {**sb, "output_root": sa["output_root"], "repo_id": sa["repo_id"]} and sa["frames"] == EPISODES * FRAMES
+    assert sa["repo_id"] == f"local/{Path(sa['output_root']).name}" != sb["repo_id"]
     ta, tb = _tables(a, "data"), _tables(b, "data")
     label_columns = ["observation.state", "action", "audit.state_source", "label.fitness", "label.rmse_m",
                      "label.num_points", "label.reinitialised", "label.flagged"]
@@ -337,7 +341,7 @@ def test_slurm_labelling_tasks_run_as_slurm_would(labelled, monkeypatch):
         signal.signal(signal.SIGUSR1, previous)
     result = json.loads((root / "result.json").read_text())
     single, summary = labelled["single"]
-    assert result == {**summary, "output_root": str(out)}
+    assert result == {**summary, "output_root": str(out), "repo_id": f"local/{out.name}"}
     assert not out.with_name(out.name + ".partial").exists()
     _assert_same_tables(single, out, "data")
     _assert_same_stats(single, out)
