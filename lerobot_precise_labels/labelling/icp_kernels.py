@@ -2,9 +2,10 @@
 
 Why compiled: per tracked frame the articulated ICP asks ~11 times for the nearest sample of
 each of ~2,000 points on three parts, and the opening search ~26 times for the finger points.
-In numpy each ask is a dozen array passes; profiled on a square episode that was 75% of the
-tracking time (``_nearest`` + grid queries 3.0 s of 7.9 s, the opening search 1.4 s, 120
-frames). One pass per point does the same work (benchmarks/labeling.py reports frames/s).
+In numpy each ask is a dozen array passes, and these asks are most of the tracking time; one
+compiled pass per point does the same work (benchmarks/labeling.py reports frames/s; the
+profiles and timings behind this module's choices: docs/results/2026-12-16-labeling_speed.md
+and docs/results/2026-12-17-labeling_speed.md).
 
 Semantics are those of :class:`~lerobot_precise_labels.labelling.nearest_grid.NearestSampleGrid`
 and the former numpy code, point by point: a cell is ``floor((p - origin) / cell)``, a point
@@ -14,19 +15,14 @@ first part (hand, finger 1, finger 2). Only the order of floating-point sums dif
 The three parts' grids are passed as one tuple (:func:`part_arrays`): ``(origins[P, 3],
 cells_m[P], shapes[P, 3], table_offsets[P], tables, samples[N, 3], normals[N, 3])``, the parts'
 tables and samples concatenated (table entries index the concatenated samples). Why one tuple
-of flat arrays and a scalar cell helper: a look-up that unpacks a tuple of arrays per call
-costs numba a reference-count round trip per array, measured 50-100 ns per point against 14 ns
-for the same look-up with the arrays unpacked once (1,900 points, 8.7 MB hand table).
+of flat arrays and a scalar cell helper: numba pays a reference-count round trip per array
+each time a tuple of arrays is unpacked, which costs several times the look-up itself, so the
+arrays are unpacked once per call, not once per point.
 
 :func:`nearest_parts` and :func:`opening_cost` share one loop (``_nearest_scan``) that is told
-which parts to scan and whether to write per-point results; the choice of the nearer part is a
-select, not a branch (which finger is nearer is a coin flip per point). Measured 2026-12-17
-against the former two written-out loops, same run, results bit-identical: ``nearest_parts``
-0.68-0.79x the time, ``opening_cost`` 1.22-1.30x (2,000 and 400 points, medians of 60
-interleaved blocks), whole tracking 1.09x the frames/s (throwaway A/B, old and new kernels
-frame by frame on 259 lift and square frames, identical poses; shared machine). Earlier tries
-at one helper (``inline="always"``, per-array arguments, a whole-array kernel) were 1.2-10x
-slower in one of the two.
+which parts to scan and whether to write per-point results, so the two cannot drift apart; the
+choice of the nearer part is a select, not a branch, because which finger is nearer is a coin
+flip per point and a branch on it is mispredicted half the time.
 """
 
 from __future__ import annotations
