@@ -65,24 +65,11 @@ from stagebook import StageBook
 from lerobot_precise_labels.training import NORMALIZATION_MAPPING
 
 # Per task: TD (and HD) demonstrations, training steps, U-Net widths, evaluation interval. The aim
-# is a TD policy that clears 80% (docs/actions.md). lift: 50 demos x ~120 frames, 4,000 steps of 64
-# (~42 epochs) with widths 64/128/256: TD 86% with the object state raw, 100% normalised (HD 98%). square: 100 demos / 64-128-256
-# reached 0 / 0 / 8 / 18% at 2k-8k steps, and 50 demos / 32-64-128 (3.1x faster a step; a step is
-# compute-bound, the data query is fixed in compat/) 0 / 0 / 8% at 3k / 6k / 9k steps (~36
-# epochs, loss still falling), and 20,000 steps (~80 epochs, evaluated twice: an evaluation of 50
-# rollouts at horizon 500 takes 641-1,064 s) 6 / 16% at 10k / 20k. All of those saw the object
-# state un-normalised (LeRobot's default for ENV features); normalised (NORMALIZATION_MAPPING),
-# 50 demos / 32-64-128 reached 16-18% at 10k and 56% at 20k (2026-12-19): still not sized; 200 demos
-# were no better at 10k or 20k (14 / 58%); 40k steps reached 66 / 78% at 20k / 40k (--steps=40000
-# --eval_every=20000, 6,007 s with both evaluations), and 87% [0.79, 0.92] at 40k on 100 held-out
-# scenes (seeds 1050-1149; 84% pooled over 150): the default since 2026-12-20, with which every
-# square HD/TD row in docs/actions.md was measured (benchmarks/action_precision.py measures the
-# policy's error at the grasp and the release against a linear floor). stack: 50 demos (~189 frames each) / 32-64-128
-# (TD, normalised, 2026-12-17): 8,000 steps reached 6 / 38% at 4k / 8k, 16,000 steps 36 / 68% at 8k / 16k
-# (7,219 s with both evaluations, shared cores); 2026-12-20: 24,000 steps 28 / 72% at 12k / 24k,
-# 40,000 steps 64 / 78% at 20k / 40k, and 100 demos (18,821 frames) with 24,000 steps 60 / 84% at
-# 12k / 24k (3,264 s with both evaluations): the default, by a rule fixed before these runs
-# (the first to reach 80% on the 50 training-time scenes; no held-out block yet).
+# is a TD policy that clears 80%: under that, the reference arm cannot tell a shortfall of the HD
+# labels from one of the policy. Each sized task has the configuration that first cleared it.
+# square and stack train the U-Net 32/64/128 because a training step is compute-bound and this
+# network's step is about 3x faster than 64/128/256's; lift's short episodes leave time for the
+# larger one. How each entry was found, run by run: docs/results/2026-12-20-policy_lowdim_sizing.md.
 TASK_DEFAULTS = {
     "lift": {"demos": 50, "steps": 4000, "down_dims": (64, 128, 256), "eval_every": 1000},
     "stack": {"demos": 100, "steps": 24000, "down_dims": (32, 64, 128), "eval_every": 12000},
