@@ -40,7 +40,7 @@ def _load(path: Path):
 
 
 def test_every_benchmark_is_covered():
-    assert len(SCRIPTS) == 16 and all("argparse" not in p.read_text() for p in SCRIPTS)
+    assert len(SCRIPTS) == 17 and all("argparse" not in p.read_text() for p in SCRIPTS)
 
 
 @pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.stem)
