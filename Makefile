@@ -15,7 +15,7 @@ QUICKSTART_DIR ?= runs/quickstart
 DEBIAN_PACKAGES := libusb-1.0-0 libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1 \
 	libavcodec59 libavformat59 libavutil57 libswscale6 libswresample4 libavdevice59 libavfilter8
 
-.PHONY: setup system-deps venv quickstart quickstart-steps test lint benchmarks clean
+.PHONY: setup system-deps venv quickstart quickstart-steps test test-fast lint benchmarks clean
 
 setup: system-deps venv
 
@@ -79,6 +79,11 @@ quickstart-steps:
 test: setup
 	$(RUN) ruff check .
 	$(RUN) pytest -q
+
+# the unit tests only (no simulated scene, no training): a developer's check in minutes
+test-fast: venv
+	$(RUN) ruff check .
+	$(RUN) pytest -q -m unit
 
 lint: venv
 	$(RUN) ruff check .

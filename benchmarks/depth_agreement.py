@@ -5,7 +5,7 @@ and unflagged, over draws of per-camera depth-scale bias, sensor noise and extri
         [--draws=20] [--sensor=structured_light] [--scale_bias_std=0.005] [--calibration_error_m=0.0015]
         [--self_calibration=false,true] [--max_frames=0]
 
-Each draw d is a rig (labelling/rig_model.py with seed d: each camera's depth-scale bias drawn
+Each draw d is a rig (sim/rig_model.py with seed d: each camera's depth-scale bias drawn
 with ``--scale_bias_std``, ``--calibration_error_m`` of extrinsic error per camera and a tenth of
 a degree per millimetre, the sensor's noise) looking at episode d mod E of a root. Every frame
 is tracked as `label` tracks it, and the frame's fit is checked by the identity test and the
@@ -60,7 +60,6 @@ def main() -> None:
     from lerobot_precise_labels.labelling.gripper_model import panda_gripper_model
     from lerobot_precise_labels.labelling.identity import model_explained
     from lerobot_precise_labels.labelling.observe import fuse_tool_points
-    from lerobot_precise_labels.labelling.rig_model import CalibrationErrorConfig, RigDegrader, RigModelConfig
     from lerobot_precise_labels.labelling.self_calibration import (
         SelfCalibrationConfig,
         apply_corrections,
@@ -68,6 +67,7 @@ def main() -> None:
     )
     from lerobot_precise_labels.labelling.tracker import GripperTracker
     from lerobot_precise_labels.labelling.transform import self_calibration_sample
+    from lerobot_precise_labels.sim.rig_model import CalibrationErrorConfig, RigDegrader, RigModelConfig
 
     cfg = LabellerConfig()
     model = panda_gripper_model(cfg.model_spacing_m)

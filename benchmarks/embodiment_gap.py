@@ -180,8 +180,8 @@ def scene_report(job: tuple) -> dict:
     import h5py
     from executability import actions_for, demo_arrays, rule_configs
 
-    from lerobot_precise_labels.conversion.schema import robosuite_action
     from lerobot_precise_labels.sim.episode import reset_to_scene_seed
+    from lerobot_precise_labels.sim.vectors import robosuite_action
 
     task, path, name, demo_robot, actions, correct_in_hand = job
     with h5py.File(path, "r") as f:

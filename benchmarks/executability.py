@@ -56,9 +56,14 @@ import numpy as np
 from flags import parse
 from intervals import paired_difference, paired_sign_test, wilson
 
-RULES = ("next_pose_1", "next_pose_4", "controller_inverse", "fitted", "ilc")
+from lerobot_precise_labels.labelling.rules import benchmark_rules
+from lerobot_precise_labels.sim.task_facts import all_task_facts
+
+# every registered action rule's benchmark settings (labelling/rules/: one module per rule)
+RULES = tuple(benchmark_rules(Path("action_model.json")))
 ROWS_EXPECTED = ("td_setpoints", "hd_commanded", *(f"{p}/{r}" for p in ("td", "hd", "hd_oracle") for r in RULES))
-TASKS = ("lift", "stack", "square", "coffee_d1", "threading_d0", "three_piece_assembly_d0")
+# every task with a policy scale (its module's FACTS), read without the simulator
+TASKS = tuple(t for t, f in all_task_facts().items() if f.policy is not None)
 ROTATION_WEIGHT_M_PER_RAD = 0.05
 OPENING_WEIGHT = 1.0
 MATCH_TOLERANCE_M = 0.001
@@ -136,16 +141,8 @@ def ensure_task_data(task: str, work: Path, episodes: int, fit_episodes: int, se
 
 # -- rules --------------------------------------------------------------------------------------
 def rule_configs(model_path: Path) -> dict:
-    from lerobot_precise_labels.labelling.actions import (
-        ControllerInverseConfig,
-        FittedConfig,
-        IlcConfig,
-        NextPoseConfig,
-    )
-
-    return {"next_pose_1": NextPoseConfig(frames=1), "next_pose_4": NextPoseConfig(frames=4),
-            "controller_inverse": ControllerInverseConfig(), "fitted": FittedConfig(model=model_path),
-            "ilc": IlcConfig()}
+    """The rules the benchmark runs, by name (``model_path``: the model fitted on the task's TD data)."""
+    return benchmark_rules(model_path)
 
 
 def actions_for(state: np.ndarray, rule) -> np.ndarray:
@@ -189,10 +186,10 @@ def _env(task: str):
 
 def rollout(job: dict) -> dict:
     """One action sequence on the Panda from a scene (open or closed loop); see the docstring."""
-    from lerobot_precise_labels.conversion.schema import robosuite_action, state_vector
     from lerobot_precise_labels.geometry import matrix_from_rot6d, rotation_angle_deg
     from lerobot_precise_labels.sim.episode import reset_to_scene_seed
     from lerobot_precise_labels.sim.ground_truth import tool_state
+    from lerobot_precise_labels.sim.vectors import robosuite_action, state_vector
 
     env = _env(job["task"])
     reset_to_scene_seed(env, job["scene_seed"])
@@ -243,8 +240,8 @@ def run_task(task: str, work: Path, a, cached: dict | None = None, wanted: tuple
     files = ensure_task_data(task, work, a.episodes, a.fit_episodes, a.seed)
     prep_s = time.perf_counter() - t0
     model_path = work / task / "action_model.json"
-    fit_info = fit_rule(files, model_path)
     rules = rule_configs(model_path)
+    fit_info = fit_rule(files, model_path) if any(r.needs_action_model for r in rules.values()) else {}
     td, hd = read_demos(files["td"]), read_demos(files["hd"])
     est = dict(np.load(files["estimated"]))
     horizon = get_task(task).horizon_steps
@@ -305,7 +302,7 @@ def noise_sensitivity(task: str, work: Path, levels_mm=(0.0, 0.1, 0.5, 1.0, 2.0)
     demonstrations' true poses plus white position noise of each level: what differentiating
     a noisy trajectory costs (no rollouts: seconds)."""
     from lerobot_precise_labels.geometry import matrix_from_rot6d
-    from lerobot_precise_labels.labelling.actions import apply_window_filter, rule_filter
+    from lerobot_precise_labels.labelling.rules import apply_window_filter
 
     td = read_demos(work / task / "td_panda.hdf5")
     rules = rule_configs(work / task / "action_model.json")
@@ -313,7 +310,7 @@ def noise_sensitivity(task: str, work: Path, levels_mm=(0.0, 0.1, 0.5, 1.0, 2.0)
     for name, rule in rules.items():
         if rule.simulates_arm:  # not a window filter alone (ilc: its start is controller_inverse's row)
             continue
-        filt, out[name] = rule_filter(rule), {}
+        filt, out[name] = rule.window_filter(), {}
         for level in levels_mm:
             rng, errs = np.random.default_rng(seed), []
             for d in td:

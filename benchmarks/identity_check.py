@@ -3,7 +3,7 @@
     uv run python benchmarks/identity_check.py --root=<converted HD dataset> [--episodes=2]
         [--sensors=none,structured_light,stereo,tof] [--wrong_rgba=1,0,0,1] [--calibration_error_m=0.0015]
 
-Per sensor model (labelling/rig_model.py, with ``--calibration_error_m`` of extrinsic error per
+Per sensor model (sim/rig_model.py, with ``--calibration_error_m`` of extrinsic error per
 camera and a tenth of a degree per millimetre), every frame of the first ``--episodes`` episodes
 is tracked twice: with the dataset's own tool colour (right fits) and with ``--wrong_rgba``
 (another object's colour: the lift cube's red by default). Printed as JSON per (sensor, colour):
@@ -50,8 +50,8 @@ def main() -> None:
     from lerobot_precise_labels.labelling.gripper_model import panda_gripper_model
     from lerobot_precise_labels.labelling.identity import model_explained
     from lerobot_precise_labels.labelling.observe import fuse_tool_points
-    from lerobot_precise_labels.labelling.rig_model import CalibrationErrorConfig, RigDegrader, RigModelConfig
     from lerobot_precise_labels.labelling.tracker import GripperTracker
+    from lerobot_precise_labels.sim.rig_model import CalibrationErrorConfig, RigDegrader, RigModelConfig
 
     ds = LeRobotDataset("local/identity", root=a.root, depth_output_unit="m")
     wrong = tuple(float(c) for c in a.wrong_rgba.split(","))

@@ -11,7 +11,7 @@ flagged frames, and tracking frames per second per core (segmentation + registra
 excluding video decoding: the timed loop runs pinned to one core with one OpenMP thread;
 ``--cores=2`` lets it use two). Ratios are ours / reference. A third
 set of rows runs ours on the same frames seen through each rig model of ``--rigs``
-(labelling/rig_model.py: sensor presets, and the same with a calibration error per camera),
+(sim/rig_model.py: sensor presets, and the same with a calibration error per camera),
 degraded outside the timed loop, with frames/s relative to the clean row. Our rows are timed
 frame by frame in turn (frame i of every row, then frame i + 1), so that their frames/s ratios
 are measured under the same load; the reference runs in a pass of its own.
@@ -45,7 +45,7 @@ class LabelingBenchConfig:
     size_px: int = 256  # reconstruction camera size
     cores: int = 1  # cores the timed loop may use
     max_frames: int | None = None  # first frames of each episode only
-    # rows of ours on degraded views: sensor presets (labelling/rig_model.py), '+calibration'
+    # rows of ours on degraded views: sensor presets (sim/rig_model.py), '+calibration'
     # adds the calibration error, '+selfcal' self-calibrates first, '+anchor' then fits the world
     # anchor on a robot-held recording (anchor_task); comma-separated
     rigs: str = "white,structured_light,stereo,tof,structured_light+calibration,structured_light+calibration+selfcal"
@@ -67,7 +67,6 @@ def main() -> None:
 
     from lerobot_precise_labels.conversion.convert import ConvertConfig, convert
     from lerobot_precise_labels.geometry import matrix_from_rot6d, pose_matrices, rotation_angle_deg
-    from lerobot_precise_labels.labelling.actions import rule_gripper_leads
     from lerobot_precise_labels.labelling.episode import (
         LabellerConfig,
         dataset_camera_frames,
@@ -114,7 +113,6 @@ def main() -> None:
                 anchor_views.append(list(dataset_camera_frames(ds, e)))
                 anchor_poses.append(pose_matrices(state[lo:hi]))
 
-    from lerobot_precise_labels.labelling.rig_model import CalibrationErrorConfig, RigDegrader, RigModelConfig
     from lerobot_precise_labels.labelling.self_calibration import (
         SelfCalibrationConfig,
         anchored,
@@ -123,6 +121,7 @@ def main() -> None:
         world_anchor,
     )
     from lerobot_precise_labels.labelling.transform import ANCHOR_NOISE_STREAM, self_calibration_sample
+    from lerobot_precise_labels.sim.rig_model import CalibrationErrorConfig, RigDegrader, RigModelConfig
 
     def fit_anchor(rig: RigModelConfig, corrections):
         """The world anchor on the anchor episodes, sampled and degraded as `label` does."""
@@ -190,7 +189,7 @@ def main() -> None:
         is not at the mercy of what else the machine did while one row ran. Timed one row after
         another, three quiet runs of the same code gave structured_light / clean 0.81, 0.93 and
         0.74; interleaved, three runs back to back gave 0.836, 0.834 and 0.830, with every error
-        the same to the last digit (docs/real_rig.md)."""
+        the same to the last digit (docs/results/2026-12-17-labeling_speed.md)."""
         estimates = {name: [] for name in rows}
         seconds = dict.fromkeys(rows, 0.0)
         for k in range(len(episodes)):
@@ -236,7 +235,7 @@ def main() -> None:
                 pos.append(raw_pos[-1])
                 rot.append(raw_rot[-1])
                 opn.append(raw_opn[-1])
-                grip = gripper_commands(o, rule_gripper_leads(cfg.action))
+                grip = gripper_commands(o, cfg.action.gripper_leads())
             bad_unflagged += int(np.sum((pos[-1] > 5.0) & ~np.array([e.flagged for e in est])))
             agree.append(np.sign(grip) == np.sign(commanded))
         corrections = calibration["corrections"]

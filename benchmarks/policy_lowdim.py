@@ -55,42 +55,33 @@ import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import nullcontext
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from flags import parse
 from intervals import paired_difference, paired_sign_test, wilson
 from stagebook import StageBook
 
+from lerobot_precise_labels.sim.task_facts import all_task_facts, task_facts
 from lerobot_precise_labels.training import NORMALIZATION_MAPPING
 
-# Per task: TD (and HD) demonstrations, training steps, U-Net widths, evaluation interval. The aim
+# Per task (its module's FACTS["policy"], read without the simulator: sim/task_facts.py): TD (and
+# HD) demonstrations, training steps, U-Net widths, evaluation interval. The aim
 # is a TD policy that clears 80%: under that, the reference arm cannot tell a shortfall of the HD
 # labels from one of the policy. Each sized task has the configuration that first cleared it.
 # square and stack train the U-Net 32/64/128 because a training step is compute-bound and this
 # network's step is about 3x faster than 64/128/256's; lift's short episodes leave time for the
 # larger one. How each entry was found, run by run: docs/results/2026-12-20-policy_lowdim_sizing.md.
-TASK_DEFAULTS = {
-    "lift": {"demos": 50, "steps": 4000, "down_dims": (64, 128, 256), "eval_every": 1000},
-    "stack": {"demos": 100, "steps": 24000, "down_dims": (32, 64, 128), "eval_every": 12000},
-    "square": {"demos": 50, "steps": 40000, "down_dims": (32, 64, 128), "eval_every": 20000},
-    # not sized yet ("sized": False): square's configuration with stack's 100 demonstrations, the
-    # first run of benchmarks/paper_table.py on each tells whether its TD arm clears 80%
-    "coffee_d1": {"demos": 100, "steps": 40000, "down_dims": (32, 64, 128), "eval_every": 20000, "sized": False},
-    "threading_d0": {"demos": 100, "steps": 40000, "down_dims": (32, 64, 128), "eval_every": 20000, "sized": False},
-    "three_piece_assembly_d0": {"demos": 100, "steps": 40000, "down_dims": (32, 64, 128), "eval_every": 20000,
-                                "sized": False},
-}
-# the task registry's ids for the names the paper uses (lerobot_precise_labels.sim.tasks holds the
-# aliases too, but importing it loads the simulator, and --status answers without it;
-# tests/test_benchmark_flags.py checks this against the registry)
-TASK_ALIASES = {"stack_d0": "stack", "square_d0": "square", "coffee": "coffee_d1"}
+TASK_DEFAULTS = {t: asdict(f.policy) for t, f in all_task_facts().items() if f.policy is not None}
 
 
 def canonical_task(name: str) -> str:
-    """The registry's id of ``name`` (``stack_d0`` -> ``stack``)."""
-    key = name.strip().lower()
-    return TASK_ALIASES.get(key, key)
+    """The registry's id of ``name`` (``stack_d0`` -> ``stack``); an unknown name as it is, for
+    the flag checks to refuse by name."""
+    try:
+        return task_facts(name).task_id
+    except KeyError:
+        return name.strip().lower()
 
 
 def _bin(name: str) -> str:
@@ -400,7 +391,7 @@ class Plan:
 
 def resolve(a: PolicyLowdimConfig) -> Plan:
     """The task's defaults for what ``a`` leaves unset, the chosen sets, and the workdir's paths."""
-    from lerobot_precise_labels.labelling.actions import DEFAULT_RULE
+    from lerobot_precise_labels.labelling.rules import DEFAULT_RULE, ActionRuleConfig
 
     sizing = TASK_DEFAULTS[a.task]
     steps = a.steps or sizing["steps"]
@@ -415,6 +406,9 @@ def resolve(a: PolicyLowdimConfig) -> Plan:
         raise SystemExit(f"unknown --sets {sorted(unknown)}; choose from {', '.join(SETS)}")
     work = a.workdir or Path("runs/policy_lowdim") / a.task
     best = a.best_rule or DEFAULT_RULE
+    if best not in ActionRuleConfig.get_known_choices():
+        raise SystemExit(f"unknown --best_rule={best!r}; the registered action rules are "
+                         f"{', '.join(ActionRuleConfig.get_known_choices())}")
     labelled = {"next_pose_1": work / "hd_next_pose_1", "best": work / f"hd_{best}",
                 "best_oracle": work / f"hd_{best}_oracle"}
     return Plan(resolved, work, chosen, n, a.small_td_episodes, a.mix_hd_episodes or n, labelled)
@@ -439,7 +433,7 @@ def main() -> None:
 
 def run_sets(a: PolicyLowdimConfig) -> dict:
     """Prepare the data, train and evaluate ``a.sets``; returns (and writes) the benchmark's JSON."""
-    from lerobot_precise_labels.labelling.actions import DEFAULT_RULE
+    from lerobot_precise_labels.labelling.rules import DEFAULT_RULE, ActionRuleConfig
     from lerobot_precise_labels.sim.object_state import environment_state_dim
     from lerobot_precise_labels.sim.tasks import get_task
 
@@ -488,7 +482,7 @@ def run_sets(a: PolicyLowdimConfig) -> dict:
                                                "--policy_views=false", f"--resume={(work / 'hd.partial').exists()}"])
         rule_flags = {"next_pose_1": ["--labeller.action.type=next_pose", "--labeller.action.frames=1"],
                       best: [f"--labeller.action.type={best}"]}
-        if best == "fitted":
+        if ActionRuleConfig.get_choice_class(best).needs_action_model:
             model = work / "action_model.json"
             once("hd.fit_action_model", model, cli + ["fit-action-model", f"--td_root={work / 'td'}",
                                                       f"--output={model}"])

@@ -77,6 +77,8 @@ SUBCOMMANDS: dict[str, Subcommand] = {
                       "pick TD + HD episodes (seeded) -> one training dataset with only what the policy reads"),
     "push": Subcommand("lerobot_precise_labels.hub", "PushConfig", "push_dataset",
                        "push a labelled or mixed dataset to the Hugging Face Hub (LeRobot push_to_hub + card)"),
+    "check-robot": Subcommand(f"{_SIM}.robot_check", "CheckRobotConfig", "check_robot",
+                              "can this robot follow each labelled frame? IK margins -> label.robot_* columns + verdicts"),
     "check-colour": Subcommand(f"{_SIM}.colour_check", "ColourCheckConfig", "run_colour_check",
                                "fail if any non-gripper pixel in any task falls in the tool's colour range",
                                _fail_on_clash),

@@ -64,6 +64,43 @@ LABEL_SUMMARY = "meta/label_summary.json"  # per-episode tracking quality (writt
 ACCURACY_FILE = "meta/label_accuracy.json"  # label errors against the truth (written by `eval-labels`)
 
 
+# -- the robots' controllers -------------------------------------------------------------------
+# Every scene is controlled at this rate: one action per frame, so it is also the datasets' fps.
+CONTROL_FREQ_HZ = 20
+
+
+@dataclass(frozen=True)
+class ControllerGains:
+    """What a robot's absolute OSC_POSE arm controller does with a setpoint: a PD law on a
+    unit-mass task space, the setpoint held for one control period."""
+
+    kp: float  # stiffness (1/s^2), the same for position and orientation
+    damping_ratio: float  # kd = 2 * damping_ratio * sqrt(kp)
+    control_freq_hz: float = float(CONTROL_FREQ_HZ)
+
+    @property
+    def kd(self) -> float:
+        return 2.0 * self.damping_ratio * float(np.sqrt(self.kp))
+
+
+# Each supported arm's controller as the rollout env configures it (robosuite 1.5.2's default
+# composite controller configs; tests/test_actions.py checks this table against robosuite's).
+# Data here, so the default action rule reads them without loading the simulator.
+CONTROLLER_GAINS: dict[str, ControllerGains] = {
+    "iiwa": ControllerGains(kp=150.0, damping_ratio=1.0),
+    "panda": ControllerGains(kp=150.0, damping_ratio=1.0),
+}
+
+
+def controller_gains(robot: str) -> ControllerGains:
+    """``robot``'s arm controller gains (:data:`CONTROLLER_GAINS`), or a KeyError naming the choices."""
+    key = robot.strip().lower()
+    if key not in CONTROLLER_GAINS:
+        raise KeyError(f"no controller gains for robot {robot!r}; known: {', '.join(CONTROLLER_GAINS)} "
+                       "(or give --labeller.action.kp, .damping_ratio and .control_freq_hz)")
+    return CONTROLLER_GAINS[key]
+
+
 def rgb_key(camera: str) -> str:
     return f"{IMAGES_PREFIX}.{camera}"
 

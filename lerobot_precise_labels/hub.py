@@ -67,21 +67,15 @@ def _rule_parameters(rule: dict) -> dict:
 
 
 def action_rule_sentence(rule: dict) -> str:
-    """One phrase saying how ``action[t]`` was made (docs/actions.md)."""
-    kind = rule.get("type")
-    if kind == "next_pose":
-        return f"the estimated pose at t+{rule.get('frames', 1)}"
-    if kind == "controller_inverse":
-        return (f"the setpoint that the {rule.get('robot', 'robot')}'s PD pose controller (kp {rule.get('kp')}, "
-                f"damping ratio {rule.get('damping_ratio')}, {rule.get('control_freq_hz')} Hz) needs to follow the "
-                "estimated trajectory")
-    if kind == "ilc":
-        return (f"the setpoint that the {rule.get('robot', 'robot')}'s PD pose controller needs to follow the estimated "
-                f"trajectory, refined by {rule.get('iterations')} passes of iterative learning control on the simulated "
-                "arm")
-    if kind == "fitted":
-        return "the setpoint predicted from a window of estimated poses by a linear model fitted on TD data"
-    return "the estimated pose at t+1"
+    """One phrase saying how ``action[t]`` was made: the recorded rule's own description."""
+    from lerobot_precise_labels.labelling.rules import rule_from_record
+
+    if not rule.get("type"):  # datasets labelled before the rule was recorded used the paper's rule
+        return "the estimated pose at t+1"
+    try:
+        return rule_from_record(rule).describe()
+    except (ValueError, TypeError, KeyError) as e:  # a rule this installation does not know
+        return f"made by the action rule {rule.get('type')!r} ({e})"
 
 
 def card_description(root: Path) -> str:

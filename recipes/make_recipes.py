@@ -59,7 +59,7 @@ from pathlib import Path
 import yaml
 
 from lerobot_precise_labels.sim.object_state import environment_state_dim
-from lerobot_precise_labels.sim.tasks import get_task
+from lerobot_precise_labels.sim.tasks import available_tasks, get_task
 from lerobot_precise_labels.training import NORMALIZATION_MAPPING
 
 RECIPES_DIR = Path(__file__).resolve().parent
@@ -91,13 +91,11 @@ class TaskRecipe:
         return get_task(self.name).horizon_steps
 
 
-TASKS: tuple[TaskRecipe, ...] = (
-    TaskRecipe("square_d0", 330, "measured: 10 scripted demos per arm, panda 328 / iiwa 333 frames"),
-    TaskRecipe("stack_d0", 192, "measured: 10 scripted demos per arm, panda 192 / iiwa 192 frames"),
-    TaskRecipe("coffee_d1", 344, "measured: 20 scripted demos per arm, median panda 330 / iiwa 357 frames"),
-    TaskRecipe("threading_d0", 257, "measured: 10 scripted demos per arm, panda 260 / iiwa 254 frames"),
-    TaskRecipe("three_piece_assembly_d0", 412, "measured: 20 scripted demos per arm, median panda 408 / iiwa 416 frames"),
-)
+# the paper's tasks, in its table's column order, as their modules declare them (FACTS)
+TASKS: tuple[TaskRecipe, ...] = tuple(TaskRecipe(get_task(t).paper_name, get_task(t).frames_per_episode,
+                                                 get_task(t).frames_source)
+                                      for t in sorted((t for t in available_tasks() if get_task(t).paper_name),
+                                                      key=lambda t: get_task(t).paper_column))
 
 IMAGE_INPUTS = {
     "observation.images.agentview": {"type": "VISUAL", "shape": [3, 84, 84]},

@@ -16,6 +16,34 @@ TASKS = ("lift", "stack", "square")
 ROBOTS = ("iiwa", "panda")
 
 _ENVS: dict = {}
+
+# -- markers: unit (the default), sim (builds robosuite scenes or datasets from them), e2e (runs
+# lerobot-train / lerobot-eval). `make test-fast` runs the unit tests; `make test` runs all.
+# A test is sim when its own code or any fixture it uses calls one of these; e2e is explicit.
+SIM_CALLS = ("generate(", "scene(", "make_env(", "RobosuitePreciseEnv(", "convert(", "check_scripted_episode",
+             "check_scene_builds", "label_dataset(")
+
+
+def _builds_scenes(func) -> bool:
+    import inspect
+
+    try:
+        source = inspect.getsource(func)
+    except (OSError, TypeError):
+        return False
+    return any(call in source for call in SIM_CALLS)
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.get_closest_marker("e2e") or item.get_closest_marker("sim"):
+            continue
+        fixtures = getattr(item, "_fixtureinfo", None)
+        defs = [d for name in (fixtures.names_closure if fixtures else ()) for d in fixtures.name2fixturedefs.get(name, ())]
+        if _builds_scenes(getattr(item, "function", None)) or any(_builds_scenes(d.func) for d in defs):
+            item.add_marker(pytest.mark.sim)
+        else:
+            item.add_marker(pytest.mark.unit)
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 
 

@@ -1,6 +1,6 @@
-"""Action-label rules (labelling/actions.py) against the Panda's real commanded setpoints.
+"""Action-label rules (labelling/rules/) against the Panda's real commanded setpoints.
 
-The thresholds were measured first (docs/actions.md) and are set a little above: on full
+The thresholds were measured first (docs/results/2026-12-15-executability.md) and are set a little above: on full
 Lift Panda episodes controller_inverse lands ~1.0 mm (median) from the commanded setpoints,
 the fitted rule ~1.1-1.2 mm on held-out episodes, ilc 0.58-1.08 mm per episode (from
 0.78-1.55 for its start, controller_inverse), and the paper's next pose ~5.7 mm.
@@ -19,7 +19,8 @@ from lerobot_precise_labels.labelling.action_model import (
     fit_action_model,
     read_td_episodes,
 )
-from lerobot_precise_labels.labelling.actions import (
+from lerobot_precise_labels.labelling.episode import LabellerConfig, labels_from_ground_truth
+from lerobot_precise_labels.labelling.rules import (
     MODEL_FORMAT,
     ActionRuleConfig,
     ControllerInverseConfig,
@@ -30,10 +31,8 @@ from lerobot_precise_labels.labelling.actions import (
     WindowModel,
     refine_by_ilc,
     rule_from_record,
-    rule_gripper_leads,
     setpoints,
 )
-from lerobot_precise_labels.labelling.episode import LabellerConfig, labels_from_ground_truth
 
 
 @pytest.fixture(scope="module")
@@ -184,11 +183,11 @@ def test_records_and_models_from_before_the_release_lead_keep_one_lead(tmp_path)
     """Labels made when one lead served both directions are remade with that lead, not the new default."""
     old = rule_from_record({"type": "next_pose", "frames": 1, "gripper_lead_frames": 2})
     assert (old.gripper_lead_frames, old.gripper_release_lead_frames) == (2, 2)
-    assert rule_gripper_leads(old) == GripperLeads(2, 2)
+    assert old.gripper_leads() == GripperLeads(2, 2)
     model = {"format": MODEL_FORMAT, "offsets": [1], "position_weights": [1.0], "rotation_weights": [1.0],
              "position_bias_m": [0.0, 0.0, 0.0], "gripper_lead_frames": 3}
     (tmp_path / "old.json").write_text(json.dumps(model))
-    assert rule_gripper_leads(FittedConfig(model=tmp_path / "old.json")) == GripperLeads(3, 3)
+    assert FittedConfig(model=tmp_path / "old.json").gripper_leads() == GripperLeads(3, 3)
     with pytest.raises(ValueError, match="gripper_release_lead_frames must be >= 0"):
         NextPoseConfig(gripper_release_lead_frames=-1).validate()
 
@@ -266,7 +265,7 @@ def test_an_hd_lift_episode_labelled_with_the_default_rule_replays_on_the_panda(
 
     from lerobot_precise_labels.conversion.convert import ConvertConfig, convert
     from lerobot_precise_labels.envs.gym_env import RobosuitePreciseEnv
-    from lerobot_precise_labels.labelling.actions import DEFAULT_RULE
+    from lerobot_precise_labels.labelling.rules import DEFAULT_RULE
     from lerobot_precise_labels.labelling.transform import LabelConfig, label_dataset
     from lerobot_precise_labels.sim.generate import GenerateConfig, generate
 
@@ -298,19 +297,88 @@ def test_an_hd_lift_episode_labelled_with_the_default_rule_replays_on_the_panda(
 
 @pytest.mark.parametrize("robot", ["panda", "iiwa"])
 def test_the_controller_gains_table_matches_robosuites_controller_config(robot):
-    """The default rule reads each arm's gains from sim/robots.py (no simulator import at label
-    time); they must be what robosuite's controller config gives the rollout env."""
+    """The default rule reads each arm's gains from the contract's table (no simulator import at
+    label time); they must be what robosuite's controller config gives the rollout env."""
     import subprocess
     import sys
 
-    from lerobot_precise_labels.sim.factory import controller_gains
-    from lerobot_precise_labels.sim.robots import controller_gains_data
+    from lerobot_precise_labels.contract import controller_gains
+    from lerobot_precise_labels.sim.factory import robosuite_controller_gains
 
-    g = controller_gains(robot)
-    assert controller_gains_data(robot) == (g.kp, g.damping_ratio, g.control_freq_hz)
-    code = ("import sys\nfrom lerobot_precise_labels.labelling.actions import ControllerInverseConfig\n"
+    g = robosuite_controller_gains(robot)
+    assert controller_gains(robot) == g
+    code = ("import sys\nfrom lerobot_precise_labels.labelling.rules import ControllerInverseConfig\n"
             f"r = ControllerInverseConfig(robot={robot!r}).resolved()\n"
             "print(r.kp, r.damping_ratio, r.control_freq_hz, 'robosuite' in sys.modules, 'mujoco' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.split() == [str(g.kp), str(g.damping_ratio), str(g.control_freq_hz), "False", "False"]
+
+
+def test_a_rule_is_one_registered_class_and_every_part_of_the_chain_finds_it(tmp_path):
+    """Adding an action rule is one module holding one registered class (labelling/rules/ imports
+    every module it holds): this one, defined here, becomes a `label` choice, labels a trajectory,
+    describes itself on the dataset card and is run by the executability benchmark, with no other
+    file touched."""
+    import sys
+    from dataclasses import dataclass
+    from pathlib import Path
+
+    import draccus
+
+    from lerobot_precise_labels.hub import action_rule_sentence
+    from lerobot_precise_labels.labelling.rules import WindowFilter, benchmark_rules
+    from lerobot_precise_labels.labelling.transform import LabelConfig
+
+    @ActionRuleConfig.register_subclass("hold_pose_for_test")
+    @dataclass
+    class HoldPose(ActionRuleConfig):
+        """action[t] = pose at t (a robot told to stay where it is)."""
+
+        def window_filter(self) -> WindowFilter:
+            return WindowFilter(offsets=[1], position_weights=[0.0], rotation_weights=[0.0])
+
+        def describe(self) -> str:
+            return "the estimated pose at t itself"
+
+    try:
+        cfg = draccus.parse(LabelConfig, args=["--labeller.action.type=hold_pose_for_test"])
+        assert isinstance(cfg.labeller.action, HoldPose)
+        true = np.zeros((20, 10))
+        true[:, 0] = np.linspace(0.0, 0.1, 20)
+        true[:, 3:9] = [1, 0, 0, 0, 1, 0]
+        true[:, 9] = 0.08
+        action = labels_from_ground_truth(true, LabellerConfig(action=HoldPose())).action
+        np.testing.assert_allclose(action[:, :9], true[:, :9], atol=1e-6)
+        assert action_rule_sentence(HoldPose().to_record()) == "the estimated pose at t itself"
+        assert "hold_pose_for_test" in benchmark_rules(tmp_path / "model.json")
+        sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+        try:
+            from executability import rule_configs
+        finally:
+            sys.path.pop(0)
+        assert isinstance(rule_configs(tmp_path / "model.json")["hold_pose_for_test"], HoldPose)
+    finally:
+        ActionRuleConfig.get_known_choices().pop("hold_pose_for_test")
+
+
+def test_every_module_of_the_rules_package_registers_its_rule():
+    """The package finds its rules by listing its own modules: each rule module registers one rule
+    whose class lives there, and the built-in set is what the docs name."""
+    import importlib
+    import pkgutil
+
+    import lerobot_precise_labels.labelling.rules as rules
+
+    modules = {m.name for m in pkgutil.iter_modules(rules.__path__)} - {"base", "window"}
+    registered = {name: cls.__module__.rsplit(".", 1)[-1] for name, cls in ActionRuleConfig.get_known_choices().items()}
+    assert set(registered.values()) == modules, registered
+    assert registered == {"next_pose": "next_pose", "controller_inverse": "controller_inverse", "fitted": "fitted",
+                          "ilc": "ilc"}
+    for name, cls in ActionRuleConfig.get_known_choices().items():
+        rule = cls(model=None) if cls.needs_action_model else cls()
+        assert cls.describe is not ActionRuleConfig.describe, name
+        assert cls.window_filter is not ActionRuleConfig.window_filter, name
+        if not cls.needs_action_model:
+            assert isinstance(rule.describe(), str) and rule.describe()
+        importlib.import_module(cls.__module__)

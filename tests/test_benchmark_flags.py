@@ -40,7 +40,7 @@ def _load(path: Path):
 
 
 def test_every_benchmark_is_covered():
-    assert len(SCRIPTS) == 17 and all("argparse" not in p.read_text() for p in SCRIPTS)
+    assert len(SCRIPTS) == 18 and all("argparse" not in p.read_text() for p in SCRIPTS)
 
 
 @pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.stem)
@@ -108,7 +108,7 @@ def test_executability_rows_subset_and_its_verdict():
     result = {"rows": {"td_setpoints": both([1, 1, 1, 1], 1.0), "hd/next_pose_4": both([1, 1, 1, 1], 1.05, 3.0),
                        "hd/ilc": both([1, 1, 1, 0], 1.0, 1.0)}}
     v = ex.verdict(result)
-    assert v["rules_not_run"] == ["next_pose_1", "controller_inverse", "fitted"]
+    assert v["rules_not_run"] == ["controller_inverse", "fitted", "next_pose_1"]  # the registry's order
     assert v["rules_meeting_target"] == ["next_pose_4"] and v["best_hd_rule"] == "next_pose_4"
     ilc = v["per_rule"]["ilc"]["closed"]
     assert ilc["success_gap_points"] == -25.0 and ilc["gap_inside_noise"] is True
@@ -373,13 +373,16 @@ def test_scene_figure_shows_each_sets_outcome_per_scene(tmp_path):
 
 
 def test_policy_benchmarks_know_every_paper_task_by_the_registrys_names():
-    """policy_lowdim's alias table (kept so that --status needs no simulator) agrees with the
-    task registry, and every task of the paper's table has a declared scale."""
-    from lerobot_precise_labels.sim.tasks import get_task
+    """policy_lowdim reads each task's scale from the task's own module (no table of its own), and
+    every task of the paper's table has one, under the registry's names and aliases."""
+    from lerobot_precise_labels.sim.tasks import available_tasks, get_task
 
     _load(BENCHMARKS / "policy_lowdim.py")
     pl = sys.modules["bench_policy_lowdim"]
-    for alias, task in pl.TASK_ALIASES.items():
-        assert get_task(alias).task_id == task
-    for name in ("square_d0", "stack_d0", "coffee_d1", "threading_d0", "three_piece_assembly_d0", "lift"):
+    for name in ("square_d0", "stack_d0", "coffee_d1", "coffee", "threading_d0", "three_piece_assembly_d0", "lift"):
         assert pl.canonical_task(name) == get_task(name).task_id and pl.canonical_task(name) in pl.TASK_DEFAULTS
+    for task in available_tasks():
+        policy = get_task(task).policy
+        assert (task in pl.TASK_DEFAULTS) == (policy is not None), task
+        if policy is not None:
+            assert pl.TASK_DEFAULTS[task]["demos"] == policy.demos and pl.TASK_DEFAULTS[task]["steps"] == policy.steps

@@ -18,11 +18,16 @@ def test_help(name, capsys):
 
 
 def test_label_help_lists_the_real_rig_options(capsys):
+    """`label --help` shows what a real rig's user sets; the simulated sensor model is simulation's
+    (benchmarks and tests pass it to `label_dataset` in Python), not a flag of `label`."""
     with pytest.raises(SystemExit):
         main(["label", "--help"])
     out = capsys.readouterr().out
-    for flag in ("--labeller.rig.sensor", "--labeller.self_calibration.enabled", "--labeller.action.type"):
+    for flag in ("--labeller.self_calibration.enabled", "--labeller.action.type", "--labeller.tool_rgba",
+                 "--input_root", "--output_root"):
         assert flag in out
+    for flag in ("--labeller.rig.", "sensor_model", "calibration_error"):
+        assert flag not in out, flag
 
 
 def test_commands_keep_the_console_quiet(lift_td_hd, tmp_path):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -89,3 +90,45 @@ def test_dataset_guide_names_the_camera_keys_the_converter_writes():
     assert "rig_<name>" not in guide
     for name in RigConfig().reconstruction_camera_names:
         assert f"`{name}`" in guide, name
+
+
+# The package's rooms from the bottom up: a module imports only from its own room or a lower one.
+# labelling sits below sim so that labelling a real recording never needs the simulator.
+LAYERS = (
+    {"__init__", "contract", "geometry", "camera_geometry", "checks", "tool_colour", "lazy", "compat", "io", "scale",
+     "training"},
+    {"labelling", "mixing", "hub"},
+    {"sim"},
+    {"conversion", "envs"},
+    {"cli"},
+)
+# lower -> higher imports allowed inside a function, each with its reason
+LAZY_UPWARD = {("labelling.rules.ilc", "sim.free_space"),  # the ilc rule simulates the robot's arm
+               ("labelling.transform", "sim.robot_check")}  # a joint-state anchor: the robot's kinematics
+
+
+def test_no_room_imports_from_a_higher_one():
+    import ast
+
+    package = Path(__file__).resolve().parents[1] / "lerobot_precise_labels"
+    rank = {room: i for i, rooms in enumerate(LAYERS) for room in rooms}
+    found = set()
+    for f in sorted(package.rglob("*.py")):
+        rel = f.relative_to(package).with_suffix("")
+        parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts
+        module = ".".join(parts) or "__init__"
+        room = parts[0] if parts else "__init__"
+        found.add(room)
+        for node in ast.walk(ast.parse(f.read_text())):
+            if not (isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("lerobot_precise_labels.")):
+                continue
+            target = node.module.removeprefix("lerobot_precise_labels.")
+            target_room = target.split(".")[0]
+            assert room in rank and target_room in rank, f"{f}: room {room!r} or {target_room!r} has no layer"
+            if rank[target_room] <= rank[room]:
+                continue
+            lazy = node.col_offset > 0
+            assert lazy and (module, target) in LAZY_UPWARD, (
+                f"{f.relative_to(package.parent)}:{node.lineno} imports {node.module} from a higher room "
+                f"({room} -> {target_room})")
+    assert found == set(rank), sorted(set(rank) ^ found)

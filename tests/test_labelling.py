@@ -16,14 +16,15 @@ from test_convert import _shorten
 
 from lerobot_precise_labels.conversion.convert import ConvertConfig, convert
 from lerobot_precise_labels.geometry import matrix_from_rot6d, rotation_angle_deg
-from lerobot_precise_labels.labelling.actions import GripperLeads, NextPoseConfig
 from lerobot_precise_labels.labelling.episode import (
     LabellerConfig,
     LabellingError,
+    colour_report,
     dataset_camera_frames,
     gripper_commands,
     label_episode,
 )
+from lerobot_precise_labels.labelling.rules import GripperLeads, NextPoseConfig
 from lerobot_precise_labels.sim.generate import GenerateConfig, generate
 
 FRAMES = 80
@@ -72,10 +73,10 @@ def test_labels_are_accurate(episode):
 
 def test_labels_survive_depth_noise(episode):
     """Range-dependent noise (~1 mm at 1 m), dropped and flying pixels: median <= 3 mm (issue target)."""
-    from lerobot_precise_labels.labelling.rig_model import RigModelConfig
+    from lerobot_precise_labels.sim.rig_model import RigModelConfig
 
     _, frames, truth, commanded = episode
-    labels = label_episode(frames, LabellerConfig(rig=RigModelConfig(sensor="white", seed=1)))
+    labels = label_episode(map(RigModelConfig(sensor="white", seed=1).degrader(0), frames), LabellerConfig())
     pos, rot, opening = _errors(labels.state, truth)
     assert labels.flagged.mean() <= 0.1
     # the default action rule differentiates the trajectory: on noisy labels its setpoints must
@@ -281,7 +282,6 @@ def test_label_command_writes_a_labelled_dataset_and_resumes(episode, tmp_path):
 
     # another action rule from the same tracked poses (--poses_from): state and quality columns
     # are copied, only the actions follow the new rule; other tracking settings are refused
-    from lerobot_precise_labels.labelling.rig_model import RigModelConfig
     from lerobot_precise_labels.labelling.smoothing import PoseSmoothingConfig
     from lerobot_precise_labels.labelling.transform import LabelConfig, label_dataset
 
@@ -307,9 +307,9 @@ def test_label_command_writes_a_labelled_dataset_and_resumes(episode, tmp_path):
     np.testing.assert_allclose(raw_state, np.asarray(a["label.raw_state"]), atol=1e-6)
     smoothing_mm = np.linalg.norm(raw_state[:, :3] - state[:, :3], axis=1) * 1000
     assert 0 < np.median(smoothing_mm) < 0.2, np.median(smoothing_mm)  # clean depth: the smoother barely moves it
-    with pytest.raises(LabellingError, match=r"--labeller\.rig\.sensor=none \(this run: stereo\)"):
+    with pytest.raises(LabellingError, match=r"--labeller\.erode_px=0 \(this run: 2\)"):
         label_dataset(LabelConfig(input_root=ds.root, output_root=tmp_path / "x", poses_from=out,
-                                  labeller=LabellerConfig(rig=RigModelConfig(sensor="stereo"))), show_progress=False)
+                                  labeller=LabellerConfig(erode_px=2)), show_progress=False)
     assert not (tmp_path / "x").exists() and not (tmp_path / "x.partial").exists()
 
 
@@ -384,8 +384,8 @@ def test_tool_point_settings_are_labeller_fields():
 
 def test_next_pose_rule_uses_the_pose_k_frames_later():
     from lerobot_precise_labels.geometry import rot6d_from_matrix
-    from lerobot_precise_labels.labelling.actions import NextPoseConfig
     from lerobot_precise_labels.labelling.episode import labels_from_ground_truth
+    from lerobot_precise_labels.labelling.rules import NextPoseConfig
 
     T = 12
     true = np.zeros((T, 10), dtype=np.float32)
@@ -408,21 +408,21 @@ def test_self_calibration_removes_a_calibration_error(episode):
     """A 1.5 mm / 0.15 deg error per camera (a good checkerboard calibration): self-calibration
     from the tool's own frames moves every camera back, and the labels follow."""
     from lerobot_precise_labels.labelling.gripper_model import panda_gripper_model
-    from lerobot_precise_labels.labelling.rig_model import CalibrationErrorConfig, RigDegrader, RigModelConfig
     from lerobot_precise_labels.labelling.self_calibration import (
         SelfCalibrationConfig,
         apply_corrections,
         self_calibrate,
     )
+    from lerobot_precise_labels.sim.rig_model import CalibrationErrorConfig, RigDegrader, RigModelConfig
 
     _, frames, truth, _ = episode
     rig = RigModelConfig(calibration_error=CalibrationErrorConfig(translation_m=0.0015, rotation_deg=0.15), seed=2)
-    cfg = LabellerConfig(rig=rig)
-    before = label_episode(frames, cfg).state
+    cfg = LabellerConfig()
     degraded = [RigDegrader(rig)(v) for v in frames]
+    before = label_episode(degraded, cfg).state
     result = self_calibrate(degraded, panda_gripper_model(cfg.model_spacing_m), cfg.colour_range(),
                             cfg=SelfCalibrationConfig(enabled=True, max_frames=len(frames), iterations=3))
-    after = label_episode(frames, cfg, corrections=result.corrections).state
+    after = label_episode(degraded, cfg, corrections=result.corrections).state
 
     # What the tool shows is how the cameras sit relative to each other (below). A motion shared
     # by every camera is the choice of world frame, which it cannot see: the labels keep the
@@ -459,15 +459,14 @@ def test_label_command_self_calibrates_once_and_records_it(lift_td_hd, tmp_path)
     import json
 
     from lerobot_precise_labels.contract import SIDECAR
-    from lerobot_precise_labels.labelling.rig_model import CalibrationErrorConfig, RigModelConfig
     from lerobot_precise_labels.labelling.self_calibration import SelfCalibrationConfig
     from lerobot_precise_labels.labelling.transform import LabelConfig, label_dataset, plan_labelling
+    from lerobot_precise_labels.sim.rig_model import CalibrationErrorConfig, RigModelConfig
 
-    labeller = LabellerConfig(
-        rig=RigModelConfig(calibration_error=CalibrationErrorConfig(translation_m=0.0015, rotation_deg=0.15)),
-        self_calibration=SelfCalibrationConfig(enabled=True, max_frames=60, iterations=2))
+    labeller = LabellerConfig(self_calibration=SelfCalibrationConfig(enabled=True, max_frames=60, iterations=2))
+    sensor = RigModelConfig(calibration_error=CalibrationErrorConfig(translation_m=0.0015, rotation_deg=0.15))
     out = tmp_path / "selfcal"
-    plan = plan_labelling(LabelConfig(input_root=lift_td_hd["hd"], output_root=out, labeller=labeller))
+    plan = plan_labelling(LabelConfig(input_root=lift_td_hd["hd"], output_root=out, labeller=labeller), sensor)
     saved = json.loads((out.with_name("selfcal.partial") / "self_calibration.json").read_text())
     assert plan.calibration == saved and saved["frames_used"] >= 40
     cams = saved["cameras"]
@@ -476,9 +475,12 @@ def test_label_command_self_calibrates_once_and_records_it(lift_td_hd, tmp_path)
     # resume: the stored result is used as it is (not recomputed)
     (out.with_name("selfcal.partial") / "self_calibration.json").write_text(json.dumps({**saved, "frames_used": -1}))
     label_dataset(LabelConfig(input_root=lift_td_hd["hd"], output_root=out, labeller=labeller, resume=True),
-                  show_progress=False)
+                  show_progress=False, sensor=sensor)
     sidecar = json.loads((out / SIDECAR).read_text())
     assert sidecar["labelling"]["self_calibration"]["frames_used"] == -1
+    # the simulated rig is provenance of the labels, not a labeller setting
+    assert sidecar["labelling"]["simulated_sensor"] == sensor.to_record()
+    assert "rig" not in sidecar["labelling"]["labeller"]
     assert sidecar["labelling"]["self_calibration"]["cameras"] == cams
 
 
@@ -557,8 +559,8 @@ def test_identity_check_passes_every_right_fit_under_depth_noise(episode):
     from lerobot_precise_labels.labelling.gripper_model import panda_gripper_model
     from lerobot_precise_labels.labelling.identity import IdentityCheckConfig, model_explained
     from lerobot_precise_labels.labelling.observe import fuse_tool_points
-    from lerobot_precise_labels.labelling.rig_model import RigDegrader, RigModelConfig
     from lerobot_precise_labels.labelling.tracker import GripperTracker
+    from lerobot_precise_labels.sim.rig_model import RigDegrader, RigModelConfig
 
     _, frames, truth, _ = episode
     cfg = LabellerConfig()
@@ -595,6 +597,11 @@ def test_a_tool_painted_like_the_cube_is_right_or_flagged_in_every_frame(tmp_pat
     wrong = (pos > 5.0) | (rot > 5.0)
     assert not (wrong & ~labels.flagged).any(), f"frames {np.flatnonzero(wrong & ~labels.flagged)} wrong, unflagged"
     assert (~labels.flagged).sum() >= FRAMES // 2  # most frames are still labelled
+    # and the episode says so: the cube is a second object of the tool's colour, seen before the grasp
+    report = colour_report(labels)
+    assert report.suspicious and len(report.frames) >= 10 and report.frames[0] < 10, report
+    assert report.cameras and report.largest_voxels >= 60, report
+    assert "a second object of the tool's colour" in report.text("episode 0") and "colour-check" in report.text("e")
 
 
 def test_an_already_labelled_input_is_refused_before_any_work(lift_td_hd, tmp_path):
@@ -656,3 +663,49 @@ def test_a_simulated_dataset_is_not_self_calibrated_by_default(lift_td_hd):
     assert labelling["labeller"]["self_calibration"]["enabled"] is False and "self_calibration" not in labelling
     # the labelled dataset is named after its output root (input local/lift_hd, output .../hd_labelled)
     assert sidecar["repo_id"] == "local/hd_labelled", sidecar["repo_id"]
+
+
+def test_the_label_command_with_the_default_rule_never_loads_the_simulator(lift_td_hd, tmp_path):
+    """`label` on an HD dataset with the default rule (controller_inverse, gains from the contract,
+    the gripper's meshes shipped as data) runs end to end with robosuite and MuJoCo never imported."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "labelled"
+    code = ("import sys, json\nfrom lerobot_precise_labels.cli import main\n"
+            f"try:\n    main(['label', '--input_root={lift_td_hd['hd']}', '--output_root={out}', '--workers=1'])\n"
+            "except SystemExit as e:\n    assert not e.code, e.code\n"
+            "print('LOADED', json.dumps([m for m in ('robosuite', 'mujoco') if m in sys.modules]))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    loaded = [line for line in proc.stdout.splitlines() if line.startswith("LOADED")]
+    assert loaded == ["LOADED []"], proc.stdout[-2000:]
+    labelled = json.loads((out / "meta" / "precise_labels.json").read_text())["labelling"]
+    assert labelled["action_rule"]["type"] == "controller_inverse"
+
+
+def test_the_shipped_gripper_meshes_are_robosuites():
+    """The labeller's CAD file (labelling/assets/) equals what robosuite's PandaGripper compiles to."""
+    from lerobot_precise_labels.labelling.gripper_model import load_gripper_mesh
+    from lerobot_precise_labels.sim.gripper_cad import robosuite_gripper_mesh
+
+    shipped, fresh = load_gripper_mesh(), robosuite_gripper_mesh()
+    assert sorted(shipped) == sorted(fresh)
+    for key, value in fresh.items():
+        assert shipped[key].dtype == value.dtype and shipped[key].shape == value.shape, key
+        np.testing.assert_array_equal(shipped[key], value, err_msg=key)
+    assert len(shipped["hand_visual_faces"]) > 1000  # a mesh, not a placeholder
+
+
+def test_a_clean_episode_shows_its_colour_nowhere_else_and_a_still_one_is_called_static(episode):
+    """The tool's own colour, nothing else painted: no frame has a second object of it and the
+    tracked cluster moves. The same views frozen on one frame: the cluster never moves, and the
+    report says so."""
+    _, frames, _, _ = episode
+    labels = label_episode(frames[:40])
+    report = colour_report(labels)
+    assert report.frames == [] and not report.static and not report.suspicious, report
+    assert labels.colour_elsewhere_voxels.shape == (40,) and labels.tool_voxels.min() > 50
+    assert labels.colour_elsewhere_by_camera.shape == (40, len(frames[0]))
+    still = colour_report(label_episode([frames[0]] * 30))
+    assert still.static and still.suspicious and "never moved" in still.text("episode 0"), still

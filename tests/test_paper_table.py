@@ -99,6 +99,7 @@ def test_flags_refuse_unknown_rows_tasks_and_scales():
         assert r.returncode != 0 and says in r.stderr, r.stderr
 
 
+@pytest.mark.e2e
 @pytest.mark.timeout(1200)
 def test_a_tiny_table_runs_resumes_and_reports_without_overwriting(lift_td_hd, tmp_path):
     """Two TD rows of lift at 2 training steps and 1 scene: real lerobot-train / lerobot-eval."""

@@ -17,7 +17,7 @@ from lerobot_precise_labels.labelling.rig_calibration import (
     calibrate,
     read_rig_calibration,
 )
-from lerobot_precise_labels.labelling.rig_model import distort_image
+from lerobot_precise_labels.sim.rig_model import distort_image
 
 # strong barrel distortion (a typical RealSense colour lens is ~-0.05 to 0.15)
 K1 = -0.3

@@ -1,4 +1,4 @@
-"""The real-rig model (labelling/rig_model.py): each error is there, with its stated size."""
+"""The real-rig model (sim/rig_model.py): each error is there, with its stated size."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from lerobot_precise_labels.labelling.episode import LabellerConfig
-from lerobot_precise_labels.labelling.rig_model import (
+from lerobot_precise_labels.sim.rig_model import (
     SENSOR_PRESETS,
     CalibrationErrorConfig,
     DepthSensorModel,
@@ -115,10 +115,12 @@ def test_bad_rig_model_is_refused_and_round_trips():
         CalibrationErrorConfig(translation_m=-1.0)
     with pytest.raises(ValueError, match="correlated_share must be in"):
         DepthSensorModel(correlated_share=1.5)
-    cfg = LabellerConfig(rig=RigModelConfig(sensor="tof", calibration_error=CalibrationErrorConfig(rotation_deg=0.1)))
-    back = LabellerConfig.from_record(cfg.to_record())
-    assert back.rig == cfg.rig
-    old = cfg.to_record()
-    old.pop("rig")
-    old["depth_noise"] = {"enabled": True, "seed": 4}  # a dataset labelled before rig_model.py
-    assert LabellerConfig.from_record(old).rig == RigModelConfig(sensor="white", seed=4)
+    rig = RigModelConfig(sensor="tof", calibration_error=CalibrationErrorConfig(rotation_deg=0.1))
+    assert RigModelConfig(**rig.to_record()) == rig
+    # the simulated rig is not a labeller setting: records of datasets labelled when it was one
+    # (as "rig", or before that as "depth_noise") read back to the labeller they were made with
+    cfg = LabellerConfig()
+    for old_key, old_value in (("rig", rig.to_record()), ("depth_noise", {"enabled": True, "seed": 4})):
+        old = {**cfg.to_record(), old_key: old_value}
+        assert LabellerConfig.from_record(old) == cfg, old_key
+    assert not hasattr(cfg, "rig")

@@ -20,7 +20,6 @@ from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 from scipy.spatial.transform import Rotation
 
 from lerobot_precise_labels.conversion.scene_sync import apply_recorded_geom_sizes
-from lerobot_precise_labels.conversion.schema import action_vector, state_vector
 from lerobot_precise_labels.envs import RobosuitePreciseEnv, RobosuitePreciseEnvConfig, robosuite_action
 from lerobot_precise_labels.geometry import matrix_from_rot6d, rotation_angle_deg
 from lerobot_precise_labels.sim.cameras import render_rgb
@@ -29,6 +28,7 @@ from lerobot_precise_labels.sim.factory import make_env as make_scene
 from lerobot_precise_labels.sim.ground_truth import FINGER_JOINTS, GRIP_SITE, tool_state
 from lerobot_precise_labels.sim.object_state import environment_state
 from lerobot_precise_labels.sim.tasks import get_task
+from lerobot_precise_labels.sim.vectors import action_vector, state_vector
 
 PIXELS, LOW_DIM = "pixels_agent_pos", "environment_state_agent_pos"
 _ENVS: dict = {}

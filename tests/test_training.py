@@ -25,6 +25,7 @@ def _run(cmd: list[str], cwd: Path) -> subprocess.CompletedProcess:
     return proc
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("recipe, images", [("lift_smoke.yaml", True), ("lift_smoke_lowdim.yaml", False)])
 def test_smoke_recipe_trains_evaluates_and_checkpoints(lift_td_hd, tmp_path, recipe, images):
     """lerobot-train and lerobot-eval as a user runs them: no --env.discover_packages_path, the env

@@ -58,3 +58,24 @@ def test_missing_frame_names_file_episode_and_frame(hd):
         list(decode_episode_frames(video, [99], hd.tolerance_s))
     frames = list(decode_episode_frames(video, range(video.num_frames), hd.tolerance_s))
     assert len(frames) == video.num_frames and frames[0].dtype == np.uint16 and frames[0].ndim == 2
+
+
+def test_a_video_damaged_mid_file_names_the_file_and_episode(lift_td_hd, tmp_path):
+    """Bytes overwritten in the middle of a video: FFmpeg's own error names neither the file nor
+    the frame; the read says which file and episode, and what to do."""
+    import os
+    import shutil
+
+    root = tmp_path / "hd"
+    shutil.copytree(lift_td_hd["hd"], root)
+    ds = LeRobotDataset("local/lift_hd", root=root, depth_output_unit="m")
+    video = episode_video(ds, 1, "observation.images.rig_front_left")
+    data = bytearray(video.path.read_bytes())
+    middle = len(data) // 2
+    data[middle:middle + 4000] = np.random.default_rng(0).integers(0, 256, 4000, dtype=np.uint8).tobytes()
+    video.path.write_bytes(bytes(data))
+    assert os.path.getsize(video.path) == len(data)
+    with pytest.raises(EpisodeFrameError, match=rf"{video.path}: episode \d: the video is damaged"):
+        for e in range(ds.meta.total_episodes):
+            list(decode_episode_frames(episode_video(ds, e, video.key), range(ds.meta.episodes[e]["length"]),
+                                       ds.tolerance_s))

@@ -8,7 +8,7 @@ features that still exist. It also keeps the removed videos' ``videos/<feature>/
 columns, and every item read builds the whole episode row: a square HD dataset slimmed to its
 low-dim columns (161 episode columns against 129) fetched a 64-sample training batch in
 0.057 s, 0.036 s once they were dropped, and the TD one in 0.038 s (medians of 5 x 640 items;
-LeRobot's ``data_s`` was 0.065 against 0.039 s in ``lerobot-train``; docs/actions.md).
+LeRobot's ``data_s`` was 0.065 against 0.039 s in ``lerobot-train``; docs/results/2026-12-19-policy_square.md).
 :func:`drop_stale_episode_columns` removes both kinds of column, which makes
 the metadata what a dataset created without the features would hold.
 

@@ -31,12 +31,12 @@ from lerobot_precise_labels.contract import (
     rgb_key,
 )
 from lerobot_precise_labels.conversion.scene_sync import apply_recorded_geom_sizes
-from lerobot_precise_labels.conversion.schema import action_vector, state_vector
 from lerobot_precise_labels.conversion.sources import SourceDemo, load_demo
 from lerobot_precise_labels.scale.progress import counted
 from lerobot_precise_labels.sim.cameras import render_rgb, render_rgbd
 from lerobot_precise_labels.sim.ground_truth import tool_state
 from lerobot_precise_labels.sim.object_state import environment_state
+from lerobot_precise_labels.sim.vectors import action_vector, state_vector
 
 
 @dataclass

@@ -20,9 +20,9 @@ tensors; ``LEROBOT_PRECISE_LABELS_COMPAT=0`` keeps LeRobot's original).
 """
 
 from lerobot_precise_labels.compat.lerobot_column_query import install as _install_column_query
-from lerobot_precise_labels.conversion.schema import robosuite_action  # the env's action mapping, re-exported
 from lerobot_precise_labels.envs.configs import ENV_TYPE, RobosuitePreciseEnvConfig
 from lerobot_precise_labels.envs.gym_env import RobosuitePreciseEnv
+from lerobot_precise_labels.sim.vectors import robosuite_action  # the env's action mapping, re-exported
 
 _install_column_query()
 

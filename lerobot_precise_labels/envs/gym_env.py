@@ -28,7 +28,6 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from lerobot_precise_labels.conversion.schema import robosuite_action, state_vector
 from lerobot_precise_labels.sim.cameras import render_rgb
 from lerobot_precise_labels.sim.episode import reset_to_scene_seed
 from lerobot_precise_labels.sim.factory import CONTROL_FREQ_HZ, make_env, robosuite_robot_name
@@ -36,6 +35,7 @@ from lerobot_precise_labels.sim.ground_truth import tool_state
 from lerobot_precise_labels.sim.object_state import environment_state, environment_state_dim
 from lerobot_precise_labels.sim.rig import RigConfig
 from lerobot_precise_labels.sim.tasks import get_task
+from lerobot_precise_labels.sim.vectors import robosuite_action, state_vector
 
 OBS_TYPES = ("pixels_agent_pos", "environment_state_agent_pos")
 RENDER_CAMERA = "agentview"

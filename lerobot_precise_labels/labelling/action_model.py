@@ -21,14 +21,13 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_precise_labels.geometry import matrix_from_rot6d, rotation_angle_deg
-from lerobot_precise_labels.labelling.actions import (
+from lerobot_precise_labels.labelling.rules import (
     ControllerInverseConfig,
     GripperLeads,
     NextPoseConfig,
     WindowModel,
     apply_window_filter,
     fit_window_model,
-    rule_filter,
 )
 
 
@@ -171,8 +170,8 @@ def fit_model(train: list[TdEpisode], test: list[TdEpisode], cfg: FitActionModel
         held_out = {"episodes": [ep.index for ep in test], "fitted": setpoint_errors(test, filt),
                     "gripper_agreement": round(gripper_agreement(test, lead), 4),
                     # the other rules on the same held-out episodes, for comparison
-                    "next_pose_1": setpoint_errors(test, rule_filter(NextPoseConfig(frames=1))),
-                    "controller_inverse": setpoint_errors(test, rule_filter(ControllerInverseConfig()))}
+                    "next_pose_1": setpoint_errors(test, NextPoseConfig(frames=1).window_filter()),
+                    "controller_inverse": setpoint_errors(test, ControllerInverseConfig().window_filter())}
     return WindowModel(
         offsets=[int(o) for o in filt.offsets], position_weights=filt.position_weights.round(6).tolist(),
         rotation_weights=filt.rotation_weights.round(6).tolist(), position_bias_m=filt.position_bias_m.round(7).tolist(),

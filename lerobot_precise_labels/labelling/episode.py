@@ -1,7 +1,7 @@
 """Label one episode: per-frame tool pose and opening -> state, action and quality columns.
 
 ``observation.state[t]`` = estimated pose + opening at t; ``action[t]`` = the setpoint that the
-action rule (``LabellerConfig.action``, :mod:`~lerobot_precise_labels.labelling.actions`)
+action rule (``LabellerConfig.action``, :mod:`~lerobot_precise_labels.labelling.rules`)
 derives from the estimated trajectory + a gripper command derived from the estimated opening.
 
 Gripper command rule (the person's intent, read off the fingers): the command is a state that
@@ -9,7 +9,7 @@ turns *close* (+1) where the fingers start to close (seen ``gripper_lead_frames`
 *open* (-1) where they start to open (seen ``gripper_release_lead_frames`` ahead) or are fully
 open, and holds in between. A gripper that holds an object stays closed until the fingers part;
 releasing reads as open the release lead before they do (a released grip creeps before it
-opens: :class:`~lerobot_precise_labels.labelling.actions.GripperLeads`). An episode that starts
+opens: :class:`~lerobot_precise_labels.labelling.rules.GripperLeads`). An episode that starts
 with the fingers short of fully open and not opening starts closed (holding). Where the
 episode ends within a lead, the motion of its last frames is taken to go on. The opening is
 first median-filtered over ``opening_smoothing_frames`` (it removes single-frame noise and
@@ -33,22 +33,20 @@ import numpy as np
 
 from lerobot_precise_labels.checks import require_at_least
 from lerobot_precise_labels.geometry import rot6d_from_matrix
-from lerobot_precise_labels.labelling.actions import (
-    ActionRuleConfig,
-    GripperLeads,
-    default_rule,
-    rule_from_record,
-    rule_gripper_leads,
-    setpoints,
-)
 from lerobot_precise_labels.labelling.gripper_model import MAX_OPENING_M, panda_gripper_model
 from lerobot_precise_labels.labelling.identity import (
     DepthAgreementConfig,
     IdentityCheckConfig,
     model_explained,
 )
-from lerobot_precise_labels.labelling.observe import CameraFrame, ToolPointsConfig, fuse_tool_points
-from lerobot_precise_labels.labelling.rig_model import RigDegrader, RigModelConfig
+from lerobot_precise_labels.labelling.observe import CameraFrame, ToolPointsConfig, fuse_tool_views
+from lerobot_precise_labels.labelling.rules import (
+    ActionRuleConfig,
+    GripperLeads,
+    default_rule,
+    rule_from_record,
+    setpoints,
+)
 from lerobot_precise_labels.labelling.self_calibration import (
     CameraCorrection,
     SelfCalibrationConfig,
@@ -83,15 +81,12 @@ class LabellerConfig:
     # the same projection gives each camera's depth offset against the fit: a frame where one
     # camera sees the tool nearer or farther than the others is flagged (labelling/identity.py)
     depth_agreement: DepthAgreementConfig = field(default_factory=DepthAgreementConfig)
-    # off by default; on, clean simulated views are seen as a real rig would see them (sensor
-    # model + calibration error, labelling/rig_model.py) before segmentation
-    rig: RigModelConfig = field(default_factory=RigModelConfig)
     # refine each camera's extrinsics and depth scale from the tool before labelling
     # (labelling/self_calibration.py; `label` runs it once per dataset and stores the result)
     self_calibration: SelfCalibrationConfig = field(default_factory=SelfCalibrationConfig)
     # How action[t] is built from the estimated trajectory (--labeller.action.type=next_pose |
     # controller_inverse | fitted | ilc). The default is the rule benchmarks/executability.py found
-    # best on the Panda (docs/actions.md); next_pose with frames=1 is the paper's rule.
+    # best on the Panda (docs/results/2026-12-18-executability_n20.md); next_pose with frames=1 is the paper's rule.
     action: ActionRuleConfig = field(default_factory=default_rule)
     gripper_open_margin_m: float = 0.004  # "fully open" = within this of the maximum opening
     gripper_motion_m: float = 0.001  # smaller changes over a gripper lead are "not moving"
@@ -102,14 +97,11 @@ class LabellerConfig:
     # "moving" threshold in units of the noise on the opening's changes over a lead (0: off)
     gripper_noise_multiple: float = 5.0
     # a finger event counts only when the fingers then travel this far in its direction within
-    # GRIPPER_CONFIRM_FRAMES after its lead (0: off). Why: the estimated opening of a held needle
-    # (threading, clean depth) crept 12.5 -> 15.8 mm after the grasp; the rule read it as a
-    # release and held "open" to the episode's end, and the replay dropped the needle. On 127
-    # episodes of the six tasks (runs/executability: TD, fit and HD demonstrations, true
-    # openings) agreement with the true commands 99.47 -> 99.87 per cent; on the 30 HD
-    # episodes' estimated openings 97.24 -> 99.55 per cent (no percent sign here: argparse
-    # formats this help text); 5 mm left a true-opening creep in two stack episodes.
-    # Objects wider than the maximum opening less this cannot be seen grasped.
+    # GRIPPER_CONFIRM_FRAMES after its lead (0: off): an estimated opening that creeps while the
+    # grip holds (a thin object seen through noisy depth) is not a release, while a real grasp or
+    # release of these tasks' objects moves the fingers 10 mm within a few frames. Objects wider
+    # than the maximum opening less this cannot be seen grasped. The runs that set it:
+    # docs/results/2026-12-17-executability_reruns.md
     gripper_event_travel_m: float = 0.01
     # local-polynomial smoother over the estimated pose track (labelling/smoothing.py)
     pose_smoothing: PoseSmoothingConfig = field(default_factory=PoseSmoothingConfig)
@@ -149,14 +141,14 @@ class LabellerConfig:
         d["points"] = ToolPointsConfig(**d.get("points", {}))  # older records: the then fixed values
         # a record holds the resolved choice; one without it had no self-calibration
         d["self_calibration"] = SelfCalibrationConfig(**{"enabled": False, **d.get("self_calibration", {})})
-        d["rig"] = RigModelConfig(**d["rig"]) if "rig" in d else RigModelConfig()
         # datasets labelled before the identity check: what made their labels had none
         d["identity"] = IdentityCheckConfig(**d["identity"]) if "identity" in d else IdentityCheckConfig(enabled=False)
         d["depth_agreement"] = (DepthAgreementConfig(**d["depth_agreement"]) if "depth_agreement" in d
                                 else DepthAgreementConfig(enabled=False))
-        old = d.pop("depth_noise", None)  # datasets labelled before rig_model.py: the white model
-        if old and old.get("enabled"):
-            d["rig"] = RigModelConfig(sensor="white", seed=int(old.get("seed", 0)))
+        # records from when the labeller's config carried the simulated rig model (now the
+        # labelling record's "simulated_sensor", sim/rig_model.py): not a labeller setting
+        d.pop("rig", None)
+        d.pop("depth_noise", None)
         d["tool_rgba"] = None if d.get("tool_rgba") is None else tuple(d["tool_rgba"])
         d["action"] = rule_from_record(d["action"])
         # records from before the smoothers and the noise-aware gripper rule: what made their labels
@@ -185,13 +177,20 @@ class EpisodeLabels:
     reinitialised: np.ndarray  # (T,) bool
     flagged: np.ndarray  # (T,) bool: no trustworthy estimate; the state repeats the nearest good one
     raw_state: np.ndarray | None = None  # (T, 10) float32: the same before the temporal smoothers
-    # (P, 3) float32, one ``IlcPass.as_row()`` per refinement pass of the action rule (ilc; none for the window
+    # (P, 3) float32, one ``RefinementPass.as_row()`` per refinement pass of the action rule (ilc; none for the window
     # filters): the simulated arm's tracking error, position median and p95 (mm), rotation median (deg)
     refinement: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
     # (T, C) float32: per frame and camera, the median observed - model depth of the tool (NaN: not
     # measured); labelling/identity.py. Empty for labels not tracked from views
     camera_depth_offset_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), np.float32))
     depth_disagreement: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # (T,): flagged, cameras disagree
+    # (T,) int32: voxels of the tool's colour outside the tool's radius (observe.FusedTool); (T, C)
+    # the same per camera, in points; (T, 3) the anchoring cluster's centre (NaN: none). Empty for
+    # labels not tracked from views
+    colour_elsewhere_voxels: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    tool_voxels: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))  # (T,) the tool's own
+    colour_elsewhere_by_camera: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), np.int32))
+    tool_centre_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
 
 
 # frames after a finger event's lead within which the fingers must travel
@@ -259,20 +258,21 @@ def gripper_commands(opening_m: np.ndarray, leads: GripperLeads | None = None, o
 
 
 def label_episode(frames: Iterable[list[CameraFrame]], config: LabellerConfig | None = None,
-                  episode_name: str = "episode", episode_index: int = 0,
+                  episode_name: str = "episode",
                   corrections: list[CameraCorrection] | None = None) -> EpisodeLabels:
     """``corrections``: per-camera calibration corrections (from self-calibration) applied to
-    every frame's views after the rig model."""
+    every frame's views."""
     cfg = config or LabellerConfig()
     colour = cfg.colour_range()
     tracker = GripperTracker(panda_gripper_model(cfg.model_spacing_m), cfg.tracker)
-    degrade = RigDegrader(cfg.rig, stream=episode_index)
     depth_range = (cfg.points.depth_min_m, cfg.points.depth_max_m)
-    estimates, offsets, disagreement, not_the_tool = [], [], [], 0
+    estimates, offsets, disagreement, not_the_tool, fused_record = [], [], [], 0, []
     checked = cfg.identity.enabled or cfg.depth_agreement.enabled
     for views in frames:
-        views = apply_corrections(degrade(views), corrections)
-        estimate = tracker.update(fuse_tool_points(views, colour, erode_px=cfg.erode_px, points=cfg.points))
+        views = apply_corrections(views, corrections)
+        fused = fuse_tool_views(views, colour, erode_px=cfg.erode_px, points=cfg.points)
+        fused_record.append(fused)
+        estimate = tracker.update(fused.points)
         offsets.append(np.full(len(views), np.nan, np.float32))
         disagreement.append(False)
         if checked and not estimate.flagged:
@@ -311,7 +311,75 @@ def label_episode(frames: Iterable[list[CameraFrame]], config: LabellerConfig | 
     if len({len(o) for o in offsets}) == 1:  # a rig whose camera count changes mid-episode keeps none
         labels.camera_depth_offset_m = np.stack(offsets).astype(np.float32)
     labels.depth_disagreement = np.array(disagreement)
+    labels.colour_elsewhere_voxels = np.array([f.elsewhere_voxels for f in fused_record], np.int32)
+    labels.tool_voxels = np.array([f.tool_voxels for f in fused_record], np.int32)
+    labels.tool_centre_m = np.stack([f.centre_m for f in fused_record]).astype(np.float32)
+    if len({len(f.elsewhere_by_camera) for f in fused_record}) == 1:
+        labels.colour_elsewhere_by_camera = np.stack([f.elsewhere_by_camera for f in fused_record]).astype(np.int32)
     return labels
+
+
+# A frame shows a second object of the tool's colour when this many voxels (4 mm) of that colour
+# lie outside the tool's radius, and at least this share of the tool's own (about 2,000 voxels in
+# the simulated rig): specks and edge pixels come to at most 27 voxels a frame on clean lift and
+# square episodes, while a 4 cm cube shows a few hundred.
+ELSEWHERE_MIN_VOXELS = 60
+ELSEWHERE_MIN_SHARE = 0.05
+# The tool moves in a demonstration: an anchoring cluster whose centre stays this close to its
+# median over the whole episode is a static object of the tool's colour (or no demonstration).
+STATIC_CLUSTER_M = 0.01
+STATIC_MIN_FRAMES = 20
+
+
+@dataclass
+class ColourElsewhere:
+    """What an episode's colour masks say beyond the tracked tool (``colour_report``)."""
+
+    frames: list[int]  # frames with a second object of the tool's colour
+    cameras: list[int]  # the cameras that see most of it
+    largest_voxels: int  # its largest size seen, in voxels
+    static: bool  # the tracked cluster never moved
+
+    @property
+    def suspicious(self) -> bool:
+        return bool(self.frames) or self.static
+
+    def text(self, episode_name: str, camera_names: list[str] | None = None) -> str:
+        def name(c: int) -> str:
+            return camera_names[c] if camera_names and c < len(camera_names) else f"camera {c}"
+
+        said = []
+        if self.frames:
+            shown = ", ".join(map(str, self.frames[:8])) + (" ..." if len(self.frames) > 8 else "")
+            said.append(f"a second object of the tool's colour ({self.largest_voxels} voxels of 4 mm at most) is in "
+                        f"view in {len(self.frames)} frames ({shown}), seen by {', '.join(map(name, self.cameras))}")
+        if self.static:
+            said.append(f"the cluster of the tool's colour never moved more than {STATIC_CLUSTER_M * 100:.0f} cm")
+        return (f"{episode_name}: " + "; ".join(said) + ". The frames where the fit is not the gripper are flagged "
+                "(the identity check); check that nothing else in view has the tool's colour "
+                "(`lerobot-precise-labels colour-check`, --labeller.tool_rgba)")
+
+
+def colour_report(record) -> ColourElsewhere:
+    """An episode's second-object and static-cluster verdict from its per-frame colour record
+    (an :class:`EpisodeLabels`, or the dict of its arrays that `label`'s label files hold)."""
+    get = record.get if isinstance(record, dict) else (lambda k, d=None: getattr(record, k, d))
+    elsewhere = np.asarray(get("colour_elsewhere_voxels", np.zeros(0)))
+    if elsewhere.size == 0:
+        return ColourElsewhere([], [], 0, False)
+    tool = np.asarray(get("tool_voxels", np.zeros(0)))
+    tool = tool if len(tool) == len(elsewhere) else np.zeros(len(elsewhere))
+    frames = np.flatnonzero(elsewhere >= np.maximum(ELSEWHERE_MIN_VOXELS, ELSEWHERE_MIN_SHARE * tool))
+    by_camera = np.asarray(get("colour_elsewhere_by_camera", np.zeros((0, 0))))
+    cameras: list[int] = []
+    if len(frames) and by_camera.ndim == 2 and by_camera.shape[0] == len(elsewhere):
+        seen = by_camera[frames].sum(axis=0)
+        cameras = [int(c) for c in np.flatnonzero(seen >= 0.25 * seen.max())] if seen.max() > 0 else []
+    centres = np.asarray(get("tool_centre_m", np.zeros((0, 3))), np.float64).reshape(-1, 3)
+    centres = centres[np.all(np.isfinite(centres), axis=1)]
+    static = bool(len(centres) >= STATIC_MIN_FRAMES and
+                  np.max(np.linalg.norm(centres - np.median(centres, axis=0), axis=1)) < STATIC_CLUSTER_M)
+    return ColourElsewhere([int(f) for f in frames], cameras, int(elsewhere.max()), static)
 
 
 def camera_offsets_text(offsets_m: np.ndarray, names: list[str] | None = None) -> str:
@@ -366,7 +434,7 @@ def labels_from_estimates(estimates: list[FrameEstimate], cfg: LabellerConfig) -
     opening = median_filter(raw_opening, size=w, mode="nearest") if w > 1 and len(raw_opening) >= w else raw_opening
     state = np.concatenate([pos, rot6d_from_matrix(rot), opening[:, None]], axis=1).astype(np.float32)
     goal_pos, goal_rot = setpoints(pos, rot, cfg.action)
-    grip = gripper_commands(raw_opening, rule_gripper_leads(cfg.action), cfg.gripper_open_margin_m, cfg.gripper_motion_m,
+    grip = gripper_commands(raw_opening, cfg.action.gripper_leads(), cfg.gripper_open_margin_m, cfg.gripper_motion_m,
                             cfg.opening_smoothing_frames, cfg.gripper_noise_multiple, cfg.gripper_event_travel_m)
     action = np.concatenate([goal_pos, rot6d_from_matrix(goal_rot), grip[:, None]], axis=1)
     action, passes = cfg.action.refine(action, pos, rot)

@@ -31,6 +31,7 @@ from lerobot_precise_labels.contract import (
     AUDIT_TRUE_STATE,
     RAW_STATE,
     read_calibration,
+    read_sidecar,
     rgb_key,
 )
 from lerobot_precise_labels.geometry import matrix_from_rot6d, rotation_angle_deg
@@ -211,6 +212,12 @@ def plot_overlays(series: dict, png: Path, count: int = 4) -> Path:
 def eval_labels(cfg: EvalLabelsConfig) -> dict:
     root = Path(cfg.root)
     report, series = evaluate(root)
+    robot = read_sidecar(root).extra.get("robot_check")
+    if robot:  # a check-robot output: which episodes the robot can follow (sim/robot_check.py)
+        report["robot_check"] = {"robot": robot["robot"], "episodes": robot["episodes"],
+                                 "feasible_episodes": robot["feasible_episodes"],
+                                 "infeasible": {e: {"first_frame": v["first_infeasible_frame"], "why": v["why"]}
+                                                for e, v in robot["verdicts"].items() if not v["feasible"]}}
     figures = Path(cfg.figures_dir) if cfg.figures_dir else root.parent / f"{root.name}_eval"
     report["figures"] = {
         ("errors_over_time" if series.get("truth", True) else "quality_over_time"):
@@ -227,6 +234,10 @@ def eval_labels(cfg: EvalLabelsConfig) -> dict:
 
 def format_report(report: dict) -> str:
     lines = [f"labels of {report['root']}: {report['episodes']} episodes, {report['frames']} frames"]
+    if robot := report.get("robot_check"):
+        lines.append(f"  {robot['robot']} can follow {robot['feasible_episodes']} of {robot['episodes']} episodes"
+                     + "".join(f"; episode {e} not from frame {v['first_frame']} ({'; '.join(v['why'])})"
+                               for e, v in robot["infeasible"].items()))
     if report.get("ground_truth") is False:
         f, r, m = report["fitness"], report["fit_rmse_mm"], report["smoother_moved_position_mm"]
         lines += [f"  no ground truth: fit fitness median {f['median']}, RMS distance median {r['median']} mm "

@@ -1,7 +1,8 @@
 """The gripper's CAD model as dense surface points in the tool (grip-site) frame.
 
 Built from the Panda gripper's own meshes (robosuite's ``PandaGripper`` compiled on its own,
-not the recorded scene): hand plus two fingers, sampled area-uniformly (vertices alone are
+not the recorded scene, shipped as ``assets/panda_gripper_mesh.npz`` so labelling never loads
+the simulator; sim/gripper_cad.py makes the file): hand plus two fingers, sampled area-uniformly (vertices alone are
 far too sparse). The fingers slide along the tool's x axis, so the model at any opening is
 the hand points plus the finger points shifted by +-opening/2: one set of samples serves every
 opening, and the opening can be fitted as one extra degree of freedom.
@@ -11,11 +12,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 
 HAND, FINGER1, FINGER2 = "hand_visual", "finger1_visual", "finger2_visual"
 MAX_OPENING_M = 0.08
+MESH_FILE = Path(__file__).with_name("assets") / "panda_gripper_mesh.npz"
 
 
 @dataclass(frozen=True)
@@ -56,53 +59,27 @@ def _sample_triangles(vertices: np.ndarray, faces: np.ndarray, spacing_m: float,
     return pts, normals
 
 
+def load_gripper_mesh(path: Path = None) -> dict[str, np.ndarray]:
+    """The shipped meshes (sim/gripper_cad.py makes the file from robosuite's ``PandaGripper``)."""
+    path = Path(path or MESH_FILE)
+    try:
+        with np.load(path) as f:
+            return {k: f[k] for k in f.files}
+    except (OSError, ValueError) as e:
+        raise FileNotFoundError(f"{path}: the gripper's meshes are missing or damaged ({e}); reinstall the "
+                                "package or run `python -m lerobot_precise_labels.sim.gripper_cad`") from e
+
+
 @lru_cache(maxsize=4)
 def panda_gripper_model(spacing_m: float = 0.0015, seed: int = 0) -> GripperModel:
-    """Dense surface samples of the Panda gripper (robosuite's meshes), tool frame.
-
-    The CAD model is read from robosuite's package (its MJCF and meshes, compiled by MuJoCo), so
-    labelling needs both installed at run time, though importing the labeller loads neither."""
-    import mujoco
-
-    from lerobot_precise_labels.compat import robosuite_quiet
-
-    robosuite_quiet.install()  # before robosuite's first import: its optional-package warnings
-    from robosuite.models.grippers import PandaGripper
-
-    gripper = PandaGripper(idn=0)
-    model = mujoco.MjModel.from_xml_string(gripper.get_xml())
-    data = mujoco.MjData(model)
-    prefix = "gripper0_"
-    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, prefix + "grip_site")
-    j1 = model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, prefix + "finger_joint1")]
-    j2 = model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, prefix + "finger_joint2")]
+    """Dense surface samples of the Panda gripper (robosuite's meshes, shipped as data), tool frame."""
+    mesh = load_gripper_mesh()
     rng = np.random.default_rng(seed)
-
-    def posed(geom: str, q1: float, q2: float):
-        data.qpos[:] = 0
-        data.qpos[j1], data.qpos[j2] = q1, q2
-        mujoco.mj_forward(model, data)
-        gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, prefix + geom)
-        mid = model.geom_dataid[gid]
-        v0, nv = model.mesh_vertadr[mid], model.mesh_vertnum[mid]
-        f0, nf = model.mesh_faceadr[mid], model.mesh_facenum[mid]
-        world_from_geom_R = data.geom_xmat[gid].reshape(3, 3)
-        world = model.mesh_vert[v0 : v0 + nv] @ world_from_geom_R.T + data.geom_xpos[gid]
-        site_R, site_p = data.site_xmat[site].reshape(3, 3), data.site_xpos[site]
-        return (world - site_p) @ site_R, model.mesh_face[f0 : f0 + nf]
-
-    samples = {}
-    for geom in (HAND, FINGER1, FINGER2):
-        verts, faces = posed(geom, 0.0, 0.0)
-        samples[geom] = _sample_triangles(verts, faces, spacing_m, rng)
-    # finger 1's direction of travel: compare a vertex at q1 = 0 and q1 = 0.01
-    a0, _ = posed(FINGER1, 0.0, 0.0)
-    a1, _ = posed(FINGER1, 0.01, -0.01)
-    axis = (a1[0] - a0[0]) / 0.01
-    axis = axis / np.linalg.norm(axis)
+    samples = {geom: _sample_triangles(mesh[f"{geom}_vertices"], mesh[f"{geom}_faces"], spacing_m, rng)
+               for geom in (HAND, FINGER1, FINGER2)}
     return GripperModel(
         hand_points=samples[HAND][0], hand_normals=samples[HAND][1],
         finger1_points_closed=samples[FINGER1][0], finger1_normals=samples[FINGER1][1],
         finger2_points_closed=samples[FINGER2][0], finger2_normals=samples[FINGER2][1],
-        finger1_axis=axis,
+        finger1_axis=mesh["finger1_axis"],
     )

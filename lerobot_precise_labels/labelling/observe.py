@@ -83,26 +83,48 @@ def largest_cluster(points: np.ndarray, eps_m: float, min_points: int = 10) -> n
     return points[largest_cluster_mask(points, eps_m, min_points)]
 
 
-def fuse_tool_points(frames: list[CameraFrame], colour: HsvColourRange, *, erode_px: int = 0,
-                     points: ToolPointsConfig | None = None) -> np.ndarray:
-    """World-frame tool points of one frame (all cameras).
+@dataclass
+class FusedTool:
+    """One frame's fused tool points, and what of the tool's colour lies elsewhere."""
+
+    points: np.ndarray  # (N, 3) world-frame tool points
+    centre_m: np.ndarray  # (3,) the anchoring cluster's centre; NaN when nothing has the colour
+    tool_voxels: int  # voxels of the tool's colour within tool_radius_m of the centre
+    # voxels of the tool's colour farther away: another object of that colour when many
+    elsewhere_voxels: int
+    elsewhere_by_camera: np.ndarray  # (C,) int: each camera's points farther away
+
+
+def fuse_tool_views(frames: list[CameraFrame], colour: HsvColourRange, *, erode_px: int = 0,
+                    points: ToolPointsConfig | None = None) -> FusedTool:
+    """World-frame tool points of one frame (all cameras), with what is left out.
 
     The largest cluster anchors the tool; every point within ``points.tool_radius_m`` of its centre is
     kept, not only the cluster itself: when the base of the fingers is hidden, the visible
-    finger tips form clusters of their own, and dropping them would lose the opening. Specks
-    of the tool's colour farther away are dropped.
+    finger tips form clusters of their own, and dropping them would lose the opening. Points of
+    the tool's colour farther away are dropped and counted: a few are specks, many are a second
+    object of the tool's colour (the episode's report names it, labelling/episode.py).
     """
     p = points or ToolPointsConfig()
     parts = [tool_points_from_camera(f, colour, erode_px, (p.depth_min_m, p.depth_max_m)) for f in frames]
+    parts = [q[np.all((q >= p.workspace_min_m) & (q <= p.workspace_max_m), axis=1)] for q in parts]
     pts = np.concatenate(parts) if parts else np.zeros((0, 3))
-    keep = np.all((pts >= p.workspace_min_m) & (pts <= p.workspace_max_m), axis=1)
-    pts = pts[keep]
+    none = FusedTool(pts[:0], np.full(3, np.nan), 0, 0, np.zeros(len(parts), np.int64))
     if len(pts) == 0:
-        return pts
+        return none
     from lerobot_precise_labels.labelling.cluster_kernels import voxel_centroids
     down = voxel_centroids(pts, p.cluster_voxel_m)
     anchor = largest_cluster(down, p.cluster_eps_m, min_points=p.cluster_min_points)
     if len(anchor) == 0:
-        return pts[:0]
+        return none
     centre = anchor.mean(axis=0)
-    return pts[np.linalg.norm(pts - centre, axis=1) <= p.tool_radius_m]
+    near_voxel = np.linalg.norm(down - centre, axis=1) <= p.tool_radius_m
+    by_camera = np.array([int(np.sum(np.linalg.norm(q - centre, axis=1) > p.tool_radius_m)) for q in parts])
+    return FusedTool(pts[np.linalg.norm(pts - centre, axis=1) <= p.tool_radius_m], centre,
+                     int(near_voxel.sum()), int((~near_voxel).sum()), by_camera)
+
+
+def fuse_tool_points(frames: list[CameraFrame], colour: HsvColourRange, *, erode_px: int = 0,
+                     points: ToolPointsConfig | None = None) -> np.ndarray:
+    """World-frame tool points of one frame (all cameras): :func:`fuse_tool_views`' points."""
+    return fuse_tool_views(frames, colour, erode_px=erode_px, points=points).points

@@ -19,7 +19,7 @@ dataset's sidecar; :func:`apply_corrections` gives the views as the corrected ri
 
 The world anchor (``anchor_root``): step 3 leaves the world where the cameras' average
 calibration puts it, and the labels keep that average error as a constant offset (1.4-1.6 mm
-for 4 cameras at 1.5 mm / 0.15 deg, docs/real_rig.md). A short recording on the same rig with
+for 4 cameras at 1.5 mm / 0.15 deg, docs/results/2026-12-15-labeling_real_rig.md). A short recording on the same rig with
 the robot holding the painted tool has what the tool alone lacks: the tool's pose from the
 robot's kinematics. :func:`world_anchor` tracks the tool in it with the refined cameras and
 finds the one rigid motion that takes the tracked poses onto the robot's
@@ -71,6 +71,12 @@ class SelfCalibrationConfig:
     # a frame whose points lie farther than this from the fitted motion is left out and the
     # motion refitted (a wrong fit, or a frame where the robot's state and the image disagree)
     anchor_outlier_mm: float = 3.0
+    # the anchor's observation.state holds the robot's joint positions (as lerobot-record stores a
+    # robot: the arm's joints first, in rad) instead of the tool pose: the tool pose is then the
+    # forward kinematics of this robot's model (sim/robot_check.py; base where the anchor's task
+    # scene puts it, or at the world origin for a recording that names no task: the world frame
+    # is then the robot's base frame)
+    anchor_robot: str | None = None
 
     def __post_init__(self):
         require_at_least("self_calibration.max_frames", self.max_frames, 10)
@@ -81,6 +87,15 @@ class SelfCalibrationConfig:
                 raise ValueError("self_calibration.anchor_root is set but self_calibration.enabled is false: "
                                  "the anchor is a step of self-calibration (pass --labeller.self_calibration."
                                  "enabled=true, or drop the anchor)")
+        if self.anchor_robot is not None:
+            from lerobot_precise_labels.contract import controller_gains
+
+            if self.anchor_root is None:
+                raise ValueError("self_calibration.anchor_robot needs self_calibration.anchor_root (the recording)")
+            try:
+                controller_gains(self.anchor_robot)  # a robot the project knows
+            except KeyError as e:
+                raise ValueError(f"self_calibration.anchor_robot: {e.args[0]}") from None
         if self.anchor_root is not None and self.enabled is None:
             self.enabled = True  # the anchor is a step of self-calibration
         if self.anchor_max_frames < 10 or self.anchor_lever_m <= 0 or self.anchor_outlier_mm <= 0:

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lerobot_precise_labels.labelling.actions import WindowFilter, apply_window_filter
+from lerobot_precise_labels.labelling.rules.window import WindowFilter, apply_window_filter
 
 
 @dataclass

@@ -15,8 +15,10 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
@@ -40,10 +42,10 @@ from lerobot_precise_labels.contract import (
     read_sidecar,
     write_sidecar,
 )
-from lerobot_precise_labels.labelling.actions import IlcPass
 from lerobot_precise_labels.labelling.episode import (
     LabellerConfig,
     LabellingError,
+    colour_report,
     dataset_camera_frames,
     estimates_from_states,
     label_episode,
@@ -51,7 +53,7 @@ from lerobot_precise_labels.labelling.episode import (
     labels_from_ground_truth,
 )
 from lerobot_precise_labels.labelling.gripper_model import panda_gripper_model
-from lerobot_precise_labels.labelling.rig_model import RigDegrader
+from lerobot_precise_labels.labelling.rules import RefinementPass
 from lerobot_precise_labels.labelling.self_calibration import (
     SelfCalibrationResult,
     anchored,
@@ -63,6 +65,33 @@ from lerobot_precise_labels.scale.config import LocalScale, ScaleConfig
 from lerobot_precise_labels.scale.plan import EpisodePlan
 from lerobot_precise_labels.scale.progress import counted
 from lerobot_precise_labels.scale.staging import open_stage, publish, refuse_existing, releases_writer_lock
+
+
+class SimulatedRig(Protocol):
+    """What a simulated rig does to clean rendered views (sim/rig_model.py's ``RigModelConfig``):
+    benchmarks and tests label simulated episodes as a real rig would see them by passing one to
+    :func:`label_dataset`. A real recording needs none, so `label`'s flags do not carry it."""
+
+    enabled: bool
+
+    def degrader(self, stream: int) -> Callable[[list], list]: ...
+
+    def to_record(self) -> dict: ...
+
+
+def _seen(frames: Iterable[list], sensor: SimulatedRig | None, stream: int) -> Iterator[list]:
+    """An episode's views as the simulated rig ``sensor`` sees them (as they are without one)."""
+    if sensor is None or not sensor.enabled:
+        yield from frames
+        return
+    degrade = sensor.degrader(stream)
+    for views in frames:
+        yield degrade(views)
+
+
+# per-episode records of EpisodeLabels that are not one row per frame of the dataset's columns
+EPISODE_RECORDS = ("camera_depth_offset_m", "colour_elsewhere_voxels", "tool_voxels", "colour_elsewhere_by_camera",
+                   "tool_centre_m", "depth_disagreement")
 
 QUALITY_FEATURES = {
     "label.fitness": ("float32", "fraction of the tool's points explained by the fitted model"),
@@ -153,8 +182,8 @@ def _reused_estimates(dataset, episode: int) -> tuple[list[FrameEstimate], np.nd
     return estimates_from_states(raw, quality), state
 
 
-def _label_one(job: tuple[str, int, dict, str, bool, dict | None, str | None, bool]) -> int:
-    root, episode, labeller_dict, out_file, oracle, calibration, poses_from, same_smoothing = job
+def _label_one(job: tuple[str, int, dict, str, bool, dict | None, str | None, bool, SimulatedRig | None]) -> int:
+    root, episode, labeller_dict, out_file, oracle, calibration, poses_from, same_smoothing, sensor = job
     labeller = _labeller_from_dict(labeller_dict)
     if poses_from is not None:  # another dataset's tracked poses: no tracking
         if _WORKER.get("poses_from") != poses_from:
@@ -173,9 +202,8 @@ def _label_one(job: tuple[str, int, dict, str, bool, dict | None, str | None, bo
             labels = labels_from_ground_truth(true_state, labeller)
         else:
             corrections = SelfCalibrationResult.from_record(calibration).corrections if calibration else None
-            labels = label_episode(counted(dataset_camera_frames(dataset, episode)), labeller,
-                                   episode_name=f"{root}: episode {episode}", episode_index=episode,
-                                   corrections=corrections)
+            labels = label_episode(counted(_seen(dataset_camera_frames(dataset, episode), sensor, episode)),
+                                   labeller, episode_name=f"{root}: episode {episode}", corrections=corrections)
     tmp = out_file + ".tmp.npz"
     np.savez(tmp, **asdict(labels))
     os.replace(tmp, out_file)
@@ -197,8 +225,10 @@ class LabellingPlan(EpisodePlan):
     stage = "label"
 
     def __init__(self, cfg: LabelConfig, out: Path, partial: Path, run_id: str, labeller: LabellerConfig,
-                 episode_frames: list[int], repo_id: str, sidecar: Sidecar, calibration: dict | None = None):
+                 episode_frames: list[int], repo_id: str, sidecar: Sidecar, calibration: dict | None = None,
+                 sensor: SimulatedRig | None = None):
         self.cfg, self.out, self.partial, self.run_id, self.labeller = cfg, out, partial, run_id, labeller
+        self.sensor = sensor
         self.calibration, self.source = calibration, cfg.input_root  # calibration: SelfCalibrationResult record, or None
         self.episode_lengths, self.repo_id, self.sidecar = list(episode_frames), repo_id, sidecar
         self.outputs = [partial / "labels" / f"episode_{e:06d}.npz" for e in range(len(episode_frames))]
@@ -207,7 +237,7 @@ class LabellingPlan(EpisodePlan):
     def run_episode(self, episode: int) -> None:
         poses_from = None if self.cfg.poses_from is None else str(self.cfg.poses_from)
         _label_one((str(self.cfg.input_root), episode, self.labeller.to_record(), str(self.outputs[episode]),
-                    self.cfg.oracle, self.calibration, poses_from, self.same_smoothing))
+                    self.cfg.oracle, self.calibration, poses_from, self.same_smoothing, self.sensor))
 
     def release(self) -> None:
         _WORKER.clear()
@@ -225,7 +255,7 @@ class LabellingPlan(EpisodePlan):
         dataset, _ = _open(cfg.input_root)
         per_episode = [dict(np.load(f)) for f in self.outputs]
         # refinement: per pass; the camera offsets: per camera and frame, summarised per episode
-        per_frame = [k for k in per_episode[0] if k not in ("refinement", "camera_depth_offset_m")]
+        per_frame = [k for k in per_episode[0] if k not in ("refinement", *EPISODE_RECORDS)]
         cat = {k: np.concatenate([p[k] for p in per_episode]) for k in per_frame}
         n = len(cat["state"])
         if n != dataset.meta.total_frames:
@@ -263,11 +293,15 @@ class LabellingPlan(EpisodePlan):
         publish(partial / "dataset", self.out, partial)
         result = {"output_root": str(self.out), "repo_id": repo_id, "episodes": self.num_episodes, "frames": n,
                   "flagged_frames": int(cat["flagged"].sum()), "reinitialised_frames": int(cat["reinitialised"].sum())}
-        if disagreeing:
-            import sys
+        import sys
 
+        if disagreeing:
             result["camera_depth_disagreement_mm"] = disagreeing
             print(f"label: {depth_disagreement_text(disagreeing)}", file=sys.stderr)
+        if colour := {row["episode_index"]: row["colour_elsewhere"] for row in summary if "colour_elsewhere" in row}:
+            result["colour_elsewhere"] = colour
+            for said in colour.values():
+                print(f"label: {said['text']}", file=sys.stderr)
         if cfg.push_to_hub:
             from lerobot_precise_labels.hub import PushConfig, push_dataset
 
@@ -296,8 +330,9 @@ def depth_disagreement_text(disagreeing: dict[str, dict[int, float]]) -> str:
             "(--labeller.self_calibration.enabled=true) or recalibrate that camera (docs/real_rig.md)")
 
 
-def plan_labelling(cfg: LabelConfig) -> LabellingPlan:
-    """Check the input and the Hub access, prepare ``<output_root>.partial/``, list the episodes."""
+def plan_labelling(cfg: LabelConfig, sensor: SimulatedRig | None = None) -> LabellingPlan:
+    """Check the input and the Hub access, prepare ``<output_root>.partial/``, list the episodes
+    (``sensor``: see :func:`label_dataset`)."""
     out = cfg.output_root
     refuse_existing(out)
     if cfg.push_to_hub:
@@ -343,6 +378,8 @@ def plan_labelling(cfg: LabelConfig) -> LabellingPlan:
     frames = [len(_episode_rows(dataset, e)) for e in range(dataset.meta.total_episodes)]
     reused = _check_poses_from(cfg, labeller, frames) if cfg.poses_from is not None else None
     job_record = {"input_root": str(cfg.input_root.resolve()), "labeller": labeller.to_record(), "oracle": cfg.oracle}
+    if sensor is not None and sensor.enabled:
+        job_record["simulated_sensor"] = sensor.to_record()
     if cfg.poses_from is not None:
         job_record["poses_from"] = str(cfg.poses_from.resolve())
     partial, run_id = open_stage(out, job_record, cfg.resume, what="labelling run", subdirs=("labels",),
@@ -357,7 +394,7 @@ def plan_labelling(cfg: LabelConfig) -> LabellingPlan:
         if saved.exists():
             calibration = json.loads(saved.read_text())
         else:
-            calibration = calibrate_from_tool(dataset, labeller, frames, anchor=anchor_ds)
+            calibration = calibrate_from_tool(dataset, labeller, frames, anchor=anchor_ds, sensor=sensor)
             saved.write_text(json.dumps(calibration, indent=1))
     labelling = {"method": ("ground truth (oracle control: the simulator's tool states, same label "
                                             "construction)") if cfg.oracle else
@@ -367,11 +404,16 @@ def plan_labelling(cfg: LabelConfig) -> LabellingPlan:
                                  "action_rule": labeller.action.to_record(), "source_dataset": str(cfg.input_root.resolve())}
     if calibration is not None:
         labelling["self_calibration"] = calibration
+    if "simulated_sensor" in job_record:  # the views were degraded as a real rig's would be
+        labelling["simulated_sensor"] = job_record["simulated_sensor"]
     if reused is not None:
         labelling["method"] = reused.get("method", labelling["method"])
         labelling["poses_from"] = str(cfg.poses_from.resolve())
+        if "simulated_sensor" in reused:  # the reused poses were tracked through that simulated rig
+            labelling["simulated_sensor"] = reused["simulated_sensor"]
     new_sidecar = replace(sidecar, labelled=True, repo_id=repo_id, labelling=labelling)
-    plan = LabellingPlan(cfg, out, partial, run_id, labeller, frames, repo_id, new_sidecar, calibration)
+    plan = LabellingPlan(cfg, out, partial, run_id, labeller, frames, repo_id, new_sidecar, calibration,
+                         sensor if "simulated_sensor" in job_record else None)
     if reused is not None:
         theirs = LabellerConfig.from_record(reused["labeller"])
         plan.same_smoothing = bool(reused.get("has_raw_state")) and all(
@@ -438,9 +480,10 @@ def self_calibration_sample(episode_frames: list[int], max_frames: int) -> list[
 
 
 def calibrate_from_tool(dataset, labeller: LabellerConfig, episode_frames: list[int],
-                        show_progress: bool = True, anchor=None) -> dict:
+                        show_progress: bool = True, anchor=None, sensor: SimulatedRig | None = None) -> dict:
     """Self-calibration (labelling/self_calibration.py) on a sample of the dataset's frames;
-    ``anchor``: the checked ``self_calibration.anchor_root`` dataset (opened here when not given)."""
+    ``anchor``: the checked ``self_calibration.anchor_root`` dataset (opened here when not given);
+    ``sensor``: see :func:`label_dataset`."""
     from tqdm import tqdm
 
     from lerobot_precise_labels.labelling.rig_calibration import dataset_cameras
@@ -454,9 +497,7 @@ def calibrate_from_tool(dataset, labeller: LabellerConfig, episode_frames: list[
     with tqdm(total=sum(len(r) for _, r in sample), desc="self-calibration: read frames", unit="frame",
               disable=not show_progress) as bar:
         for e, rows in sample:
-            degrade = RigDegrader(labeller.rig, stream=e)
-            for views in dataset_camera_frames(dataset, e, rows):
-                views = degrade(views)
+            for views in _seen(dataset_camera_frames(dataset, e, rows), sensor, e):
                 stored = stored or [v.camera_to_world for v in views]
                 frames.append(views)
                 bar.update()
@@ -467,14 +508,14 @@ def calibrate_from_tool(dataset, labeller: LabellerConfig, episode_frames: list[
                             cfg=labeller.self_calibration,
                             show_progress=show_progress)
     if anchor_ds is not None:
-        anchor = _world_anchor(anchor_ds, labeller, model, result.corrections, show_progress)
+        anchor = _world_anchor(anchor_ds, labeller, model, result.corrections, show_progress, sensor)
         result = replace(result, corrections=anchored(result.corrections, anchor),
                          anchor=anchor.to_record(labeller.self_calibration.anchor_root))
     return result.to_record(stored, cams)
 
 
 # the anchor recording's per-frame sensor noise: streams of their own, apart from the labelled
-# dataset's episodes (RigDegrader's per-camera errors depend on the camera only: the same rig)
+# dataset's episodes (a simulated rig's per-camera errors depend on the camera only: the same rig)
 ANCHOR_NOISE_STREAM = 1_000_000
 
 
@@ -500,9 +541,16 @@ def _anchor_dataset(dataset, labeller: LabellerConfig):
                              f"(role {sidecar.role!r}{', labelled' if sidecar.labelled else ''}); the anchor needs a "
                              "recording with the robot holding the tool, whose state is the robot's kinematics")
     names = feature_names(anchor.meta.features.get(STATE_KEY) or {})
-    if names != list(STATE_NAMES):
+    joints = labeller.self_calibration.anchor_robot
+    if joints is not None:
+        shape = tuple((anchor.meta.features.get(STATE_KEY) or {}).get("shape", ()))
+        if len(shape) != 1 or shape[0] < 7:
+            raise LabellingError(f"{where}: {STATE_KEY} has shape {shape}; with --labeller.self_calibration."
+                                 f"anchor_robot={joints} it must hold the robot's 7 arm joints first (rad)")
+    elif names != list(STATE_NAMES):
         raise LabellingError(f"{where}: {STATE_KEY} is named {names}, expected the tool pose {STATE_NAMES} "
-                             "(position, 6D rotation, opening) in the rig's world frame")
+                             "(position, 6D rotation, opening) in the rig's world frame, or the robot's joints "
+                             "with --labeller.self_calibration.anchor_robot=<robot>")
     ours, theirs = dataset_cameras(dataset.meta.features), dataset_cameras(anchor.meta.features)
     if list(ours) != list(theirs):  # per-camera corrections go by position
         raise LabellingError(f"{where}: cameras {list(theirs)}, the labelled dataset has {list(ours)}: "
@@ -516,7 +564,8 @@ def _anchor_dataset(dataset, labeller: LabellerConfig):
     return anchor
 
 
-def _world_anchor(anchor, labeller: LabellerConfig, model, corrections, show_progress: bool):
+def _world_anchor(anchor, labeller: LabellerConfig, model, corrections, show_progress: bool,
+                  sensor: SimulatedRig | None = None):
     """Track the tool in the anchor dataset (:func:`_anchor_dataset`) through the refined cameras
     and fit the world motion onto the robot's tool poses (self_calibration.world_anchor)."""
     from tqdm import tqdm
@@ -524,6 +573,13 @@ def _world_anchor(anchor, labeller: LabellerConfig, model, corrections, show_pro
     from lerobot_precise_labels.geometry import pose_matrices
 
     table = anchor.hf_dataset.with_format("numpy")
+    to_poses = pose_matrices
+    if labeller.self_calibration.anchor_robot is not None:
+        # the robot's kinematics: the one labelling step that needs the simulator's robot model
+        from lerobot_precise_labels.sim.robot_check import ForwardKinematics
+
+        fk = ForwardKinematics(labeller.self_calibration.anchor_robot, read_sidecar(anchor.root).task)
+        to_poses = fk.tool_poses
     counts = [len(_episode_rows(anchor, e)) for e in range(anchor.meta.total_episodes)]
     sample = self_calibration_sample(counts, labeller.self_calibration.anchor_max_frames)
     frames, poses = [], []
@@ -532,9 +588,9 @@ def _world_anchor(anchor, labeller: LabellerConfig, model, corrections, show_pro
         for e, rows in sample:
             first = _episode_rows(anchor, e).start
             state = np.asarray(table[first + rows.start:first + rows.stop][STATE_KEY], dtype=np.float64)
-            degrade = RigDegrader(labeller.rig, stream=ANCHOR_NOISE_STREAM + e)
-            for views, T in zip(dataset_camera_frames(anchor, e, rows), pose_matrices(state), strict=True):
-                frames.append(degrade(views))
+            seen = _seen(dataset_camera_frames(anchor, e, rows), sensor, ANCHOR_NOISE_STREAM + e)
+            for views, T in zip(seen, to_poses(state), strict=True):
+                frames.append(views)
                 poses.append(T)
                 bar.update()
             frames.append(None)
@@ -547,15 +603,18 @@ def _world_anchor(anchor, labeller: LabellerConfig, model, corrections, show_pro
 
 
 @releases_writer_lock(lambda cfg: cfg.output_root)
-def label_dataset(cfg: LabelConfig, show_progress: bool = True) -> dict:
+def label_dataset(cfg: LabelConfig, show_progress: bool = True, sensor: SimulatedRig | None = None) -> dict:
     """Label every episode (shards of episodes on the configured executor), then write the dataset.
 
     Local executor (default): returns the labelled dataset's summary. ``--scale.type=slurm``:
-    returns what was submitted; the dataset is written by the last Slurm job.
+    returns what was submitted; the dataset is written by the last Slurm job. ``sensor`` (Python
+    only: benchmarks and tests): a simulated rig (``sim.rig_model.RigModelConfig``) through which
+    clean simulated views are seen before labelling; the labelling record keeps it as
+    ``simulated_sensor``.
     """
     from lerobot_precise_labels.scale.executors import execute
 
-    return execute(plan_labelling(cfg), cfg.scale, workers=cfg.workers, show_progress=show_progress)
+    return execute(plan_labelling(cfg, sensor), cfg.scale, workers=cfg.workers, show_progress=show_progress)
 
 
 def episode_summary(per_episode: list[dict], cameras: list[str] | None = None) -> list[dict]:
@@ -576,7 +635,13 @@ def episode_summary(per_episode: list[dict], cameras: list[str] | None = None) -
                 name: (round(float(np.median(col[np.isfinite(col)])) * 1000, 2) if np.isfinite(col).any() else None)
                 for name, col in zip(names, offsets.T, strict=True)}
             row["depth_disagreement_frames"] = int(np.asarray(p.get("depth_disagreement", [])).sum())
+        colour = colour_report(p)
+        if colour.suspicious:
+            row["colour_elsewhere"] = {"frames": colour.frames, "cameras": [cameras[c] if cameras and c < len(cameras)
+                                                                            else str(c) for c in colour.cameras],
+                                       "largest_voxels": colour.largest_voxels, "static": colour.static,
+                                       "text": colour.text(f"episode {i}", cameras)}
         if len(p.get("refinement", ())):
-            row["action_refinement_passes"] = [asdict(IlcPass.from_row(r)) for r in p["refinement"]]
+            row["action_refinement_passes"] = [asdict(RefinementPass.from_row(r)) for r in p["refinement"]]
         summary.append(row)
     return summary

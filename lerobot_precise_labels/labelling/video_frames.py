@@ -73,6 +73,15 @@ def decode_episode_frames(video: EpisodeVideo, frame_indices: Iterable[int], tol
     needed, last = set(wanted), wanted[-1]
     pending: dict[int, np.ndarray] = {}
     fmt = "gray12le" if video.is_depth else "rgb24"
+    try:
+        yield from _decode(av, video, wanted, needed, last, pending, fmt, tolerance_s)
+    except av.FFmpegError as e:  # a damaged file: FFmpeg's message names neither file nor frame
+        raise EpisodeFrameError(f"{video.path}: episode {video.episode_index}: the video is damaged and cannot be "
+                                f"decoded ({e}); re-convert or re-record this episode") from e
+
+
+def _decode(av, video: EpisodeVideo, wanted: list[int], needed: set[int], last: int, pending: dict, fmt: str,
+            tolerance_s: float) -> Iterator[np.ndarray]:
     k = 0  # position in `wanted`
     with av.open(str(video.path)) as container:
         stream = container.streams.video[0]

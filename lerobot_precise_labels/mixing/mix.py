@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,6 +27,7 @@ from lerobot_precise_labels.contract import (
     AUDIT_TRUE_STATE,
     ENVIRONMENT_STATE_KEY,
     POLICY_CAMERAS,
+    SIDECAR,
     STATE_KEY,
     DatasetLayoutError,
     Sidecar,
@@ -71,6 +73,9 @@ class MixConfig:
     # "first" (its first N episodes in recorded order: N demonstrations of a larger generated
     # set are then the same ones whatever the set's size)
     pick: str = "seeded"
+    # true: HD episodes that `check-robot` found the robot cannot follow are left out before the
+    # pick (the HD source must be a check-robot output); the count left out is reported
+    hd_robot_feasible: bool = False
 
     def __post_init__(self):
         if self.pick not in PICKS:
@@ -216,15 +221,22 @@ def mix(cfg: MixConfig, show_progress: bool = True) -> dict:
     refuse_existing(out)
     repo_id = cfg.repo_id or f"local/{out.name}"
     sources = []  # (role, root, dataset, sidecar, picked episodes)
+    left_out = 0  # HD episodes the robot cannot follow (--hd_robot_feasible)
     for stream, (role, root, count) in enumerate((("td", cfg.td_root, cfg.td_episodes),
                                                   ("hd", cfg.hd_root, cfg.hd_episodes))):
         if count == 0:
             continue
         dataset, sidecar = _open_source(root, role, cfg.require_labelled_hd, cfg.images)
+        candidates = list(range(dataset.meta.total_episodes))
+        if role == "hd" and cfg.hd_robot_feasible:
+            candidates = _robot_feasible(root, sidecar, candidates)
+            left_out = dataset.meta.total_episodes - len(candidates)
         try:
-            picked = select_episodes(dataset.meta.total_episodes, count, cfg.seed, stream, cfg.pick)
+            picked = [candidates[i] for i in select_episodes(len(candidates), count, cfg.seed, stream, cfg.pick)]
         except MixError as e:
-            raise MixError(f"{role.upper()} source {root}: {e}") from None
+            more = (f" ({left_out} of its {dataset.meta.total_episodes} episodes left out: the robot cannot follow "
+                    "them, check-robot)") if role == "hd" and cfg.hd_robot_feasible else ""
+            raise MixError(f"{role.upper()} source {root}: {e}{more}") from None
         sources.append((role, root, dataset, sidecar, picked))
     _check_compatible([(r, root, ds) for r, root, ds, _, _ in sources], cfg.images)
     _refuse_repeated_episodes([(r, root, picked) for r, root, _, _, picked in sources])
@@ -257,6 +269,7 @@ def mix(cfg: MixConfig, show_progress: bool = True) -> dict:
     first = sources[0][3]
     sidecar = Sidecar(repo_id=repo_id, task=first.task, instruction=first.instruction,
                       mix={"seed": cfg.seed, "pick": cfg.pick, "images": cfg.images, "td_episodes": cfg.td_episodes, "hd_episodes": cfg.hd_episodes,
+                           "hd_robot_feasible": cfg.hd_robot_feasible,
                        # each source's provenance as its own sidecar records it: a mix keeps which
                        # robot, rig and labelling (action rule, labeller, calibration) made its episodes
                        "sources": {role: {"root": str(root.resolve()), "episodes": picked,
@@ -265,5 +278,22 @@ def mix(cfg: MixConfig, show_progress: bool = True) -> dict:
                        "episodes": episodes})
     write_sidecar(partial / "dataset", sidecar)
     publish(partial / "dataset", out, partial)
-    return {"output_root": str(out), "repo_id": repo_id, "episodes": len(episodes),
-            "frames": int(merged.meta.total_frames), "td_episodes": cfg.td_episodes, "hd_episodes": cfg.hd_episodes}
+    result = {"output_root": str(out), "repo_id": repo_id, "episodes": len(episodes),
+              "frames": int(merged.meta.total_frames), "td_episodes": cfg.td_episodes, "hd_episodes": cfg.hd_episodes}
+    if cfg.hd_robot_feasible and cfg.hd_episodes:
+        result["hd_left_out_infeasible"] = left_out
+        print(f"mix: {left_out} HD episodes left out: the robot cannot follow them (check-robot)", file=sys.stderr)
+    return result
+
+
+def _robot_feasible(root: Path, sidecar: Sidecar, episodes: list[int]) -> list[int]:
+    """The episodes ``check-robot`` found feasible, from the source's sidecar."""
+    record = sidecar.extra.get("robot_check")
+    if not record or "verdicts" not in record:
+        raise MixError(f"HD source {root}: --hd_robot_feasible=true needs a check-robot output (no robot_check record "
+                       f"in {SIDECAR}); run `lerobot-precise-labels check-robot --root={root} --output_root=...` "
+                       "and mix that")
+    verdicts = record["verdicts"]
+    if missing := [e for e in episodes if str(e) not in verdicts]:
+        raise MixError(f"HD source {root}: {SIDECAR} robot_check has no verdict for episodes {missing[:5]}")
+    return [e for e in episodes if verdicts[str(e)]["feasible"]]

@@ -8,12 +8,12 @@ here and a scene rebuilt from a file's ``env_args`` are the same by construction
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass
 
 import numpy as np
 import robosuite
 from robosuite.controllers import load_composite_controller_config
 
+from lerobot_precise_labels.contract import ControllerGains
 from lerobot_precise_labels.sim.rig import RigConfig
 from lerobot_precise_labels.sim.robots import (  # noqa: F401
     CONTROL_FREQ_HZ,
@@ -94,30 +94,13 @@ def make_env(task: str, robot: str, **kwargs):
     return make_env_from_args(env_args(task, robot, **kwargs))
 
 
-@dataclass(frozen=True)
-class ControllerGains:
-    """What the absolute OSC_POSE arm controller of a robot does with a setpoint."""
-
-    kp: float  # stiffness of the unit-mass task space (1/s^2), same for position and orientation
-    damping_ratio: float  # kd = 2 * damping_ratio * sqrt(kp)
-    control_freq_hz: float  # the setpoint is held for one control period
-    substeps: int  # physics steps per control period
-
-    @property
-    def kd(self) -> float:
-        return 2.0 * self.damping_ratio * float(np.sqrt(self.kp))
-
-
-def controller_gains(robot: str) -> ControllerGains:
-    """The gains of ``robot``'s arm controller as the rollout env configures it (read from
-    robosuite's own controller config, so they are never retyped)."""
+def robosuite_controller_gains(robot: str) -> ControllerGains:
+    """The gains of ``robot``'s arm controller as robosuite configures the rollout env (what the
+    contract's :data:`~lerobot_precise_labels.contract.CONTROLLER_GAINS` table must equal)."""
     arm = absolute_world_pose_controller(robot)["body_parts"]["right"]
     kp = np.atleast_1d(np.asarray(arm["kp"], dtype=np.float64))
     zeta = np.atleast_1d(np.asarray(arm["damping_ratio"], dtype=np.float64))
     if arm.get("impedance_mode", "fixed") != "fixed" or np.ptp(kp) > 0 or np.ptp(zeta) > 0:
         raise ValueError(f"{robot}: controller_inverse needs fixed, isotropic OSC gains; got kp={arm['kp']}, "
                          f"damping_ratio={arm['damping_ratio']}, impedance_mode={arm.get('impedance_mode')}")
-    from robosuite.macros import SIMULATION_TIMESTEP
-
-    return ControllerGains(kp=float(kp[0]), damping_ratio=float(zeta[0]), control_freq_hz=float(CONTROL_FREQ_HZ),
-                           substeps=int(round(1.0 / (CONTROL_FREQ_HZ * SIMULATION_TIMESTEP))))
+    return ControllerGains(kp=float(kp[0]), damping_ratio=float(zeta[0]), control_freq_hz=float(CONTROL_FREQ_HZ))

@@ -1,6 +1,6 @@
 """The test robot's arm alone on its table: where a sequence of setpoints really takes it.
 
-The ``ilc`` action rule (labelling/actions.py) needs the robot's real response to a setpoint
+The ``ilc`` action rule (labelling/rules/ilc.py) needs the robot's real response to a setpoint
 sequence, not the ideal PD law's: in fast transfers robosuite's Panda departs from that law
 (three-piece assembly TD demonstration 2, seed 0: after a 0.8 m/s move the realised tool
 overshoots the commanded goal by 20 mm, with no joint torque clipped, so it is the arm's own
@@ -40,9 +40,9 @@ def close_arms() -> None:
 def track_in_free_space(actions: np.ndarray, robot: str = "panda") -> np.ndarray:
     """(T, 10) tool states ``[pos, rot6d, opening]`` after each of ``actions`` (T, 10), played from
     the robot's start pose with nothing on the table."""
-    from lerobot_precise_labels.conversion.schema import robosuite_action, state_vector
     from lerobot_precise_labels.sim.episode import reset_to_scene_seed
     from lerobot_precise_labels.sim.ground_truth import tool_state
+    from lerobot_precise_labels.sim.vectors import robosuite_action, state_vector
 
     env = _arm_env(robot)
     reset_to_scene_seed(env, FREE_SPACE_SCENE_SEED)

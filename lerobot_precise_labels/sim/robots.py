@@ -1,13 +1,13 @@
-"""The arms the scenes carry, by our name and robosuite's, the control rate and each arm's
-controller gains, as data (no simulator import: configs check a robot's name before any scene is
-built, and the default action rule reads the gains without loading robosuite; a test checks
-them against robosuite's own controller configs, tests/test_actions.py)."""
+"""The arms the scenes carry, by our name and robosuite's (no simulator import: configs check a
+robot's name before any scene is built). Their controller gains and the control rate are data in
+the contract (contract.CONTROLLER_GAINS)."""
 
 from __future__ import annotations
 
+from lerobot_precise_labels.contract import CONTROL_FREQ_HZ  # noqa: F401  (the scenes' rate, re-exported)
+
 ROBOTS: dict[str, str] = {"iiwa": "IIWA", "panda": "Panda"}
 GRIPPER = "PandaGripper"
-CONTROL_FREQ_HZ = 20
 
 
 def robosuite_robot_name(robot: str) -> str:
@@ -17,16 +17,15 @@ def robosuite_robot_name(robot: str) -> str:
     return ROBOTS[key]
 
 
-# kp (1/s^2) and damping ratio of each arm's absolute OSC_POSE controller as the rollout env
-# configures it (robosuite 1.5.2's default composite controller configs)
-CONTROLLER_KP_DAMPING: dict[str, tuple[float, float]] = {"iiwa": (150.0, 1.0), "panda": (150.0, 1.0)}
-
-
-def controller_gains_data(robot: str):
-    """``robot``'s controller gains from :data:`CONTROLLER_KP_DAMPING` (a
-    :class:`~lerobot_precise_labels.sim.factory.ControllerGains`-like record: kp, damping_ratio,
-    control_freq_hz)."""
-    key = robot.strip().lower()
-    robosuite_robot_name(key)  # KeyError naming the choices
-    kp, zeta = CONTROLLER_KP_DAMPING[key]
-    return kp, zeta, float(CONTROL_FREQ_HZ)
+# Each arm's joint velocity limits (rad/s, joints 1-7), from the manufacturers' datasheets:
+# Franka Emika Panda 2.175 (joints 1-4) and 2.61 (5-7); KUKA LBR iiwa 7 R800 98, 98, 100, 130,
+# 140, 180, 180 deg/s. robosuite's models carry no velocity limits, so they are data here.
+JOINT_VELOCITY_LIMITS_RAD_S: dict[str, tuple[float, ...]] = {
+    "panda": (2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61),
+    "iiwa": (1.710, 1.710, 1.745, 2.269, 2.443, 3.142, 3.142),
+}
+# Joint acceleration limits (rad/s^2), Franka Emika Panda datasheet: 15, 7.5, 10, 12.5, 15, 20, 20.
+# KUKA publishes none for the LBR iiwa: its frames are not checked for acceleration.
+JOINT_ACCELERATION_LIMITS_RAD_S2: dict[str, tuple[float, ...]] = {
+    "panda": (15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0),
+}

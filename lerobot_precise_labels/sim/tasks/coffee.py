@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import os
 import tempfile
-from dataclasses import replace
 
 import numpy as np
 from robosuite.models.objects import CylinderObject, MujocoXMLObject
@@ -366,10 +365,23 @@ class CoffeeDemonstrator(WaypointDemonstrator):
 
 # the machine moves between episodes (D1) and the lid's pose carries its hinge angle
 _COFFEE_OBJECTS = ("pod_main", "coffee_machine_main", "coffee_machine_lid")
-SPEC = register_task(TaskSpec(
-    "coffee_d1", PreciseCoffee, CoffeeDemonstrator, horizon_steps=400,
-    instruction="Put the coffee pod into the coffee machine and close the lid.", object_bodies=_COFFEE_OBJECTS,
-    aliases=("coffee",), source_env_names=("Coffee_D1", "Coffee", "CoffeePodMachine")))
+# Plain facts, read without importing this module (sim/task_facts.py): keep them a literal.
+# policy: the low-dim benchmarks' scale (benchmarks/policy_lowdim.py says how a scale is chosen)
+FACTS = {
+    "task_id": "coffee_d1", "horizon_steps": 400, "aliases": ["coffee"],
+    "paper_name": "coffee_d1", "paper_column": 2,
+    "frames_per_episode": 344,
+    "frames_source": "measured: 20 scripted demos per arm, median panda 330 / iiwa 357 frames",
+    # not sized yet: square's configuration with stack's 100 demonstrations
+    "policy": {"demos": 100, "steps": 40000, "down_dims": [32, 64, 128], "eval_every": 20000, "sized": False},
+}
 # D0: the same task with MimicGen D0 reset ranges
-SPEC_D0 = register_task(replace(SPEC, task_id="coffee_d0", scene=PreciseCoffeeD0, aliases=(),
-                                source_env_names=("Coffee_D0", "CoffeePodMachineD0")))
+FACTS_D0 = {"task_id": "coffee_d0", "horizon_steps": 400}
+SPEC = register_task(TaskSpec.from_facts(
+    FACTS, scene=PreciseCoffee, demonstrator=CoffeeDemonstrator,
+    instruction="Put the coffee pod into the coffee machine and close the lid.", object_bodies=_COFFEE_OBJECTS,
+    source_env_names=("Coffee_D1", "Coffee", "CoffeePodMachine")))
+SPEC_D0 = register_task(TaskSpec.from_facts(
+    FACTS_D0, scene=PreciseCoffeeD0, demonstrator=CoffeeDemonstrator, instruction=SPEC.instruction,
+    object_bodies=_COFFEE_OBJECTS, source_env_names=("Coffee_D0", "CoffeePodMachineD0"),
+    extra_env_kwargs=SPEC.extra_env_kwargs))

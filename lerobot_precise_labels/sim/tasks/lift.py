@@ -25,6 +25,12 @@ class LiftDemonstrator(WaypointDemonstrator):
         yield from self.hold(0.4)
 
 
-SPEC = register_task(TaskSpec(
-    "lift", PreciseLift, LiftDemonstrator, horizon_steps=300, instruction="Lift the red cube off the table.",
+# Plain facts, read without importing this module (sim/task_facts.py): keep them a literal.
+# policy: the low-dim benchmarks' scale (benchmarks/policy_lowdim.py says how a scale is chosen)
+FACTS = {
+    "task_id": "lift", "horizon_steps": 300,
+    "policy": {"demos": 50, "steps": 4000, "down_dims": [64, 128, 256], "eval_every": 1000},
+}
+SPEC = register_task(TaskSpec.from_facts(
+    FACTS, scene=PreciseLift, demonstrator=LiftDemonstrator, instruction="Lift the red cube off the table.",
     object_bodies=("cube_main",), source_env_names=("Lift",)))

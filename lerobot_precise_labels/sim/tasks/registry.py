@@ -2,8 +2,11 @@
 
 A task ties together its robosuite environment class (registered with robosuite by defining
 it), the language instruction stored in datasets, the episode length limit, the moving object
-bodies whose poses are ``observation.environment_state``, and the scripted demonstrator that
-solves it. Each task module in this package registers its own spec.
+bodies whose poses are ``observation.environment_state``, the scripted demonstrator that
+solves it, and its plain facts (its column of the paper's table, its demonstrations' length, the
+policy benchmarks' scale: ``FACTS`` in the module, sim/task_facts.py). Each task module in this
+package registers its own spec; the recipes, the benchmarks and the tests read every task from
+here.
 """
 
 from __future__ import annotations
@@ -11,22 +14,37 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from lerobot_precise_labels.sim.task_facts import TaskFacts
+
 
 @dataclass(frozen=True)
 class TaskSpec:
-    task_id: str
+    # the plain facts (sim/task_facts.py: id, aliases, horizon, the paper's column, the
+    # demonstrations' length, the policy benchmarks' scale), read as the spec's own attributes
+    facts: TaskFacts
     # the robosuite environment class; defining it registered it with robosuite by its name
     scene: type
     demonstrator: Callable  # factory: (env, rng) -> Demonstrator
-    horizon_steps: int  # attempt budget for scripted demonstrations and rollouts, 20 Hz steps
     instruction: str
     # moving objects (robosuite body names) whose poses make observation.environment_state
     object_bodies: tuple[str, ...] = ()
-    aliases: tuple[str, ...] = ()
     # other robomimic / MimicGen env names that mean this task (the converter's look-up; the
     # scene's own name always does)
     source_env_names: tuple[str, ...] = ()
     extra_env_kwargs: dict = field(default_factory=dict)
+
+    @classmethod
+    def from_facts(cls, facts: dict, **rest) -> TaskSpec:
+        """The spec of a module's ``FACTS`` literal plus what only the module can give (its scene,
+        its demonstrator, its instruction, ...)."""
+        return cls(TaskFacts.from_dict(facts), **rest)
+
+    def __getattr__(self, name: str):
+        # task_id, horizon_steps, aliases, paper_name, policy, ...: the facts' (called only for
+        # names the spec itself lacks)
+        if name != "facts" and name in TaskFacts.__dataclass_fields__:
+            return getattr(self.facts, name)
+        raise AttributeError(f"{type(self).__name__} has no attribute {name!r}")
 
     @property
     def env_name(self) -> str:

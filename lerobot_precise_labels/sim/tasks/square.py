@@ -87,7 +87,15 @@ class SquareDemonstrator(WaypointDemonstrator):
 
 
 # the pegs are fixed fixtures, left out of observation.environment_state
-SPEC = register_task(TaskSpec(
-    "square", PreciseNutAssemblySquare, SquareDemonstrator, horizon_steps=500,
+# Plain facts, read without importing this module (sim/task_facts.py): keep them a literal.
+# policy: the low-dim benchmarks' scale (benchmarks/policy_lowdim.py says how a scale is chosen)
+FACTS = {
+    "task_id": "square", "horizon_steps": 500, "aliases": ["square_d0"],
+    "paper_name": "square_d0", "paper_column": 1,
+    "frames_per_episode": 330, "frames_source": "measured: 10 scripted demos per arm, panda 328 / iiwa 333 frames",
+    "policy": {"demos": 50, "steps": 40000, "down_dims": [32, 64, 128], "eval_every": 20000},
+}
+SPEC = register_task(TaskSpec.from_facts(
+    FACTS, scene=PreciseNutAssemblySquare, demonstrator=SquareDemonstrator,
     instruction="Pick up the square nut and place it onto the square peg.", object_bodies=("SquareNut_main",),
-    aliases=("square_d0",), source_env_names=("NutAssemblySquare", "Square_D0")))
+    source_env_names=("NutAssemblySquare", "Square_D0")))

@@ -41,7 +41,15 @@ class StackDemonstrator(WaypointDemonstrator):
         yield from self.hold(0.3)
 
 
-SPEC = register_task(TaskSpec(
-    "stack", PreciseStack, StackDemonstrator, horizon_steps=400,
+# Plain facts, read without importing this module (sim/task_facts.py): keep them a literal.
+# policy: the low-dim benchmarks' scale (benchmarks/policy_lowdim.py says how a scale is chosen)
+FACTS = {
+    "task_id": "stack", "horizon_steps": 400, "aliases": ["stack_d0"],
+    "paper_name": "stack_d0", "paper_column": 3,
+    "frames_per_episode": 192, "frames_source": "measured: 10 scripted demos per arm, panda 192 / iiwa 192 frames",
+    "policy": {"demos": 100, "steps": 24000, "down_dims": [32, 64, 128], "eval_every": 12000},
+}
+SPEC = register_task(TaskSpec.from_facts(
+    FACTS, scene=PreciseStack, demonstrator=StackDemonstrator,
     instruction="Pick up the red cube and stack it on the green cube.", object_bodies=("cubeA_main", "cubeB_main"),
-    aliases=("stack_d0",), source_env_names=("Stack", "Stack_D0")))
+    source_env_names=("Stack", "Stack_D0")))

@@ -306,7 +306,16 @@ class ThreadingDemonstrator(WaypointDemonstrator):
 
 
 # the tripod never moves
-SPEC = register_task(TaskSpec(
-    "threading_d0", PreciseThreading, ThreadingDemonstrator, horizon_steps=400,
-    instruction="Thread the needle through the ring.", object_bodies=("needle_root",), aliases=("threading",),
+# Plain facts, read without importing this module (sim/task_facts.py): keep them a literal.
+# policy: the low-dim benchmarks' scale (benchmarks/policy_lowdim.py says how a scale is chosen)
+FACTS = {
+    "task_id": "threading_d0", "horizon_steps": 400, "aliases": ["threading"],
+    "paper_name": "threading_d0", "paper_column": 4,
+    "frames_per_episode": 257, "frames_source": "measured: 10 scripted demos per arm, panda 260 / iiwa 254 frames",
+    # not sized yet: square's configuration with stack's 100 demonstrations
+    "policy": {"demos": 100, "steps": 40000, "down_dims": [32, 64, 128], "eval_every": 20000, "sized": False},
+}
+SPEC = register_task(TaskSpec.from_facts(
+    FACTS, scene=PreciseThreading, demonstrator=ThreadingDemonstrator,
+    instruction="Thread the needle through the ring.", object_bodies=("needle_root",),
     source_env_names=("Threading_D0", "Threading", "ThreadingNeedleRing")))

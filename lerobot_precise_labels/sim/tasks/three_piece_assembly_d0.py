@@ -331,8 +331,18 @@ class ThreePieceAssemblyDemonstrator(WaypointDemonstrator):
 
 
 # the base is fixed
-SPEC = register_task(TaskSpec(
-    "three_piece_assembly_d0", PreciseThreePieceAssembly, ThreePieceAssemblyDemonstrator, horizon_steps=500,
+# Plain facts, read without importing this module (sim/task_facts.py): keep them a literal.
+# policy: the low-dim benchmarks' scale (benchmarks/policy_lowdim.py says how a scale is chosen)
+FACTS = {
+    "task_id": "three_piece_assembly_d0", "horizon_steps": 500, "aliases": ["three_piece_assembly"],
+    "paper_name": "three_piece_assembly_d0", "paper_column": 5,
+    "frames_per_episode": 412,
+    "frames_source": "measured: 20 scripted demos per arm, median panda 408 / iiwa 416 frames",
+    # not sized yet: square's configuration with stack's 100 demonstrations
+    "policy": {"demos": 100, "steps": 40000, "down_dims": [32, 64, 128], "eval_every": 20000, "sized": False},
+}
+SPEC = register_task(TaskSpec.from_facts(
+    FACTS, scene=PreciseThreePieceAssembly, demonstrator=ThreePieceAssemblyDemonstrator,
     instruction="Insert the first piece into the base, then the second piece into the first.",
-    object_bodies=("piece1_root", "piece2_root"), aliases=("three_piece_assembly",),
+    object_bodies=("piece1_root", "piece2_root"),
     source_env_names=("ThreePieceAssembly_D0", "ThreePieceAssembly", "ThreePieceAssemblyBoxes")))

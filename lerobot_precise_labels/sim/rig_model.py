@@ -1,7 +1,9 @@
 """What a real RGB-D rig does to clean simulated views: a depth-sensor model and calibration error.
 
-Used by the benchmarks and the tests (``LabellerConfig.rig``) to label simulated episodes as a
-real rig would see them. Clean depth is exact and the stored calibration is the true one; a
+Used by the benchmarks and the tests to label simulated episodes as a real rig would see them:
+``label_dataset(cfg, sensor=RigModelConfig(...))`` or ``RigModelConfig(...).degrader(episode)``
+applied to an episode's views before ``label_episode``. It is simulation's business, so the
+labeller's own config (what a real rig's user sets) does not carry it. Clean depth is exact and the stored calibration is the true one; a
 real rig differs in two ways, both modelled here:
 
 1. **the sensor** (:class:`DepthSensorModel`, presets in :data:`SENSOR_PRESETS`): axial noise
@@ -15,7 +17,7 @@ real rig differs in two ways, both modelled here:
    calibration is ~1.5 mm / 0.15 deg per camera); optionally radial lens distortion left in
    the images while the stored intrinsics are pinhole (a rig whose images were not undistorted).
 
-Sources of the preset parameters (docs/real_rig.md has the table):
+Sources of the preset parameters (docs/real_rig.md has the table, in its simulated-rig section):
 - ``structured_light`` (Kinect v1 class): axial std 1.2 mm + 1.9 mm/m^2 (z - 0.4 m)^2, from
   Nguyen, Izadi & Lovell, "Modeling Kinect Sensor Noise for Improved 3D Reconstruction and
   Tracking" (3DIMPVT 2012); quadratic growth and disparity quantisation from Khoshelham &
@@ -118,8 +120,8 @@ class CalibrationErrorConfig:
 
 @dataclass
 class RigModelConfig:
-    """``--labeller.rig.sensor=structured_light --labeller.rig.calibration_error.translation_m=0.0015``:
-    label clean simulated views as a real rig would see them (benchmarks, tests)."""
+    """A simulated rig's departures from clean views: ``RigModelConfig(sensor="structured_light",
+    calibration_error=CalibrationErrorConfig(translation_m=0.0015))`` (benchmarks, tests)."""
 
     sensor: str = "none"  # a key of SENSOR_PRESETS
     calibration_error: CalibrationErrorConfig = field(default_factory=CalibrationErrorConfig)
@@ -142,6 +144,14 @@ class RigModelConfig:
     @property
     def enabled(self) -> bool:
         return self.sensor != "none" or self.calibration_error.any or self.radial_k1 != 0.0
+
+    def degrader(self, stream: int = 0) -> RigDegrader:
+        """What this rig does to each frame's views of one recording (``stream``: e.g. the episode
+        index: per-frame noise differs between streams, per-camera errors do not)."""
+        return RigDegrader(self, stream=stream)
+
+    def to_record(self) -> dict:
+        return asdict(self)
 
 
 def _random_unit(rng: np.random.Generator) -> np.ndarray:
