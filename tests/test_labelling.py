@@ -699,13 +699,15 @@ def test_the_shipped_gripper_meshes_are_robosuites():
 
 def test_a_clean_episode_shows_its_colour_nowhere_else_and_a_still_one_is_called_static(episode):
     """The tool's own colour, nothing else painted: no frame has a second object of it and the
-    tracked cluster moves. The same views frozen on one frame: the cluster never moves, and the
-    report says so."""
+    tracked cluster moves. The same views frozen on one frame for 5 s: the cluster never moves,
+    and the report says so; the first 2 s of the episode, still as they may be, are too short to
+    say it."""
     _, frames, _, _ = episode
     labels = label_episode(frames[:40])
     report = colour_report(labels)
     assert report.frames == [] and not report.static and not report.suspicious, report
+    assert not colour_report(label_episode([frames[0]] * 40)).static
     assert labels.colour_elsewhere_voxels.shape == (40,) and labels.tool_voxels.min() > 50
     assert labels.colour_elsewhere_by_camera.shape == (40, len(frames[0]))
-    still = colour_report(label_episode([frames[0]] * 30))
+    still = colour_report(label_episode([frames[0]] * 100))
     assert still.static and still.suspicious and "never moved" in still.text("episode 0"), still

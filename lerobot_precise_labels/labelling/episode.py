@@ -326,9 +326,10 @@ def label_episode(frames: Iterable[list[CameraFrame]], config: LabellerConfig | 
 ELSEWHERE_MIN_VOXELS = 60
 ELSEWHERE_MIN_SHARE = 0.05
 # The tool moves in a demonstration: an anchoring cluster whose centre stays this close to its
-# median over the whole episode is a static object of the tool's colour (or no demonstration).
+# median over a whole episode of at least 5 s is a static object of the tool's colour (or no
+# demonstration); a short clip may hold a still tool (a demonstration's first second often does).
 STATIC_CLUSTER_M = 0.01
-STATIC_MIN_FRAMES = 20
+STATIC_MIN_FRAMES = 100
 
 
 @dataclass

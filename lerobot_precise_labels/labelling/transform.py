@@ -298,7 +298,7 @@ class LabellingPlan(EpisodePlan):
         if disagreeing:
             result["camera_depth_disagreement_mm"] = disagreeing
             print(f"label: {depth_disagreement_text(disagreeing)}", file=sys.stderr)
-        if colour := {row["episode_index"]: row["colour_elsewhere"] for row in summary if "colour_elsewhere" in row}:
+        if colour := {str(row["episode_index"]): row["colour_elsewhere"] for row in summary if "colour_elsewhere" in row}:
             result["colour_elsewhere"] = colour
             for said in colour.values():
                 print(f"label: {said['text']}", file=sys.stderr)
