@@ -47,6 +47,24 @@ def rotvec_from_rot6d(r6: np.ndarray) -> np.ndarray:
     return _rotation().from_matrix(matrix_from_rot6d(r6)).as_rotvec()
 
 
+def rotvec_between(R_target: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """World-frame rotation vector taking one (3, 3) rotation ``R`` to ``R_target``, in numpy
+    (an inverse-kinematics step calls it per iteration, where scipy's per-call cost shows)."""
+    dR = R_target @ R.T
+    cos = np.clip((np.trace(dR) - 1.0) / 2.0, -1.0, 1.0)
+    angle = float(np.arccos(cos))
+    if angle < 1e-9:
+        return np.zeros(3)
+    axis = np.array([dR[2, 1] - dR[1, 2], dR[0, 2] - dR[2, 0], dR[1, 0] - dR[0, 1]])
+    n = np.linalg.norm(axis)
+    if n < 1e-9:  # a half turn: any axis orthogonal to the motion; take the largest diagonal's
+        k = int(np.argmax(np.diag(dR)))
+        axis = np.sqrt(np.maximum((np.diag(dR) + 1.0) / 2.0, 0.0))
+        axis[k] = max(axis[k], 1e-9)
+        return axis / np.linalg.norm(axis) * angle
+    return axis / n * angle
+
+
 def world_rotvec_between(rot_a: np.ndarray, rot_b: np.ndarray) -> np.ndarray:
     """(T, 3) world-frame rotation vectors of ``R_a R_b^T`` for (T, 3, 3) rotations: the turn
     that takes ``rot_b`` to ``rot_a``."""

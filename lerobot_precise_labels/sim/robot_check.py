@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_precise_labels.geometry import matrix_from_rot6d
+from lerobot_precise_labels.geometry import matrix_from_rot6d, rotvec_between
 from lerobot_precise_labels.scale.staging import fresh_stage, publish, releases_writer_lock
 from lerobot_precise_labels.sim.robots import (
     JOINT_ACCELERATION_LIMITS_RAD_S2,
@@ -209,22 +209,6 @@ class RobotModel:
         return bool(np.any(arm & fixed & pen))
 
 
-def _rotvec_error(R_target: np.ndarray, R: np.ndarray) -> np.ndarray:
-    dR = R_target @ R.T
-    cos = np.clip((np.trace(dR) - 1.0) / 2.0, -1.0, 1.0)
-    angle = float(np.arccos(cos))
-    if angle < 1e-9:
-        return np.zeros(3)
-    axis = np.array([dR[2, 1] - dR[1, 2], dR[0, 2] - dR[2, 0], dR[1, 0] - dR[0, 1]])
-    n = np.linalg.norm(axis)
-    if n < 1e-9:  # a half turn: any axis orthogonal to the motion; take the largest diagonal's
-        k = int(np.argmax(np.diag(dR)))
-        axis = np.sqrt(np.maximum((np.diag(dR) + 1.0) / 2.0, 0.0))
-        axis[k] = max(axis[k], 1e-9)
-        return axis / np.linalg.norm(axis) * angle
-    return axis / n * angle
-
-
 def check_trajectory(model: RobotModel, state: np.ndarray, fps: float, cfg: RobotCheckConfig,
                      q_start: np.ndarray | None = None) -> FrameMargins:
     """The margins of every frame of a (T, 10) tool-state trajectory (position, 6D rotation,
@@ -241,7 +225,7 @@ def check_trajectory(model: RobotModel, state: np.ndarray, fps: float, cfg: Robo
         # the first frame is solved from home with more iterations: nothing to warm-start from
         for _ in range(cfg.ik_iterations * (4 if t == 0 else 1)):
             p, R = model.forward(q)
-            err = np.concatenate([p_target - p, _rotvec_error(R_target, R)])
+            err = np.concatenate([p_target - p, rotvec_between(R_target, R)])
             Jac = model.jacobian()
             JJt = Jac @ Jac.T + cfg.ik_damping * np.eye(6)
             pinv = Jac.T @ np.linalg.inv(JJt)
@@ -251,7 +235,7 @@ def check_trajectory(model: RobotModel, state: np.ndarray, fps: float, cfg: Robo
                 break
         p, R = model.forward(q)
         out["residual_mm"][t] = np.linalg.norm(p_target - p) * 1000
-        out["residual_deg"][t] = np.degrees(np.linalg.norm(_rotvec_error(R_target, R)))
+        out["residual_deg"][t] = np.degrees(np.linalg.norm(rotvec_between(R_target, R)))
         out["limit_margin_deg"][t] = np.degrees(np.min(np.minimum(q - model.lo, model.hi - q)))
         out["sigma_min"][t] = np.linalg.svd(model.jacobian(), compute_uv=False)[-1]
         collision[t] = cfg.collisions and model.arm_collides()

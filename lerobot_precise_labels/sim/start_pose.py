@@ -19,6 +19,8 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from lerobot_precise_labels.geometry import rotvec_between
+
 IK_POSITION_TOL_M = 1e-5
 IK_ROTATION_TOL_RAD = 1e-5
 IK_MAX_ITERATIONS = 200
@@ -44,16 +46,6 @@ class ToolPose:
         return cls(tuple(float(v) for v in pos), tuple(float(v) for v in q / np.linalg.norm(q)))
 
 
-def _rotation_error(R_target: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """World-frame rotation vector taking R to R_target."""
-    dR = R_target @ R.T
-    angle = np.arccos(np.clip((np.trace(dR) - 1.0) / 2.0, -1.0, 1.0))
-    if angle < 1e-12:
-        return np.zeros(3)
-    axis = np.array([dR[2, 1] - dR[1, 2], dR[0, 2] - dR[2, 0], dR[1, 0] - dR[0, 1]]) / (2.0 * np.sin(angle))
-    return axis * angle
-
-
 def solve_arm_ik(model: mujoco.MjModel, qpos0: np.ndarray, qpos_addr: list[int], dof_addr: list[int],
                  site_id: int, target: ToolPose) -> np.ndarray:
     """Arm joint positions that put ``site_id`` at ``target`` (other joints stay at ``qpos0``)."""
@@ -71,7 +63,7 @@ def solve_arm_ik(model: mujoco.MjModel, qpos0: np.ndarray, qpos_addr: list[int],
         mujoco.mj_comPos(model, data)
         p = data.site_xpos[site_id]
         R = data.site_xmat[site_id].reshape(3, 3)
-        err = np.concatenate([p_target - p, _rotation_error(R_target, R)])
+        err = np.concatenate([p_target - p, rotvec_between(R_target, R)])
         if np.linalg.norm(err[:3]) < IK_POSITION_TOL_M and np.linalg.norm(err[3:]) < IK_ROTATION_TOL_RAD:
             break
         mujoco.mj_jacSite(model, data, jacp, jacr, site_id)
