@@ -104,7 +104,8 @@ LAYERS = (
 )
 # lower -> higher imports allowed inside a function, each with its reason
 LAZY_UPWARD = {("labelling.rules.ilc", "sim.free_space"),  # the ilc rule simulates the robot's arm
-               ("labelling.transform", "sim.robot_check")}  # a joint-state anchor: the robot's kinematics
+               ("labelling.transform", "sim.robot_check"),  # a joint-state anchor, --check_robot: the robot's kinematics
+               ("labelling.transform", "sim.task_facts")}  # --check_robot: the task whose scene places the robot
 
 
 def test_no_room_imports_from_a_higher_one():

@@ -621,6 +621,7 @@ def test_a_camera_whose_depth_disagrees_is_named_and_its_frames_flagged(episode)
     from dataclasses import asdict, replace
 
     from lerobot_precise_labels.labelling.identity import DepthAgreementConfig
+    from lerobot_precise_labels.labelling.surface_agreement import SurfaceAgreementConfig
     from lerobot_precise_labels.labelling.transform import (
         depth_disagreement,
         depth_disagreement_text,
@@ -634,7 +635,10 @@ def test_a_camera_whose_depth_disagrees_is_named_and_its_frames_flagged(episode)
     assert np.nanmax(np.abs(clean.camera_depth_offset_m)) < 0.0015  # measured 0.5 mm
     biased = [[replace(v, depth_m=v.depth_m * 1.005) if i == 1 else v for i, v in enumerate(views)]
               for views in frames[:40]]
-    unchecked = label_episode(biased, LabellerConfig(depth_agreement=DepthAgreementConfig(enabled=False)))
+    # the tool's depth agreement on its own here (the table's: the next test)
+    no_table = SurfaceAgreementConfig(enabled=False)
+    unchecked = label_episode(biased, LabellerConfig(depth_agreement=DepthAgreementConfig(enabled=False),
+                                                     surface_agreement=no_table))
     median_mm = np.nanmedian(unchecked.camera_depth_offset_m, axis=0) * 1000
     assert median_mm[1] > 3.0 and np.all(np.abs(np.delete(median_mm, 1)) < 1.0), median_mm  # measured +4.2, < 0.6
     assert not unchecked.flagged.any()  # what the tracker alone says of it
@@ -644,7 +648,8 @@ def test_a_camera_whose_depth_disagrees_is_named_and_its_frames_flagged(episode)
     # a bound at that camera's median offset: the frames beyond it flagged (about half), the rest
     # labelled, and `label`'s summary names the camera
     bound_m = float(np.nanmedian(unchecked.camera_depth_offset_m[:, 1]))
-    loose = label_episode(biased, LabellerConfig(depth_agreement=DepthAgreementConfig(max_camera_offset_m=bound_m)))
+    loose = label_episode(biased, LabellerConfig(depth_agreement=DepthAgreementConfig(max_camera_offset_m=bound_m),
+                                                 surface_agreement=no_table))
     assert loose.depth_disagreement.any() and (loose.flagged == loose.depth_disagreement).all()
     names = ["a", "b", "c", "d"][:len(frames[0])]
     summary = episode_summary([asdict(loose)], names)
@@ -653,6 +658,73 @@ def test_a_camera_whose_depth_disagrees_is_named_and_its_frames_flagged(episode)
     assert 10 <= loose.flagged.sum() <= 30, loose.flagged.sum()
     found = depth_disagreement(summary, 0.003)
     assert list(found) == ["b"] and "camera b's depth disagrees" in depth_disagreement_text(found)
+
+
+def test_a_camera_that_puts_the_table_elsewhere_flags_its_episode_and_is_named(episode):
+    """The table's plane, seen by every camera, is a check that does not need the tool: one
+    camera's depth read 1% long puts its part of the table 5 mm off the others' plane,
+    and every frame of the episode is flagged, with the tool's depth agreement off (a fit that
+    hides the error, as when the cameras' errors shift the tool the same way). The numbers are
+    kept as tracked: the flag marks them, it does not change them. On the true depth the cameras
+    agree to a few hundredths of a millimetre and nothing is flagged."""
+    from dataclasses import asdict, replace
+
+    from lerobot_precise_labels.labelling.identity import DepthAgreementConfig
+    from lerobot_precise_labels.labelling.surface_agreement import SurfaceAgreementConfig
+    from lerobot_precise_labels.labelling.transform import (
+        episode_summary,
+        surface_disagreement,
+        surface_disagreement_text,
+    )
+
+    _, frames, _, _ = episode
+    clean = label_episode(frames[:60])
+    assert clean.surface_offset_m.shape == (len(frames[0]),)
+    assert np.nanmax(np.abs(clean.surface_offset_m)) < 0.0005, clean.surface_offset_m  # measured 0.01 mm
+    assert not clean.surface_disagreement.any() and not clean.flagged.any()
+    biased = [[replace(v, depth_m=v.depth_m * 1.01) if i == 1 else v for i, v in enumerate(views)]
+              for views in frames[:60]]
+    tool_only = DepthAgreementConfig(enabled=False)
+    hidden = label_episode(biased, LabellerConfig(depth_agreement=tool_only,
+                                                  surface_agreement=SurfaceAgreementConfig(enabled=False)))
+    checked = label_episode(biased, LabellerConfig(depth_agreement=tool_only))
+    off_mm = 1000 * checked.surface_offset_m
+    assert abs(off_mm[1]) > 4.0 and abs(off_mm[1]) == np.nanmax(np.abs(off_mm)), off_mm  # 0.5%: 2.6 mm
+    assert checked.surface_disagreement.all() and checked.flagged.all()
+    assert not hidden.flagged.all()  # the tracker alone labels frames of it
+    np.testing.assert_array_equal(checked.state, hidden.state)
+    names = ["a", "b", "c", "d"][:len(frames[0])]
+    summary = episode_summary([asdict(checked)], names)
+    assert summary[0]["surface_disagreement"] == ["b"] and summary[0]["flagged_frames"] == 60
+    found = surface_disagreement(summary)
+    assert list(found) == ["b"]
+    text = surface_disagreement_text(found, 0.003)
+    assert "camera b puts the table" in text and "--labeller.self_calibration.enabled=true" in text
+    # off, nothing is measured
+    off = label_episode(frames[:10], LabellerConfig(surface_agreement=SurfaceAgreementConfig(enabled=False)))
+    assert off.surface_offset_m.size == 0 and not off.surface_disagreement.any()
+
+
+def test_cameras_whose_errors_shift_the_tool_alike_are_caught_by_the_table(episode):
+    """A rig of realistic errors (sim/rig_model.py, seed 2: depth-scale biases 0.10, -0.49, 0.77
+    and -0.57%, 1.5 mm / 0.15 deg extrinsic error per camera) moves the multi-view fit ~5 mm
+    while no camera's depth disagrees with it by 3 mm: frames over 5 mm off go unflagged by the
+    tool's own checks. The table shows the cameras apart, so every frame is right or flagged."""
+    from lerobot_precise_labels.labelling.surface_agreement import SurfaceAgreementConfig
+    from lerobot_precise_labels.sim.rig_model import CalibrationErrorConfig, RigModelConfig
+
+    _, frames, truth, _ = episode
+    rig = RigModelConfig(sensor="structured_light", scale_bias_std=0.005, seed=2,
+                         calibration_error=CalibrationErrorConfig(translation_m=0.0015, rotation_deg=0.15))
+    degrade = rig.degrader(stream=2)
+    seen = [degrade(views) for views in frames[:60]]
+    tool_checks_only = label_episode(seen, LabellerConfig(surface_agreement=SurfaceAgreementConfig(enabled=False)))
+    pos_mm = _errors(tool_checks_only.state, truth[:60])[0]
+    assert np.count_nonzero((pos_mm > 5.0) & ~tool_checks_only.flagged) >= 5, np.round(pos_mm)
+    checked = label_episode(seen)
+    assert np.nanmax(np.abs(checked.surface_offset_m)) > 0.003, checked.surface_offset_m  # measured 4.5 mm
+    pos_mm = _errors(checked.state, truth[:60])[0]
+    assert not np.any((pos_mm > 5.0) & ~checked.flagged)
 
 
 def test_a_simulated_dataset_is_not_self_calibrated_by_default(lift_td_hd):
@@ -682,6 +754,37 @@ def test_the_label_command_with_the_default_rule_never_loads_the_simulator(lift_
     assert loaded == ["LOADED []"], proc.stdout[-2000:]
     labelled = json.loads((out / "meta" / "precise_labels.json").read_text())["labelling"]
     assert labelled["action_rule"]["type"] == "controller_inverse"
+
+
+def test_label_checks_the_robot_when_asked_and_refuses_an_unknown_one(lift_td_hd, tmp_path):
+    """`label --check_robot=panda` writes the robot's margins with the labels: the label.robot_*
+    columns equal what the check computes from the labelled states, the verdicts are in the
+    sidecar, and the result says how many episodes the robot can follow. An unknown robot is
+    refused when the config is made, before any work."""
+    from lerobot_precise_labels.contract import STATE_KEY
+    from lerobot_precise_labels.labelling.transform import LabelConfig, label_dataset
+    from lerobot_precise_labels.sim.robot_check import ROBOT_COLUMNS, RobotCheckConfig, check_states
+
+    with pytest.raises(ValueError, match=r"--check_robot: unknown robot 'nao'; choose one of .*panda"):
+        LabelConfig(input_root=lift_td_hd["hd"], output_root=tmp_path / "x", check_robot="nao")
+    out = tmp_path / "checked"
+    result = label_dataset(LabelConfig(input_root=lift_td_hd["hd"], output_root=out, check_robot="panda"),
+                           show_progress=False)
+    ds = LeRobotDataset("local/checked", root=out)
+    for key in ROBOT_COLUMNS:
+        assert key in ds.meta.features, key
+    table = ds.hf_dataset.with_format("numpy")
+    state = np.asarray(table[STATE_KEY], dtype=np.float64)
+    episode = np.asarray(table["episode_index"]).reshape(-1)
+    columns, record = check_states(state, episode, float(ds.meta.fps), "lift", RobotCheckConfig(robot="panda"))
+    for key, values in columns.items():
+        np.testing.assert_allclose(np.asarray(table[key]).reshape(-1), values.reshape(-1), rtol=1e-5, atol=1e-5,
+                                   err_msg=key)
+    sidecar = json.loads((out / "meta" / "precise_labels.json").read_text())
+    assert sidecar["robot_check"]["verdicts"] == record["verdicts"]
+    assert result["robot_check"]["episodes"] == ds.meta.total_episodes
+    assert result["robot_check"]["feasible_episodes"] == record["feasible_episodes"]
+    assert float(np.median(columns["label.robot_residual_mm"])) < 1.0  # lift's labels are in the Panda's reach
 
 
 def test_the_shipped_gripper_meshes_are_robosuites():

@@ -189,3 +189,43 @@ def test_first_pick_takes_the_first_episodes_whatever_the_source_size():
     assert select_episodes(100, 100, seed=0, stream=1, pick="first") == select_episodes(100, 100, seed=0, stream=1)
     with pytest.raises(MixError, match="--pick='last'"):
         MixConfig(pick="last")
+
+
+def test_hd_from_several_recording_sessions_is_one_pick_over_them_end_to_end(lift_td_hd, tmp_path):
+    """`--more_hd_roots`: HD datasets of the same task (other sessions) after --hd_root, picked as
+    one dataset of their episodes end to end. Made here by splitting the labelled HD dataset into
+    two with LeRobot's own tools: the mix of both equals the whole, episode for episode. The same
+    dataset twice is refused by path, and an overlapping one by content."""
+    import shutil
+
+    from lerobot.datasets.dataset_tools import delete_episodes
+
+    whole = LeRobotDataset("local/lift_hd_labelled", root=lift_td_hd["hd_labelled"])
+    sessions = []
+    for name, drop in (("session_a", [1, 2]), ("session_b", [0])):
+        part = delete_episodes(whole, drop, output_dir=tmp_path / name, repo_id=f"local/{name}")
+        shutil.copy(lift_td_hd["hd_labelled"] / SIDECAR, part.root / SIDECAR)
+        sessions.append(part.root)
+    out = tmp_path / "mix"
+    result = mix(MixConfig(td_root=None, td_episodes=0, hd_root=sessions[0], more_hd_roots=[sessions[1]],
+                           hd_episodes=3, pick="first", output_root=out, images=False), show_progress=False)
+    assert result["episodes"] == 3
+    sources = json.loads((out / SIDECAR).read_text())["mix"]["sources"]
+    assert sources["hd"]["episodes"] == [0] and sources["hd_2"]["episodes"] == [0, 1]
+    ds = LeRobotDataset("local/mix", root=out)
+    for e in range(3):
+        for key in ("observation.state", "action"):
+            np.testing.assert_array_equal(_episode_column(ds, key, e), _episode_column(whole, key, e))
+    # seeded: 2 of the 3 episodes drawn over both sessions, the draw that a 3-episode source gives
+    seeded = mix(MixConfig(td_root=None, td_episodes=0, hd_root=sessions[0], more_hd_roots=[sessions[1]],
+                           hd_episodes=2, seed=4, output_root=tmp_path / "seeded", images=False), show_progress=False)
+    assert seeded["episodes"] == 2
+    picked = select_episodes(3, 2, 4, 1)
+    got = json.loads((tmp_path / "seeded" / SIDECAR).read_text())["mix"]["episodes"]
+    assert [(r["source_root"], r["source_episode"]) for r in got] == [
+        (str(sessions[0].resolve()), 0) if i == 0 else (str(sessions[1].resolve()), i - 1) for i in picked]
+    with pytest.raises(MixError, match="name one dataset twice"):
+        MixConfig(hd_root=sessions[0], more_hd_roots=[sessions[0]], td_episodes=0, hd_episodes=1)
+    with pytest.raises(MixError, match=r"is the same demonstration as HD source"):
+        mix(MixConfig(td_root=None, td_episodes=0, hd_root=sessions[0], more_hd_roots=[lift_td_hd["hd_labelled"]],
+                      hd_episodes=4, pick="first", output_root=tmp_path / "twice", images=False), show_progress=False)

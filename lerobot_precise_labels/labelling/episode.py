@@ -53,6 +53,11 @@ from lerobot_precise_labels.labelling.self_calibration import (
     apply_corrections,
 )
 from lerobot_precise_labels.labelling.smoothing import PoseSmoothingConfig, smooth_track
+from lerobot_precise_labels.labelling.surface_agreement import (
+    SurfaceAgreementConfig,
+    episode_agreement,
+    surface_agreement,
+)
 from lerobot_precise_labels.labelling.tracker import FrameEstimate, GripperTracker, TrackerConfig
 from lerobot_precise_labels.tool_colour import DEFAULT_TOOL_RGBA, HsvColourRange
 
@@ -81,6 +86,10 @@ class LabellerConfig:
     # the same projection gives each camera's depth offset against the fit: a frame where one
     # camera sees the tool nearer or farther than the others is flagged (labelling/identity.py)
     depth_agreement: DepthAgreementConfig = field(default_factory=DepthAgreementConfig)
+    # the cameras must agree on the table too: an episode where one camera puts the table's plane
+    # elsewhere than the others (its depth scale or extrinsics are off) has every frame flagged,
+    # even when the tool's fit hides it (labelling/surface_agreement.py)
+    surface_agreement: SurfaceAgreementConfig = field(default_factory=SurfaceAgreementConfig)
     # refine each camera's extrinsics and depth scale from the tool before labelling
     # (labelling/self_calibration.py; `label` runs it once per dataset and stores the result)
     self_calibration: SelfCalibrationConfig = field(default_factory=SelfCalibrationConfig)
@@ -145,6 +154,8 @@ class LabellerConfig:
         d["identity"] = IdentityCheckConfig(**d["identity"]) if "identity" in d else IdentityCheckConfig(enabled=False)
         d["depth_agreement"] = (DepthAgreementConfig(**d["depth_agreement"]) if "depth_agreement" in d
                                 else DepthAgreementConfig(enabled=False))
+        d["surface_agreement"] = (SurfaceAgreementConfig(**d["surface_agreement"]) if "surface_agreement" in d
+                                  else SurfaceAgreementConfig(enabled=False))
         # records from when the labeller's config carried the simulated rig model (now the
         # labelling record's "simulated_sensor", sim/rig_model.py): not a labeller setting
         d.pop("rig", None)
@@ -184,6 +195,11 @@ class EpisodeLabels:
     # measured); labelling/identity.py. Empty for labels not tracked from views
     camera_depth_offset_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), np.float32))
     depth_disagreement: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # (T,): flagged, cameras disagree
+    # (C,) float32: per camera, its part of the table's plane against the cameras' consensus (m; NaN:
+    # not measured), labelling/surface_agreement.py; (T,) bool: flagged because a camera is beyond
+    # the bound (every frame of such an episode). Empty for labels not tracked from views
+    surface_offset_m: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
+    surface_disagreement: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     # (T,) int32: voxels of the tool's colour outside the tool's radius (observe.FusedTool); (T, C)
     # the same per camera, in points; (T, 3) the anchoring cluster's centre (NaN: none). Empty for
     # labels not tracked from views
@@ -268,8 +284,11 @@ def label_episode(frames: Iterable[list[CameraFrame]], config: LabellerConfig | 
     depth_range = (cfg.points.depth_min_m, cfg.points.depth_max_m)
     estimates, offsets, disagreement, not_the_tool, fused_record = [], [], [], 0, []
     checked = cfg.identity.enabled or cfg.depth_agreement.enabled
-    for views in frames:
+    surface_checks = []
+    for index, views in enumerate(frames):
         views = apply_corrections(views, corrections)
+        if cfg.surface_agreement.checked(index):
+            surface_checks.append(surface_agreement(views, colour, cfg.surface_agreement, depth_range, seed=index))
         fused = fuse_tool_views(views, colour, erode_px=cfg.erode_px, points=cfg.points)
         fused_record.append(fused)
         estimate = tracker.update(fused.points)
@@ -311,6 +330,12 @@ def label_episode(frames: Iterable[list[CameraFrame]], config: LabellerConfig | 
     if len({len(o) for o in offsets}) == 1:  # a rig whose camera count changes mid-episode keeps none
         labels.camera_depth_offset_m = np.stack(offsets).astype(np.float32)
     labels.depth_disagreement = np.array(disagreement)
+    surface = episode_agreement(surface_checks)
+    if surface is not None:
+        labels.surface_offset_m = np.array(surface.offsets_m, np.float32)
+        labels.surface_disagreement = np.full(len(estimates), bool(surface.disagreeing(cfg.surface_agreement)))
+        # the numbers stay as tracked: the flag says they may be wrong, it does not hide them
+        labels.flagged = labels.flagged | labels.surface_disagreement
     labels.colour_elsewhere_voxels = np.array([f.elsewhere_voxels for f in fused_record], np.int32)
     labels.tool_voxels = np.array([f.tool_voxels for f in fused_record], np.int32)
     labels.tool_centre_m = np.stack([f.centre_m for f in fused_record]).astype(np.float32)

@@ -60,6 +60,7 @@ from lerobot_precise_labels.labelling.self_calibration import (
     self_calibrate,
     world_anchor,
 )
+from lerobot_precise_labels.labelling.surface_agreement import SurfaceAgreementConfig
 from lerobot_precise_labels.labelling.tracker import FrameEstimate
 from lerobot_precise_labels.scale.config import LocalScale, ScaleConfig
 from lerobot_precise_labels.scale.plan import EpisodePlan
@@ -91,7 +92,7 @@ def _seen(frames: Iterable[list], sensor: SimulatedRig | None, stream: int) -> I
 
 # per-episode records of EpisodeLabels that are not one row per frame of the dataset's columns
 EPISODE_RECORDS = ("camera_depth_offset_m", "colour_elsewhere_voxels", "tool_voxels", "colour_elsewhere_by_camera",
-                   "tool_centre_m", "depth_disagreement")
+                   "tool_centre_m", "depth_disagreement", "surface_offset_m", "surface_disagreement")
 
 QUALITY_FEATURES = {
     "label.fitness": ("float32", "fraction of the tool's points explained by the fitted model"),
@@ -124,6 +125,11 @@ class LabelConfig:
     # affects tracking must equal the one recorded there; a difference is refused, not ignored.
     poses_from: Path | None = None
     labeller: LabellerConfig = field(default_factory=LabellerConfig)
+    # a robot (e.g. "panda"): once labelled, every episode's tool poses are checked on that robot's
+    # model in the dataset's task scene, as `check-robot` does (sim/robot_check.py), and written
+    # with the labels: label.robot_* columns, a verdict per episode in the sidecar (robot_check)
+    # and a picture per infeasible episode under meta/robot_check/
+    check_robot: str | None = None
     # where the episode shards run: datatrove's local executor with --workers processes
     # (default), or a Slurm job array (see docs/scale.md)
     scale: ScaleConfig = field(default_factory=LocalScale)
@@ -136,6 +142,13 @@ class LabelConfig:
         require_at_least("--workers", self.workers, 1)
         if self.push_to_hub and not self.repo_id:
             raise ValueError("--push_to_hub=true needs --repo_id=user_or_org/name")
+        if self.check_robot is not None:
+            from lerobot_precise_labels.sim.robot_check import robosuite_robot_name
+
+            try:
+                robosuite_robot_name(self.check_robot)
+            except KeyError as e:
+                raise ValueError(f"--check_robot: {e.args[0]}") from None
 
 
 def _open(root: Path):
@@ -279,6 +292,20 @@ class LabellingPlan(EpisodePlan):
         new[RAW_STATE] = (cat["raw_state"].astype(np.float32),
                           {"dtype": "float32", "shape": (STATE_DIM,), "names": STATE_NAMES,
                            "info": {"doc": "the tracker's pose + opening before the temporal smoothers"}})
+        robot_check = None
+        if cfg.check_robot is not None:
+            from lerobot_precise_labels.sim.robot_check import (
+                ROBOT_CHECK_KEY,
+                RobotCheckConfig,
+                check_states,
+                robot_features,
+            )
+
+            episode = np.repeat(np.arange(len(per_episode)), [len(p["state"]) for p in per_episode])
+            columns, robot_check = check_states(cat["state"], episode, float(dataset.meta.fps), self.sidecar.task,
+                                                RobotCheckConfig(robot=cfg.check_robot), partial / "robot_plots")
+            new.update(robot_features(columns))
+            self.sidecar.extra[ROBOT_CHECK_KEY] = robot_check
         labelled = add_features(stage, new, output_dir=partial / "dataset", repo_id=repo_id)
         recompute_stats(labelled)
         shutil.rmtree(partial / "stage", ignore_errors=True)
@@ -286,7 +313,9 @@ class LabellingPlan(EpisodePlan):
         from lerobot_precise_labels.labelling.rig_calibration import dataset_cameras
 
         cameras = list(dataset_cameras(dataset.meta.features))  # the order of the views and their offsets
-        summary = episode_summary(per_episode, cameras)
+        if (partial / "robot_plots").exists():
+            (partial / "robot_plots").rename(partial / "dataset" / "meta" / "robot_check")
+        summary = episode_summary(per_episode, cameras, self.labeller.surface_agreement.max_offset_m)
         (partial / "dataset" / LABEL_SUMMARY).write_text(json.dumps(summary, indent=1))
         disagreeing = depth_disagreement(summary, self.labeller.depth_agreement.max_camera_offset_m)
         write_sidecar(partial / "dataset", self.sidecar)
@@ -298,6 +327,13 @@ class LabellingPlan(EpisodePlan):
         if disagreeing:
             result["camera_depth_disagreement_mm"] = disagreeing
             print(f"label: {depth_disagreement_text(disagreeing)}", file=sys.stderr)
+        if robot_check is not None:
+            result["robot_check"] = robot_check_summary(robot_check)
+            print(f"label: {robot_check_text(robot_check)}", file=sys.stderr)
+        if surface := surface_disagreement(summary):
+            result["surface_disagreement_mm"] = surface
+            print(f"label: {surface_disagreement_text(surface, self.labeller.surface_agreement.max_offset_m)}",
+                  file=sys.stderr)
         if colour := {str(row["episode_index"]): row["colour_elsewhere"] for row in summary if "colour_elsewhere" in row}:
             result["colour_elsewhere"] = colour
             for said in colour.values():
@@ -330,6 +366,53 @@ def depth_disagreement_text(disagreeing: dict[str, dict[int, float]]) -> str:
             "(--labeller.self_calibration.enabled=true) or recalibrate that camera (docs/real_rig.md)")
 
 
+def robot_check_summary(record: dict) -> dict:
+    """The robot check's result as `label` returns it: counts and each infeasible episode's first frame and why."""
+    infeasible = {e: {"first_frame": v["first_infeasible_frame"], "why": v["why"]}
+                  for e, v in record["verdicts"].items() if not v["feasible"]}
+    return {"robot": record["robot"], "episodes": record["episodes"], "feasible_episodes": record["feasible_episodes"],
+            "infeasible": infeasible}
+
+
+def robot_check_text(record: dict) -> str:
+    """What `label --check_robot` tells the user."""
+    s = robot_check_summary(record)
+    text = f"{s['feasible_episodes']} of {s['episodes']} episodes are feasible for the {s['robot']}"
+    if s["infeasible"]:
+        shown = list(s["infeasible"].items())[:5]
+        text += "; infeasible: " + "; ".join(f"episode {e} from frame {v['first_frame']} ({', '.join(v['why'])})"
+                                             for e, v in shown)
+        if len(s["infeasible"]) > len(shown):
+            text += f"; and {len(s['infeasible']) - len(shown)} more"
+        text += (" (label.robot_* columns, meta/robot_check/ pictures; `mix --hd_robot_feasible=true` leaves them "
+                 "out; docs/robot_check.md)")
+    return text
+
+
+def surface_disagreement(summary: list[dict]) -> dict[str, dict[int, float]]:
+    """Cameras that put the table elsewhere than the others in an episode whose frames were
+    flagged for it: camera -> episode -> mm."""
+    out: dict[str, dict[int, float]] = {}
+    for row in summary:
+        if row.get("surface_disagreement"):
+            for cam in row["surface_disagreement"]:
+                out.setdefault(cam, {})[row["episode_index"]] = row["surface_offset_mm"][cam]
+    return out
+
+
+def surface_disagreement_text(disagreeing: dict[str, dict[int, float]], max_offset_m: float) -> str:
+    """What `label` tells the user of cameras that see the table where the others do not."""
+    parts = []
+    for cam, episodes in disagreeing.items():
+        values = np.array(list(episodes.values()))
+        parts.append(f"camera {cam} puts the table {np.median(values):+.1f} mm off the other cameras' plane "
+                     f"(median over {len(values)} episode(s), e.g. episode {next(iter(episodes))})")
+    return ("; ".join(parts) + f": beyond {1000 * max_offset_m:.1f} mm its depth scale or extrinsics are off by "
+            "enough to move the labels by millimetres, so every frame of those episodes is flagged. Enable "
+            "self-calibration (--labeller.self_calibration.enabled=true) or recalibrate that camera "
+            "(docs/real_rig.md)")
+
+
 def plan_labelling(cfg: LabelConfig, sensor: SimulatedRig | None = None) -> LabellingPlan:
     """Check the input and the Hub access, prepare ``<output_root>.partial/``, list the episodes
     (``sensor``: see :func:`label_dataset`)."""
@@ -349,6 +432,17 @@ def plan_labelling(cfg: LabelConfig, sensor: SimulatedRig | None = None) -> Labe
             f"{', columns ' + ', '.join(already) if already else ''}): label the unlabelled dataset it was made "
             f"from; for another action rule on the same poses, pass that dataset as --input_root and this one as "
             f"--poses_from={cfg.input_root}")
+    if cfg.check_robot is not None:
+        from lerobot_precise_labels.sim.task_facts import task_facts
+
+        # the scene places the robot's base; known before any tracking, not after it
+        try:
+            task_facts(sidecar.task or "")
+        except KeyError:
+            raise LabellingError(f"{cfg.input_root}: --check_robot={cfg.check_robot} needs the dataset's task (its "
+                                 f"scene places the robot's base); meta/precise_labels.json records "
+                                 f"task={sidecar.task!r}. Label without it and run `check-robot --task=...` on the "
+                                 "result") from None
     labeller = cfg.labeller
     anchor_ds = None
     recorded = sidecar.recorded_tool_rgba
@@ -617,7 +711,8 @@ def label_dataset(cfg: LabelConfig, show_progress: bool = True, sensor: Simulate
     return execute(plan_labelling(cfg, sensor), cfg.scale, workers=cfg.workers, show_progress=show_progress)
 
 
-def episode_summary(per_episode: list[dict], cameras: list[str] | None = None) -> list[dict]:
+def episode_summary(per_episode: list[dict], cameras: list[str] | None = None,
+                    max_surface_offset_m: float = SurfaceAgreementConfig.max_offset_m) -> list[dict]:
     """Per episode: tracking quality, each camera's median depth offset against the fits
     (labelling/identity.py) with the frames flagged because the cameras disagree, and for a rule
     that refines its actions on the simulated arm (``ilc``) the arm's tracking error after each
@@ -635,6 +730,14 @@ def episode_summary(per_episode: list[dict], cameras: list[str] | None = None) -
                 name: (round(float(np.median(col[np.isfinite(col)])) * 1000, 2) if np.isfinite(col).any() else None)
                 for name, col in zip(names, offsets.T, strict=True)}
             row["depth_disagreement_frames"] = int(np.asarray(p.get("depth_disagreement", [])).sum())
+        surface = np.asarray(p.get("surface_offset_m", np.zeros(0)), dtype=np.float64)
+        if surface.size:
+            names = cameras if cameras and len(cameras) == surface.size else [str(c) for c in range(surface.size)]
+            row["surface_offset_mm"] = {name: (round(float(o) * 1000, 2) if np.isfinite(o) else None)
+                                        for name, o in zip(names, surface, strict=True)}
+            if np.asarray(p.get("surface_disagreement", [])).any():
+                row["surface_disagreement"] = [name for name, o in row["surface_offset_mm"].items()
+                                               if o is not None and abs(o) > 1000 * max_surface_offset_m]
         colour = colour_report(p)
         if colour.suspicious:
             row["colour_elsewhere"] = {"frames": colour.frames, "cameras": [cameras[c] if cameras and c < len(cameras)

@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 import os
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -76,6 +76,10 @@ class MixConfig:
     # true: HD episodes that `check-robot` found the robot cannot follow are left out before the
     # pick (the HD source must be a check-robot output); the count left out is reported
     hd_robot_feasible: bool = False
+    # further HD datasets (other recording sessions of the same task and rig), after --hd_root in
+    # the order given: --hd_episodes are picked from all of them together, as if they were one
+    # dataset of their episodes end to end ("first": --hd_root's, then the next root's)
+    more_hd_roots: list[Path] = field(default_factory=list)
 
     def __post_init__(self):
         if self.pick not in PICKS:
@@ -90,6 +94,15 @@ class MixConfig:
         for role, root, n in (("td", self.td_root, self.td_episodes), ("hd", self.hd_root, self.hd_episodes)):
             if n > 0 and root is None:
                 raise MixError(f"--{role}_episodes={n} needs --{role}_root")
+        self.more_hd_roots = [Path(r) for r in self.more_hd_roots]
+        if self.more_hd_roots and self.hd_root is None:
+            raise MixError("--more_hd_roots needs --hd_root (the first HD dataset)")
+        roots = [r.resolve() for r in [self.hd_root, *self.more_hd_roots] if r is not None]
+        if len(set(roots)) != len(roots):
+            raise MixError(f"--hd_root and --more_hd_roots name one dataset twice: {[str(r) for r in roots]}")
+
+    def hd_roots(self) -> list[Path]:
+        return [self.hd_root, *self.more_hd_roots] if self.hd_root is not None else []
 
 
 def select_episodes(total: int, count: int, seed: int, stream: int, pick: str = "seeded") -> list[int]:
@@ -220,36 +233,49 @@ def mix(cfg: MixConfig, show_progress: bool = True) -> dict:
     out = cfg.output_root
     refuse_existing(out)
     repo_id = cfg.repo_id or f"local/{out.name}"
-    sources = []  # (role, root, dataset, sidecar, picked episodes)
+    sources = []  # (key, root, dataset, sidecar, picked episodes); key: the role, "hd_2"... for further HD roots
     left_out = 0  # HD episodes the robot cannot follow (--hd_robot_feasible)
-    for stream, (role, root, count) in enumerate((("td", cfg.td_root, cfg.td_episodes),
-                                                  ("hd", cfg.hd_root, cfg.hd_episodes))):
-        if count == 0:
-            continue
-        dataset, sidecar = _open_source(root, role, cfg.require_labelled_hd, cfg.images)
-        candidates = list(range(dataset.meta.total_episodes))
-        if role == "hd" and cfg.hd_robot_feasible:
-            candidates = _robot_feasible(root, sidecar, candidates)
-            left_out = dataset.meta.total_episodes - len(candidates)
+    if cfg.td_episodes:
+        dataset, sidecar = _open_source(cfg.td_root, "td", cfg.require_labelled_hd, cfg.images)
         try:
-            picked = [candidates[i] for i in select_episodes(len(candidates), count, cfg.seed, stream, cfg.pick)]
+            picked = select_episodes(dataset.meta.total_episodes, cfg.td_episodes, cfg.seed, 0, cfg.pick)
         except MixError as e:
-            more = (f" ({left_out} of its {dataset.meta.total_episodes} episodes left out: the robot cannot follow "
-                    "them, check-robot)") if role == "hd" and cfg.hd_robot_feasible else ""
-            raise MixError(f"{role.upper()} source {root}: {e}{more}") from None
-        sources.append((role, root, dataset, sidecar, picked))
+            raise MixError(f"TD source {cfg.td_root}: {e}") from None
+        sources.append(("td", cfg.td_root, dataset, sidecar, picked))
+    if cfg.hd_episodes:
+        opened, candidates, total = [], [], 0  # candidates: (source, episode) end to end over the HD roots
+        for k, root in enumerate(cfg.hd_roots()):
+            dataset, sidecar = _open_source(root, "hd", cfg.require_labelled_hd, cfg.images)
+            episodes = list(range(dataset.meta.total_episodes))
+            if cfg.hd_robot_feasible:
+                episodes = _robot_feasible(root, sidecar, episodes)
+            total += dataset.meta.total_episodes
+            opened.append((root, dataset, sidecar))
+            candidates += [(k, e) for e in episodes]
+        left_out = total - len(candidates)
+        named = cfg.hd_root if len(opened) == 1 else f"{len(opened)} datasets {[str(r) for r in cfg.hd_roots()]}"
+        try:
+            chosen = [candidates[i] for i in select_episodes(len(candidates), cfg.hd_episodes, cfg.seed, 1, cfg.pick)]
+        except MixError as e:
+            more = (f" ({left_out} of its {total} episodes left out: the robot cannot follow them, check-robot)"
+                    if cfg.hd_robot_feasible else "")
+            raise MixError(f"HD source {named}: {e}{more}") from None
+        for k, (root, dataset, sidecar) in enumerate(opened):
+            picked = [e for j, e in chosen if j == k]
+            if picked:
+                sources.append(("hd" if k == 0 else f"hd_{k + 1}", root, dataset, sidecar, picked))
     _check_compatible([(r, root, ds) for r, root, ds, _, _ in sources], cfg.images)
-    _refuse_repeated_episodes([(r, root, picked) for r, root, _, _, picked in sources])
+    _refuse_repeated_episodes([(key.split("_")[0], root, picked) for key, root, _, _, picked in sources])
 
     partial = fresh_stage(out)
     parts = []
-    for role, _root, dataset, _, picked in sources:
+    for key, _root, dataset, _, picked in sources:
         drop = [k for k in dataset.meta.features if k not in _policy_keys(dataset.meta.features, cfg.images)
                 and k not in ("timestamp", "frame_index", "episode_index", "index", "task_index")]
-        slim = remove_feature(dataset, drop, output_dir=partial / f"{role}_slim", repo_id=f"mix/{role}_slim")
+        slim = remove_feature(dataset, drop, output_dir=partial / f"{key}_slim", repo_id=f"mix/{key}_slim")
         slim = drop_stale_episode_columns(slim, drop)  # compat: LeRobot 0.6.1 keeps their stats and video columns
         unpicked = [e for e in range(dataset.meta.total_episodes) if e not in set(picked)]
-        part = (delete_episodes(slim, unpicked, output_dir=partial / f"{role}_picked", repo_id=f"mix/{role}_picked")
+        part = (delete_episodes(slim, unpicked, output_dir=partial / f"{key}_picked", repo_id=f"mix/{key}_picked")
                 if unpicked else slim)
         parts.append(part)
     if len(parts) == 1:
@@ -260,9 +286,9 @@ def mix(cfg: MixConfig, show_progress: bool = True) -> dict:
     recompute_stats(merged)
 
     episodes, offset = [], 0
-    for role, root, _, sidecar, picked in sources:
+    for key, root, _, sidecar, picked in sources:
         for j, e in enumerate(picked):
-            episodes.append({"mix_episode": offset + j, "role": role, "source_root": str(root.resolve()),
+            episodes.append({"mix_episode": offset + j, "role": key.split("_")[0], "source_root": str(root.resolve()),
                              "source_repo_id": sidecar.repo_id, "source_episode": e,
                              "labelled": sidecar.labelled, "robot": sidecar.robot})
         offset += len(picked)
@@ -272,9 +298,9 @@ def mix(cfg: MixConfig, show_progress: bool = True) -> dict:
                            "hd_robot_feasible": cfg.hd_robot_feasible,
                        # each source's provenance as its own sidecar records it: a mix keeps which
                        # robot, rig and labelling (action rule, labeller, calibration) made its episodes
-                       "sources": {role: {"root": str(root.resolve()), "episodes": picked,
-                                          **{k: v for k, v in src.to_dict().items() if k in SOURCE_RECORD_KEYS}}
-                                   for role, root, _, src, picked in sources},
+                       "sources": {key: {"root": str(root.resolve()), "episodes": picked,
+                                         **{k: v for k, v in src.to_dict().items() if k in SOURCE_RECORD_KEYS}}
+                                   for key, root, _, src, picked in sources},
                        "episodes": episodes})
     write_sidecar(partial / "dataset", sidecar)
     publish(partial / "dataset", out, partial)

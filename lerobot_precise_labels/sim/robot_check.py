@@ -364,33 +364,17 @@ def check_robot(cfg: CheckRobotConfig) -> dict:
     state = np.asarray(table[STATE_KEY], dtype=np.float64)
     episode = np.asarray(table["episode_index"]).reshape(-1)
     partial = fresh_stage(cfg.output_root)
-    model = RobotModel(task, cfg.check.robot)
-    columns = {k: np.zeros((len(state), 1), np.float32 if d == "float32" else np.int64)
-               for k, (d, _, _) in ROBOT_COLUMNS.items()}
-    verdicts, t0 = {}, time.perf_counter()
+    t0 = time.perf_counter()
     with tqdm(total=len(state), desc="check-robot", unit="frame", disable=not sys.stderr.isatty()) as bar:
-        for e in np.unique(episode):
-            rows = np.flatnonzero(episode == e)
-            margins = check_trajectory(model, state[rows], fps, cfg.check)
-            v = verdict(margins, cfg.check)
-            verdicts[int(e)] = v.to_record()
-            for key, (_, attr, _) in ROBOT_COLUMNS.items():
-                columns[key][rows, 0] = getattr(margins, attr)
-            if not v.feasible and cfg.plots:
-                bad = [t for t, why in enumerate(margins.reasons(cfg.check)) if why]
-                plot_margins(margins, cfg.check, bad, f"episode {e}: first infeasible frame {v.first_infeasible_frame}"
-                             f" ({'; '.join(v.why)})", partial / "plots" / f"episode_{int(e):06d}.png")
-            bar.update(len(rows))
+        columns, record = check_states(state, episode, fps, task, cfg.check,
+                                       partial / "plots" if cfg.plots else None, bar.update)
     seconds = time.perf_counter() - t0
-    features = {k: (columns[k], {"dtype": d, "shape": (1,), "names": None, "info": {"doc": doc}})
-                for k, (d, _, doc) in ROBOT_COLUMNS.items()}
-    built = add_features(dataset, features, output_dir=partial / "dataset", repo_id=repo_id)
+    built = add_features(dataset, robot_features(columns), output_dir=partial / "dataset", repo_id=repo_id)
     del built
     if (partial / "plots").exists():
         (partial / "plots").rename(partial / "dataset" / "meta" / "robot_check")
+    verdicts = record["verdicts"]
     infeasible = {e: v for e, v in verdicts.items() if not v["feasible"]}
-    record = {"robot": cfg.check.robot, "task": task, "config": asdict(cfg.check), "episodes": len(verdicts),
-              "feasible_episodes": len(verdicts) - len(infeasible), "verdicts": {str(e): v for e, v in verdicts.items()}}
     sidecar.repo_id = repo_id
     sidecar.extra[ROBOT_CHECK_KEY] = record
     write_sidecar(partial / "dataset", sidecar)
@@ -400,6 +384,41 @@ def check_robot(cfg: CheckRobotConfig) -> dict:
             "frames_per_s": round(len(state) / max(seconds, 1e-9), 1),
             "infeasible": {str(e): {"first_frame": v["first_infeasible_frame"], "why": v["why"]}
                            for e, v in infeasible.items()}}
+
+
+def check_states(state: np.ndarray, episode: np.ndarray, fps: float, task: str, check: RobotCheckConfig,
+                 plots: Path | None = None, progress=None) -> tuple[dict[str, np.ndarray], dict]:
+    """Every episode's margins of (N, 10) labelled tool states on ``check.robot`` placed in
+    ``task``'s scene: the label.robot_* columns (N, 1) and the sidecar's record (per-episode
+    verdicts); a picture per infeasible episode under ``plots``. Shared by ``check-robot`` and
+    ``label --check_robot``."""
+    model = RobotModel(task, check.robot)
+    columns = {k: np.zeros((len(state), 1), np.float32 if d == "float32" else np.int64)
+               for k, (d, _, _) in ROBOT_COLUMNS.items()}
+    verdicts = {}
+    for e in np.unique(episode):
+        rows = np.flatnonzero(episode == e)
+        margins = check_trajectory(model, state[rows], fps, check)
+        v = verdict(margins, check)
+        verdicts[str(int(e))] = v.to_record()
+        for key, (_, attr, _) in ROBOT_COLUMNS.items():
+            columns[key][rows, 0] = getattr(margins, attr)
+        if not v.feasible and plots is not None:
+            bad = [t for t, why in enumerate(margins.reasons(check)) if why]
+            plot_margins(margins, check, bad, f"episode {e}: first infeasible frame {v.first_infeasible_frame}"
+                         f" ({'; '.join(v.why)})", plots / f"episode_{int(e):06d}.png")
+        if progress is not None:
+            progress(len(rows))
+    feasible = sum(v["feasible"] for v in verdicts.values())
+    record = {"robot": check.robot, "task": task, "config": asdict(check), "episodes": len(verdicts),
+              "feasible_episodes": feasible, "verdicts": verdicts}
+    return columns, record
+
+
+def robot_features(columns: dict[str, np.ndarray]) -> dict:
+    """LeRobot ``add_features`` entries of :func:`check_states`' columns."""
+    return {k: (columns[k], {"dtype": d, "shape": (1,), "names": None, "info": {"doc": doc}})
+            for k, (d, _, doc) in ROBOT_COLUMNS.items()}
 
 
 class ForwardKinematics:
