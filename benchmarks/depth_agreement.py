@@ -3,7 +3,7 @@ and unflagged, over draws of per-camera depth-scale bias, sensor noise and extri
 
     uv run python benchmarks/depth_agreement.py --roots=<converted HD dataset>[,<another task's>...]
         [--draws=20] [--sensor=structured_light] [--scale_bias_std=0.005] [--calibration_error_m=0.0015]
-        [--self_calibration=false,true] [--max_frames=0] [--episodes=2]
+        [--self_calibration=false,true] [--max_frames=0] [--episodes=2] [--first_draw=0]
 
 Each draw d is a rig (sim/rig_model.py with seed d: each camera's depth-scale bias drawn
 with ``--scale_bias_std``, ``--calibration_error_m`` of extrinsic error per camera and a tenth of
@@ -40,6 +40,7 @@ class DepthAgreementBenchConfig:
 
     roots: str = "runs/quickstart/lift_hd"  # converted HD datasets with depth and audit.true_state, comma-separated
     draws: int = 20
+    first_draw: int = 0  # draws first_draw .. draws-1 (the rest of an interrupted run: each draw prints its own line)
     sensor: str = "structured_light"
     scale_bias_std: float = 0.005
     calibration_error_m: float = 0.0015
@@ -90,7 +91,7 @@ def main() -> None:
             episodes.append((list(dataset_camera_frames(ds, e, range(n))), truth_all[lo:lo + n]))
         for selfcal in modes:
             rows = []
-            for d in range(a.draws):
+            for d in range(a.first_draw, a.draws):
                 views_all, truth = episodes[d % len(episodes)]
                 rig = RigModelConfig(sensor=a.sensor, scale_bias_std=a.scale_bias_std, seed=d,
                                      calibration_error=CalibrationErrorConfig(
