@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lerobot_precise_labels.camera_geometry import backproject_depth
 from lerobot_precise_labels.checks import require_at_least
 
 
@@ -80,14 +81,14 @@ class SurfaceAgreement:
 
 
 def _camera_points(view, colour, stride: int, depth_range_m: tuple[float, float]) -> np.ndarray:
+    """World points of every ``stride``-th pixel (both directions) that is not the tool's colour."""
     depth = view.depth_m[::stride, ::stride]
-    v, u = np.mgrid[0:view.depth_m.shape[0]:stride, 0:view.depth_m.shape[1]:stride]
-    keep = np.isfinite(depth) & (depth > depth_range_m[0]) & (depth < depth_range_m[1])
+    keep = (depth > depth_range_m[0]) & (depth < depth_range_m[1])
     keep &= ~colour.contains(view.rgb[::stride, ::stride])  # the tool moves; the table does not
-    z = depth[keep]
-    pc = np.stack([(u[keep] - view.K[0, 2]) * z / view.K[0, 0], (v[keep] - view.K[1, 2]) * z / view.K[1, 1], z], 1)
-    T = view.camera_to_world
-    return pc @ T[:3, :3].T + T[:3, 3]
+    K = np.array(view.K, dtype=np.float64)
+    K[:2, :] /= stride  # pixel (u, v) of the strided image is (stride u, stride v) of the full one
+    K[2, 2] = 1.0
+    return backproject_depth(depth, K, view.camera_to_world, keep)
 
 
 def _dominant_plane(points: np.ndarray, cfg: SurfaceAgreementConfig, rng: np.random.Generator):
