@@ -328,6 +328,8 @@ class LabellingPlan(EpisodePlan):
             result["camera_depth_disagreement_mm"] = disagreeing
             print(f"label: {depth_disagreement_text(disagreeing)}", file=sys.stderr)
         if robot_check is not None:
+            from lerobot_precise_labels.sim.robot_check import robot_check_summary
+
             result["robot_check"] = robot_check_summary(robot_check)
             print(f"label: {robot_check_text(robot_check)}", file=sys.stderr)
         if surface := surface_disagreement(summary):
@@ -366,16 +368,10 @@ def depth_disagreement_text(disagreeing: dict[str, dict[int, float]]) -> str:
             "(--labeller.self_calibration.enabled=true) or recalibrate that camera (docs/real_rig.md)")
 
 
-def robot_check_summary(record: dict) -> dict:
-    """The robot check's result as `label` returns it: counts and each infeasible episode's first frame and why."""
-    infeasible = {e: {"first_frame": v["first_infeasible_frame"], "why": v["why"]}
-                  for e, v in record["verdicts"].items() if not v["feasible"]}
-    return {"robot": record["robot"], "episodes": record["episodes"], "feasible_episodes": record["feasible_episodes"],
-            "infeasible": infeasible}
-
-
 def robot_check_text(record: dict) -> str:
     """What `label --check_robot` tells the user."""
+    from lerobot_precise_labels.sim.robot_check import robot_check_summary
+
     s = robot_check_summary(record)
     text = f"{s['feasible_episodes']} of {s['episodes']} episodes are feasible for the {s['robot']}"
     if s["infeasible"]:

@@ -373,17 +373,23 @@ def check_robot(cfg: CheckRobotConfig) -> dict:
     del built
     if (partial / "plots").exists():
         (partial / "plots").rename(partial / "dataset" / "meta" / "robot_check")
-    verdicts = record["verdicts"]
-    infeasible = {e: v for e, v in verdicts.items() if not v["feasible"]}
     sidecar.repo_id = repo_id
     sidecar.extra[ROBOT_CHECK_KEY] = record
     write_sidecar(partial / "dataset", sidecar)
     publish(partial / "dataset", cfg.output_root, partial)
-    return {"output_root": str(cfg.output_root), "robot": cfg.check.robot, "task": task, "episodes": len(verdicts),
-            "feasible_episodes": len(verdicts) - len(infeasible), "frames": int(len(state)),
-            "frames_per_s": round(len(state) / max(seconds, 1e-9), 1),
-            "infeasible": {str(e): {"first_frame": v["first_infeasible_frame"], "why": v["why"]}
-                           for e, v in infeasible.items()}}
+    summary = robot_check_summary(record)
+    return {"output_root": str(cfg.output_root), "robot": cfg.check.robot, "task": task,
+            "episodes": summary["episodes"], "feasible_episodes": summary["feasible_episodes"],
+            "frames": int(len(state)), "frames_per_s": round(len(state) / max(seconds, 1e-9), 1),
+            "infeasible": summary["infeasible"]}
+
+
+def robot_check_summary(record: dict) -> dict:
+    """The robot check's result as `check-robot` and `label --check_robot` return it: counts and each infeasible episode's first frame and why."""
+    infeasible = {e: {"first_frame": v["first_infeasible_frame"], "why": v["why"]}
+                  for e, v in record["verdicts"].items() if not v["feasible"]}
+    return {"robot": record["robot"], "episodes": record["episodes"], "feasible_episodes": record["feasible_episodes"],
+            "infeasible": infeasible}
 
 
 def check_states(state: np.ndarray, episode: np.ndarray, fps: float, task: str, check: RobotCheckConfig,
