@@ -131,10 +131,13 @@ def stage_plan(a: PaperTableConfig, task: str) -> list[dict]:
     cfg, work = plan.config, plan.work
     best = plan.labelled["best"]
     stages = [{"name": "td.generate", "output": work / "td.hdf5"}, {"name": "td.convert", "output": work / "td"}]
+    blocks = (("hd", best), ("hd_more", plan.labelled["best_more"]))[:len(plan.hd_blocks)]
     if any(SETS[ROWS[r][0]].hd for r in a.row_list()):
-        stages += [{"name": "hd.generate", "output": work / "hd.hdf5"}, {"name": "hd.convert", "output": work / "hd"},
-                   {"name": f"hd.label.{best.name.removeprefix('hd_')}", "output": best},
-                   {"name": "hd.eval_labels", "output": best / "meta" / "label_accuracy.json"}]
+        for prefix, labels in blocks:
+            stages += [{"name": f"{prefix}.generate", "output": work / f"{prefix}.hdf5"},
+                       {"name": f"{prefix}.convert", "output": work / prefix},
+                       {"name": f"{prefix}.label.{best.name.removeprefix('hd_')}", "output": labels},
+                       {"name": f"{prefix}.eval_labels", "output": labels / "meta" / "label_accuracy.json"}]
     first_heldout = cfg.seed + 1000 + cfg.rollouts
     for row in a.row_list():
         run = plan.runs[ROWS[row][0]]

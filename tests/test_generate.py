@@ -120,6 +120,34 @@ def test_resume_continues_without_losing_or_duplicating(tmp_path):
              show_progress=False)
     assert [d["attempt"] for d in _demo_arrays(resumed)] == [0, 1, 2, 3]
 
+    # continuing a finished file writes the episodes after its own into a new file: the first
+    # file and the new one hold what one longer run writes
+    more = tmp_path / "more.hdf5"
+    summary = generate(GenerateConfig(task="lift", robot="panda", episodes=1, seed=5, output=more,
+                                      continue_from=straight), show_progress=False)
+    assert summary.episodes == 1 and summary.attempts == 1
+    [d3] = _demo_arrays(more)
+    d_long = _demo_arrays(resumed)[3]
+    assert d3["attempt"] == d_long["attempt"] == 3
+    np.testing.assert_array_equal(d3["states"], d_long["states"])
+    np.testing.assert_array_equal(d3["actions"], d_long["actions"])
+    with h5py.File(more, "r") as f:
+        assert json.loads(f["data"].attrs["precise_labels"])["continues"] == {"file": str(straight), "first_attempt": 3}
+    # a file of another seed, robot or scene is refused by name before any simulation, as are
+    # the output itself and an unfinished file
+    with pytest.raises(ValueError, match="continue_from=.*straight.hdf5.*seed=5.*seed=6"):
+        generate(GenerateConfig(task="lift", robot="panda", episodes=1, seed=6, output=tmp_path / "x.hdf5",
+                                continue_from=straight), show_progress=False)
+    with pytest.raises(ValueError, match="robot='panda'.*robot='iiwa'"):
+        generate(GenerateConfig(task="lift", robot="iiwa", episodes=1, seed=5, output=tmp_path / "x.hdf5",
+                                continue_from=straight), show_progress=False)
+    with pytest.raises(ValueError, match="is --output itself"):
+        GenerateConfig(task="lift", robot="panda", seed=5, output=straight, continue_from=straight)
+    partial_path(tmp_path / "z.hdf5").write_bytes(b"")
+    with pytest.raises(FileNotFoundError, match="unfinished run"):
+        GenerateConfig(task="lift", robot="panda", seed=5, output=tmp_path / "y.hdf5", continue_from=tmp_path / "z.hdf5")
+    assert not (tmp_path / "x.hdf5").exists() and not partial_path(tmp_path / "x.hdf5").exists()
+
 
 def test_cli_generate_with_two_workers_matches_one(tmp_path, lift_file):
     out = tmp_path / "w2.hdf5"

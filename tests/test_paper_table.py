@@ -77,8 +77,9 @@ def test_status_lists_every_stage_and_loads_no_heavy_library(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True).stdout
     assert "HEAVY []" in out
     stack = out.split("coffee_d1 (")[0]
-    assert stack.startswith("stack (") and "18 left" in stack.splitlines()[0]
-    for stage in ("td.generate", "hd.convert", "hd.label.controller_inverse", "train.stack_100td_0hd 0/24000 steps",
+    assert stack.startswith("stack (") and "22 left" in stack.splitlines()[0]
+    for stage in ("td.generate", "hd.convert", "hd.label.controller_inverse", "hd_more.generate",
+                  "hd_more.label.controller_inverse", "train.stack_100td_0hd 0/24000 steps",
                   "train.stack_0td_100hd_hd_best 0/24000 steps", "mix.stack_25td_200hd",
                   "heldout.stack_25td_0hd_from1050_n100"):
         assert f"left        {stage}" in stack

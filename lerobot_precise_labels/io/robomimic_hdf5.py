@@ -53,10 +53,25 @@ def partial_path(output: Path) -> Path:
     return output.with_name(output.name + ".partial")
 
 
+def partial_exists(output: Path) -> bool:
+    return partial_path(Path(output)).exists()
+
+
+def read_progress(path: Path) -> tuple[dict, dict]:
+    """(generation progress, env_args) of a finished ``generate`` file."""
+    try:
+        with h5py.File(path, "r") as f:
+            if "data" not in f or PROGRESS_ATTR not in f["data"].attrs:
+                raise ValueError(f"{path} is not a file written by `generate` (no data.attrs[{PROGRESS_ATTR!r}])")
+            return json.loads(f["data"].attrs[PROGRESS_ATTR]), json.loads(f["data"].attrs["env_args"])
+    except OSError as e:
+        raise OSError(f"cannot read {path} (corrupt or not HDF5?): {e}") from e
+
+
 class DemoFileWriter:
     """Appends successful episodes to a robomimic-layout file; see module docstring."""
 
-    def __init__(self, output: Path, env_args: dict, generation: dict, resume: bool):
+    def __init__(self, output: Path, env_args: dict, generation: dict, resume: bool, first_attempt: int = 0):
         self.output = Path(output)
         self.partial = partial_path(self.output)
         self.output.parent.mkdir(parents=True, exist_ok=True)
@@ -74,7 +89,7 @@ class DemoFileWriter:
             data = self.f.create_group("data")
             data.attrs["env_args"] = json.dumps(env_args)
             data.attrs["total"] = 0
-            self.progress = {**generation, "num_demos": 0, "next_attempt": 0, "failed_attempts": 0}
+            self.progress = {**generation, "num_demos": 0, "next_attempt": first_attempt, "failed_attempts": 0}
             self._write_progress()
         else:
             self._load_for_resume(env_args, generation)

@@ -44,9 +44,25 @@ class GenerateConfig:
     # start every episode with the tool at this arm's home tool pose (e.g. "panda": the robot the
     # policy will run on), as a human demonstrator starts at the robot's home; None: the arm's own
     start_at_home_of: str | None = None
+    # a finished `generate` file of the same task, robot, seed and scene: write the episodes
+    # that follow its own (its next attempts), so that it and --output together hold what one
+    # run of their summed --episodes writes. More demonstrations become a new file, and the
+    # datasets already made from the first one stay valid
+    continue_from: Path | None = None
 
     def __post_init__(self):
         self.output = Path(self.output)
+        if self.continue_from is not None:
+            self.continue_from = Path(self.continue_from)
+            if self.continue_from.resolve() == self.output.resolve():
+                raise ValueError(f"--continue_from={self.continue_from} is --output itself; "
+                                 "use --resume=true to extend a file in place")
+            if not self.continue_from.is_file():
+                from lerobot_precise_labels.io.robomimic_hdf5 import partial_exists
+
+                hint = " (an unfinished run: finish it first with --resume=true)" if partial_exists(
+                    self.continue_from) else ""
+                raise FileNotFoundError(f"--continue_from={self.continue_from}: no such finished file{hint}")
         require_at_least("--episodes", self.episodes, 1)
         require_at_least("--workers", self.workers, 1)
         if self.max_attempts is not None and self.max_attempts < 1:
@@ -123,6 +139,22 @@ def _in_order(pool: ProcessPoolExecutor, attempts, window: int):
         yield result
 
 
+def continued_attempt(path: Path, env_args: dict, generation: dict) -> int:
+    """The attempt after ``path``'s last: where a file continuing it starts. Refuses a file made
+    for another task, robot, seed, start pose or scene, naming what differs."""
+    from lerobot_precise_labels.io.robomimic_hdf5 import read_progress
+
+    progress, stored_args = read_progress(path)
+    for key in ("task", "robot", "seed", "start_at_home_of"):
+        if progress.get(key) != generation.get(key):
+            raise ValueError(f"--continue_from={path}: it was generated with {key}={progress.get(key)!r}, "
+                             f"this run has {key}={generation.get(key)!r}")
+    if stored_args != json.loads(json.dumps(env_args)):
+        raise ValueError(f"--continue_from={path}: its scene (env_args) differs from this run's: "
+                         "same --rig, --tool_rgba and --reconstruction_size_px are needed")
+    return int(progress["next_attempt"])
+
+
 def generate(cfg: GenerateConfig, show_progress: bool = True) -> GenerateSummary:
     from lerobot_precise_labels.io.robomimic_hdf5 import DemoFileWriter
     from lerobot_precise_labels.sim.tasks import get_task
@@ -131,9 +163,13 @@ def generate(cfg: GenerateConfig, show_progress: bool = True) -> GenerateSummary
     args = cfg.scene_args()
     generation = {"task": spec.task_id, "robot": cfg.robot.lower(), "seed": cfg.seed,
                   "start_at_home_of": cfg.start_at_home_of}
-    writer = DemoFileWriter(cfg.output, args, generation, resume=cfg.resume)
+    first_attempt = 0
+    if cfg.continue_from is not None:
+        first_attempt = continued_attempt(cfg.continue_from, args, generation)
+        generation["continues"] = {"file": str(cfg.continue_from), "first_attempt": first_attempt}
+    writer = DemoFileWriter(cfg.output, args, generation, resume=cfg.resume, first_attempt=first_attempt)
     max_attempts = cfg.max_attempts if cfg.max_attempts is not None else 2 * cfg.episodes + 20
-    pending = range(writer.next_attempt, max_attempts)
+    pending = range(writer.next_attempt, first_attempt + max_attempts)
     bar = tqdm(total=cfg.episodes, initial=min(writer.num_demos, cfg.episodes), desc=f"{spec.task_id}/{cfg.robot}",
                unit="ep", disable=not show_progress)
     pool = None
@@ -174,7 +210,7 @@ def generate(cfg: GenerateConfig, show_progress: bool = True) -> GenerateSummary
         )
     frames = int(writer.f["data"].attrs["total"])
     out = writer.finish()
-    attempts = progress["next_attempt"]
+    attempts = progress["next_attempt"] - first_attempt
     return GenerateSummary(
         output=str(out), task=spec.task_id, robot=cfg.robot, episodes=progress["num_demos"], attempts=attempts,
         failed_attempts=progress["failed_attempts"],
