@@ -48,17 +48,35 @@ class Subcommand:
     function: str
     doc: str
     show: Callable[[Any, Any], None] = _print_json
+    # the options ``--help`` shows (help_text.py); empty: draccus's full help. ``--help_all``
+    # always prints the full one
+    essentials: tuple[str, ...] = ()
 
     def config_class(self) -> type:
         return getattr(importlib.import_module(self.module), self.config)
 
     def __call__(self, argv: list[str]) -> None:
+        if "--help_all" in argv:
+            argv = ["--help"]
+        elif self.essentials and ("--help" in argv or "-h" in argv):
+            from lerobot_precise_labels import help_text
+
+            name = next(n for n, c in SUBCOMMANDS.items() if c is self)
+            print(help_text.short_help(name, help_text.full_help(self.config_class()), self.essentials, self.doc))
+            raise SystemExit(0)  # as draccus's --help does
         cfg = draccus.parse(config_class=self.config_class(), args=argv)  # --help prints and exits here
         _quiet_libraries()  # imports LeRobot's dataset stack: only for a run, never for --help
         self.show(cfg, getattr(importlib.import_module(self.module), self.function)(cfg))
 
 
 _SIM, _LAB = "lerobot_precise_labels.sim", "lerobot_precise_labels.labelling"
+# what labelling a recording sets (docs/labelling.md); the tuning options stay behind --help_all
+LABEL_ESSENTIALS = (
+    "--input_root", "--output_root", "--repo_id", "--workers", "--resume", "--push_to_hub", "--private",
+    "--labeller.tool_rgba", "--labeller.hue_tolerance_deg", "--labeller.action.type",
+    "--labeller.self_calibration.enabled", "--labeller.self_calibration.anchor_root",
+    "--labeller.self_calibration.anchor_robot", "--poses_from", "--check_robot", "--oracle", "--scale.type",
+)
 SUBCOMMANDS: dict[str, Subcommand] = {
     "generate": Subcommand(f"{_SIM}.generate", "GenerateConfig", "generate",
                            "scripted demonstrations of a task on iiwa or panda -> robomimic HDF5", _print_generated),
@@ -67,7 +85,8 @@ SUBCOMMANDS: dict[str, Subcommand] = {
     "calibrate": Subcommand(f"{_LAB}.rig_calibration", "CalibrateConfig", "calibrate",
                             "attach a rig calibration (OpenCV / ROS camera_info / JSON) to a recorded dataset's cameras"),
     "label": Subcommand(f"{_LAB}.transform", "LabelConfig", "label_dataset",
-                        "estimate tool pose + opening from RGB-D for every frame -> new labelled dataset"),
+                        "estimate tool pose + opening from RGB-D for every frame -> new labelled dataset",
+                        essentials=LABEL_ESSENTIALS),
     "fit-action-model": Subcommand(f"{_LAB}.action_model", "FitActionModelConfig", "fit_action_model",
                                    "fit the `fitted` action rule on a TD dataset (realised poses -> commanded setpoints)"),
     "eval-labels": Subcommand(f"{_LAB}.evaluate", "EvalLabelsConfig", "eval_labels",

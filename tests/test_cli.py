@@ -18,16 +18,31 @@ def test_help(name, capsys):
 
 
 def test_label_help_lists_the_real_rig_options(capsys):
-    """`label --help` shows what a real rig's user sets; the simulated sensor model is simulation's
-    (benchmarks and tests pass it to `label_dataset` in Python), not a flag of `label`."""
-    with pytest.raises(SystemExit):
+    """`label --help` shows what a real rig's user sets, each with its help text, on one screen or
+    two; `--help_all` every tuning option. The simulated sensor model is simulation's (benchmarks
+    and tests pass it to `label_dataset` in Python), in neither."""
+    from lerobot_precise_labels.cli import LABEL_ESSENTIALS
+
+    with pytest.raises(SystemExit) as e:
         main(["label", "--help"])
+    assert e.value.code == 0
     out = capsys.readouterr().out
-    for flag in ("--labeller.self_calibration.enabled", "--labeller.action.type", "--labeller.tool_rgba",
-                 "--input_root", "--output_root"):
-        assert flag in out
+    assert len(out.splitlines()) < 100 and "label --help_all" in out
+    for flag in LABEL_ESSENTIALS:
+        assert f"\n  {flag} " in out, flag
+    assert "--labeller.tracker.icp.max_iterations" not in out
+    # every essential option says what it does (its help text), beyond draccus's type and default
+    blocks = dict(__import__("lerobot_precise_labels.help_text", fromlist=["x"]).option_blocks(out))
+    for flag in LABEL_ESSENTIALS:
+        text = " ".join(blocks[flag]).split(flag, 1)[1]
+        assert len(text.replace("(default:", "").split()) > 3, (flag, text)
+    more = int(out.split(" more options")[0].split()[-1])
+    with pytest.raises(SystemExit):
+        main(["label", "--help_all"])
+    full = capsys.readouterr().out
+    assert "--labeller.tracker.icp.max_iterations" in full and more >= 100
     for flag in ("--labeller.rig.", "sensor_model", "calibration_error"):
-        assert flag not in out, flag
+        assert flag not in out and flag not in full, flag
 
 
 def test_commands_keep_the_console_quiet(lift_td_hd, tmp_path):

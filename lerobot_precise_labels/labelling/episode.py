@@ -71,7 +71,7 @@ class LabellerConfig:
     # the painted tool's colour; None: the colour recorded with the dataset (its scene), else
     # the project's default paint. An explicit value always wins.
     tool_rgba: tuple[float, float, float, float] | None = None
-    hue_tolerance_deg: float = 20.0
+    hue_tolerance_deg: float = 20.0  # +- around the tool colour's hue that counts as the tool
     min_saturation: float = 0.45
     min_value: float = 0.15
     erode_px: int = 0

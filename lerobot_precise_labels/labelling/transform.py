@@ -107,15 +107,15 @@ QUALITY_FEATURES = {
 class LabelConfig:
     """Estimate gripper poses and openings for every episode of a converted dataset."""
 
-    input_root: Path = Path("data/lift_iiwa")
-    output_root: Path = Path("data/lift_iiwa_labelled")
+    input_root: Path = Path("data/lift_iiwa")  # a converted or lerobot-record dataset with depth (docs/dataset.md)
+    output_root: Path = Path("data/lift_iiwa_labelled")  # the new labelled dataset (the input is never changed)
     repo_id: str | None = None  # default: <the input repo id's namespace>/<the output root's name>
-    workers: int = 1
-    resume: bool = False
+    workers: int = 1  # episodes labelled at a time, one process each
+    resume: bool = False  # continue an interrupted run on --output_root from its finished episodes
     # after the dataset is complete on disk, push it to the Hub as --repo_id (access is checked
     # before any labelling starts, so a missing token fails in seconds, not after the run)
     push_to_hub: bool = False
-    private: bool = False
+    private: bool = False  # with --push_to_hub: a private Hub dataset
     # labels from the simulator's ground truth (audit.true_state) with the same construction,
     # instead of estimates: the control that isolates the estimation error in experiments
     oracle: bool = False
