@@ -278,6 +278,38 @@ def task_results(a: PaperTableConfig, task: str) -> dict:
     return out
 
 
+def executability_reference(report_dir: Path, tasks: list[str]) -> dict | None:
+    """Per task, the latest ``*-executability.json`` report's open-loop replays on the Panda
+    (benchmarks/executability.py: no policy): the Panda's own setpoints, the iiwa's own
+    setpoints (perfect HD labels: the embodiment's gap alone) and the default rule on the HD
+    labels, open and closed loop. None: no such report."""
+    from lerobot_precise_labels.labelling.rules import DEFAULT_RULE
+
+    found = sorted(report_dir.glob("*-executability*.json"))
+    if not found:
+        return None
+    doc = json.loads(found[-1].read_text())
+    out = {"source": found[-1].name, "rule": DEFAULT_RULE, "tasks": {}}
+
+    def rate(row: dict | None, loop: str) -> dict | None:
+        e = (row or {}).get(loop)
+        return {"successes": round(e["success"] * e["n"]), "n": e["n"], "wilson95": e["wilson95"]} if e else None
+
+    for res in doc.get("results", []):
+        if res["task"] in tasks:
+            rows = res["rows"]
+            out["tasks"][res["task"]] = {
+                "episodes": res["episodes"], "td_setpoints_open": rate(rows.get("td_setpoints"), "open"),
+                "hd_commanded_open": rate(rows.get("hd_commanded"), "open"),
+                "hd_rule_open": rate(rows.get(f"hd/{DEFAULT_RULE}"), "open"),
+                "hd_rule_closed": rate(rows.get(f"hd/{DEFAULT_RULE}"), "closed")}
+    return out
+
+
+def _replay_cell(e: dict | None) -> str:
+    return f"{e['successes']}/{e['n']} [{e['wilson95'][0]:.2f}, {e['wilson95'][1]:.2f}]" if e else "not run"
+
+
 def _git(*args: str) -> str:
     try:
         return subprocess.run(["git", *args], capture_output=True, text=True, check=True).stdout.strip()
@@ -345,6 +377,25 @@ def format_report(doc: dict) -> str:
                 times = (f"{e['update_s_per_step']:.3f} / {e['data_s_per_step']:.3f}"
                          if e.get("update_s_per_step") else "")
                 lines.append(f"| {t['task']} | {ROWS[r][1]} | {curve} | {times} |")
+    ex = doc.get("executability")
+    lines += ["", "## The executability reference (replays on the Panda, no policy)", ""]
+    if not ex or not ex["tasks"]:
+        lines.append("No `*-executability.json` report in docs/results covers these tasks (`benchmarks/executability.py`).")
+    else:
+        lines += [f"From [{ex['source']}]({ex['source']}): each demonstration's actions replayed on the Panda in "
+                  "its own scene. The iiwa's own setpoints are perfect HD labels, so what they lose against the "
+                  "Panda's is the embodiment's gap (the piece sits differently in the two hands), which no "
+                  "labelling can close; a policy that observes the objects may.", "",
+                  f"| task | demos | Panda's setpoints, open loop | iiwa's setpoints, open loop | {ex['rule']} on the HD "
+                  "labels, open / closed loop |", "|---|---|---|---|---|"]
+        for t in tasks:
+            e = ex["tasks"].get(t)
+            if e:
+                lines.append(f"| {t} | {e['episodes']} | {_replay_cell(e['td_setpoints_open'])} | "
+                             f"{_replay_cell(e['hd_commanded_open'])} | {_replay_cell(e['hd_rule_open'])} / "
+                             f"{_replay_cell(e['hd_rule_closed'])} |")
+            else:
+                lines.append(f"| {t} | - | not in that report | | |")
     lines += ["", "## Cost (seconds recorded by the stages, summed over interrupted runs)", "",
               "| task | data (shared by the rows) | " + " | ".join(ROWS[r][1] for r in doc["rows"]) + " |",
               "|---|---|" + "---|" * len(doc["rows"])]
@@ -374,7 +425,8 @@ def write_report(a: PaperTableConfig, argv: list[str]) -> Path:
            "command": " ".join(["python benchmarks/paper_table.py", *argv]), "commit": _git("rev-parse", "HEAD"),
            "dirty": bool(_git("status", "--porcelain", "--untracked-files=no")),
            "machine": f"{os.cpu_count()} cores, {cpu}, {platform.platform()}", "predeclared": predeclared,
-           "rows": a.row_list(), "paper": PAPER, "tasks": [task_results(a, t) for t in a.task_list()]}
+           "rows": a.row_list(), "paper": PAPER, "tasks": [task_results(a, t) for t in a.task_list()],
+           "executability": executability_reference(a.report_dir, a.task_list())}
     a.report_dir.mkdir(parents=True, exist_ok=True)
     path = new_report_path(a.report_dir, doc["date"])
     path.with_suffix(".json").write_text(json.dumps(doc, indent=1))

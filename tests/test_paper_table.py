@@ -135,3 +135,43 @@ def test_a_tiny_table_runs_resumes_and_reports_without_overwriting(lift_td_hd, t
     assert book["train.lift_3td_0hd"]["runs"] == 1 and book["heldout.lift_1td_0hd_from1001_n1"]["runs"] == 1
     reports_now = sorted(p.name for p in reports.glob("*.md"))
     assert len(reports_now) == 2 and report.name in reports_now and any(n.endswith("-paper_table-2.md") for n in reports_now)
+
+
+def test_the_report_carries_the_latest_executability_reference(tmp_path):
+    """The executability reference beside the policy rows (issue 40, section 3): per task, the
+    Panda's and the iiwa's own setpoints and the default rule replayed on the Panda, read from
+    the latest ``*-executability.json`` report (an older one is not read)."""
+    sys.path.insert(0, str(BENCHMARKS))
+    try:
+        import paper_table
+    finally:
+        sys.path.remove(str(BENCHMARKS))
+    from lerobot_precise_labels.labelling.rules import DEFAULT_RULE
+
+    assert paper_table.executability_reference(tmp_path, ["stack"]) is None
+
+    def replay(success, n):
+        return {"success": success, "n": n, "wilson95": [round(success - 0.2, 2), 1.0]}
+
+    def report(td, hd):
+        rows = {"td_setpoints": {"open": replay(td, 5)}, "hd_commanded": {"open": replay(hd, 5)},
+                f"hd/{DEFAULT_RULE}": {"open": replay(0.8, 5), "closed": replay(0.6, 5)}}
+        return {"benchmark": "executability", "results": [{"task": "stack", "episodes": 5, "rows": rows},
+                                                          {"task": "lift", "episodes": 5, "rows": rows}]}
+
+    (tmp_path / "2026-12-01-executability.json").write_text(json.dumps(report(0.2, 0.2)))
+    (tmp_path / "2026-12-24-executability.json").write_text(json.dumps(report(1.0, 0.4)))
+    ex = paper_table.executability_reference(tmp_path, ["stack", "coffee_d1"])
+    assert ex["source"] == "2026-12-24-executability.json" and list(ex["tasks"]) == ["stack"]
+    e = ex["tasks"]["stack"]
+    assert (e["td_setpoints_open"]["successes"], e["hd_commanded_open"]["successes"], e["hd_rule_open"]["successes"],
+            e["hd_rule_closed"]["successes"]) == (5, 2, 4, 3)
+    doc = {"date": "2026-12-24", "command": "x", "commit": "c", "dirty": False, "machine": "m", "predeclared": [],
+           "rows": ["td"], "executability": ex,
+           "tasks": [{"task": t, "n": 4, "td_quarter": 1, "mix_hd": 8, "steps": 2, "eval_every": 2,
+                      "training_time_rollouts": 1, "down_dims": [16], "rows": {"td": None}, "comparisons": {},
+                      "seconds": {"data": 0.0, "rows": {}}} for t in ("stack", "coffee_d1")]}
+    text = paper_table.format_report(doc)
+    assert "| stack | 5 | 5/5 [0.80, 1.00] | 2/5 [0.20, 1.00] | 4/5 [0.60, 1.00] / 3/5 [0.40, 1.00] |" in text
+    assert "| coffee_d1 | - | not in that report | | |" in text
+    assert "(2026-12-24-executability.json)" in text
