@@ -21,6 +21,14 @@ def test_column_query_hooks_the_lerobot_internals_it_was_written_for():
     assert fix.HOOKED_SOURCE_LINE in source, "DatasetReader._query_hf_dataset changed: re-check the fix"
     for attr in ("_absolute_to_relative_idx", "_meta", "hf_dataset"):
         assert attr in inspect.getsource(dataset_reader.DatasetReader), attr
+    # what the fast get_item does again for a low-dim dataset: the row, the episode's bounds, the
+    # clamped query indices with their padding, the task's name
+    item_source = inspect.getsource(fix._ORIGINAL.get("get_item", dataset_reader.DatasetReader.get_item))
+    for line in fix.HOOKED_ITEM_LINES:
+        assert line in item_source, f"DatasetReader.get_item changed ({line!r}): re-check the fix"
+    indices_source = inspect.getsource(dataset_reader.DatasetReader._get_query_indices)
+    for line in fix.HOOKED_INDEX_LINES:
+        assert line in indices_source, f"DatasetReader._get_query_indices changed ({line!r}): re-check the fix"
 
 
 @pytest.mark.parametrize("episodes", [None, [1, 2]])
@@ -42,7 +50,10 @@ def test_column_query_returns_what_lerobot_returns(lift_td_hd, episodes):
     def items(patched: bool):
         (fix.install if patched else fix.uninstall)()
         ds = LeRobotDataset("local/compat_mix", root=root, delta_timestamps=dt, episodes=episodes)
-        return [ds[i] for i in range(len(ds))]
+        out = [ds[i] for i in range(len(ds))]
+        if patched:  # the fast get_item served these, not LeRobot's own
+            assert fix._fast_item_possible(ds.reader, fix._columns(ds.reader))
+        return out
 
     try:
         plain, fast = items(False), items(True)

@@ -100,7 +100,7 @@ LAYERS = (
     {"labelling", "mixing", "hub"},
     {"sim"},
     {"conversion", "envs"},
-    {"cli"},
+    {"cli", "help_text"},
 )
 # lower -> higher imports allowed inside a function, each with its reason
 LAZY_UPWARD = {("labelling.rules.ilc", "sim.free_space"),  # the ilc rule simulates the robot's arm

@@ -13,6 +13,13 @@ The fix: the non-video columns of the loaded ``hf_dataset`` are converted once t
 indexes them. The result is the same tensors (same dtype, values and shape: tested against
 the original on a real dataset); video keys are untouched.
 
+The rest of a sample costs as much again: ``DatasetReader.get_item`` reads the frame's own row
+through ``datasets``' formatter and its episode's bounds through a row of ``meta.episodes``
+(about 1.8 ms a sample, 0.06 s of a 64-sample batch, a quarter of a low-dim training step). For
+a dataset with only numeric columns and no video, image transform or depth unit (the low-dim
+training mixes), :func:`_get_item` reads the row from the same column tensors and the bounds
+from arrays built once; anything else goes to LeRobot's own ``get_item``.
+
 Installed by :func:`install` when ``lerobot_precise_labels.envs`` is imported, which
 ``lerobot-train`` does through the plugin ``lerobot_env_precise_labels`` (plugins/); set
 ``LEROBOT_PRECISE_LABELS_COMPAT=0`` to keep LeRobot's original.
@@ -28,6 +35,13 @@ CHECKED_LEROBOT_VERSIONS = ("0.6.1",)
 # the line of the original whose cost this removes; the test fails when it changes
 HOOKED_SOURCE_LINE = "result[key] = torch.stack(self.hf_dataset[key][relative_indices])"
 _CACHE_ATTR = "_precise_labels_column_cache"
+# what _get_item does again for a low-dim dataset, as LeRobot 0.6.1 writes it (the test fails
+# when one changes)
+HOOKED_ITEM_LINES = ("item = self.hf_dataset[idx]", 'abs_idx = item["index"].item()',
+                     "self._get_query_indices(abs_idx, ep_idx)", 'item["task"] = self._meta.tasks.iloc[task_idx].name')
+HOOKED_INDEX_LINES = ('ep_start = ep["dataset_from_index"]', 'ep_end = ep["dataset_to_index"]',
+                      "max(ep_start, min(ep_end - 1, abs_idx + delta))",
+                      "(abs_idx + delta < ep_start) | (abs_idx + delta >= ep_end)")
 
 
 def _columns(reader) -> dict:
@@ -74,6 +88,48 @@ def _query_hf_dataset(self, query_indices: dict[str, list[int]]) -> dict:
 
 
 _ORIGINAL: dict = {}
+_BOUNDS_ATTR = "_precise_labels_episode_bounds"
+
+
+def _episode_bounds(reader) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """(first index, end index) of every episode row of ``meta.episodes`` and the task names in
+    ``meta.tasks`` order, built once per loaded metadata."""
+    meta = reader._meta
+    cache = getattr(reader, _BOUNDS_ATTR, None)
+    if cache is None or cache[0] is not meta.episodes or cache[1] is not meta.tasks:
+        episodes = meta.episodes.with_format("numpy") if hasattr(meta.episodes, "with_format") else meta.episodes
+        starts = np.asarray(episodes["dataset_from_index"], np.int64)
+        ends = np.asarray(episodes["dataset_to_index"], np.int64)
+        cache = (meta.episodes, meta.tasks, (starts, ends, [str(name) for name in meta.tasks.index]))
+        setattr(reader, _BOUNDS_ATTR, cache)
+    return cache[2]
+
+
+def _fast_item_possible(reader, cols: dict) -> bool:
+    return (not reader._meta.video_keys and reader._image_transforms is None
+            and not getattr(reader, "_image_depth_units", None) and set(reader.hf_dataset.column_names) <= set(cols))
+
+
+def _get_item(self, idx) -> dict:
+    cols = _columns(self)
+    if not isinstance(idx, (int, np.integer)) or not _fast_item_possible(self, cols):
+        return _ORIGINAL["get_item"](self, idx)
+    item = {key: col[idx] for key, col in cols.items()}
+    ep_idx, abs_idx = int(item["episode_index"]), int(item["index"])
+    starts, ends, tasks = _episode_bounds(self)
+    if self.delta_indices is not None:
+        import torch
+
+        start, end = int(starts[ep_idx]), int(ends[ep_idx])
+        query, padding = {}, {}
+        for key, deltas in self.delta_indices.items():
+            wanted = [abs_idx + d for d in deltas]
+            query[key] = [min(max(i, start), end - 1) for i in wanted]
+            padding[f"{key}_is_pad"] = torch.tensor([i < start or i >= end for i in wanted], dtype=torch.bool)
+        item.update(padding)
+        item.update(self._query_hf_dataset(query))
+    item["task"] = tasks[int(item["task_index"])]
+    return item
 
 
 def install() -> bool:
@@ -89,7 +145,9 @@ def install() -> bool:
     if reader._query_hf_dataset is _query_hf_dataset:
         return True
     _ORIGINAL["query"] = reader._query_hf_dataset
+    _ORIGINAL["get_item"] = reader.get_item
     reader._query_hf_dataset = _query_hf_dataset
+    reader.get_item = _get_item
     return True
 
 
@@ -98,3 +156,4 @@ def uninstall() -> None:
 
     if "query" in _ORIGINAL:
         dataset_reader.DatasetReader._query_hf_dataset = _ORIGINAL.pop("query")
+        dataset_reader.DatasetReader.get_item = _ORIGINAL.pop("get_item")
