@@ -112,7 +112,7 @@ def _fast_item_possible(reader, cols: dict) -> bool:
 
 def _get_item(self, idx) -> dict:
     cols = _columns(self)
-    if not isinstance(idx, (int, np.integer)) or not _fast_item_possible(self, cols):
+    if not isinstance(idx, int | np.integer) or not _fast_item_possible(self, cols):
         return _ORIGINAL["get_item"](self, idx)
     item = {key: col[idx] for key, col in cols.items()}
     ep_idx, abs_idx = int(item["episode_index"]), int(item["index"])
