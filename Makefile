@@ -80,7 +80,7 @@ test: setup
 	$(RUN) ruff check .
 	$(RUN) pytest -q
 
-# the unit tests only (no simulated scene, no training): a developer's check in minutes
+# the unit tests only (no simulated scene, no command in a new process, no training): a developer's check in minutes
 test-fast: venv
 	$(RUN) ruff check .
 	$(RUN) pytest -q -m unit

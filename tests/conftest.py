@@ -17,31 +17,45 @@ ROBOTS = ("iiwa", "panda")
 
 _ENVS: dict = {}
 
-# -- markers: unit (the default), sim (builds robosuite scenes or datasets from them), e2e (runs
-# lerobot-train / lerobot-eval). `make test-fast` runs the unit tests; `make test` runs all.
-# A test is sim when its own code or any fixture it uses calls one of these; e2e is explicit.
+# -- markers: unit (the default), sim (builds robosuite scenes or datasets from them), cli (runs a
+# command in a new process: each pays the libraries' import), e2e (runs lerobot-train /
+# lerobot-eval). `make test-fast` runs the unit tests; `make test` runs all. A test is sim (or
+# cli) when its own code or any fixture it uses calls one of these; e2e is explicit.
 SIM_CALLS = ("generate(", "scene(", "make_env(", "RobosuitePreciseEnv(", "convert(", "check_scripted_episode",
-             "check_scene_builds", "label_dataset(")
+             "check_scene_builds", "label_dataset(", "generate_and_rebuild(", "rollout_env(", "run_colour_check(")
+CLI_CALLS = ("subprocess.", "sys.executable", "_bench(", "Popen(")
 
 
-def _builds_scenes(func) -> bool:
+def _calls(func, calls: tuple[str, ...], depth: int = 2) -> bool:
+    """Whether ``func``'s source, or that of a helper of its own test module it calls (to
+    ``depth`` levels), holds one of ``calls``."""
     import inspect
 
     try:
         source = inspect.getsource(func)
     except (OSError, TypeError):
         return False
-    return any(call in source for call in SIM_CALLS)
+    if any(call in source for call in calls):
+        return True
+    code, module = getattr(func, "__code__", None), getattr(func, "__module__", None)
+    if depth == 0 or code is None:
+        return False
+    helpers = (func.__globals__.get(name) for name in code.co_names)
+    return any(_calls(h, calls, depth - 1) for h in helpers
+               if inspect.isfunction(h) and h.__module__ == module and h is not func)
 
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        if item.get_closest_marker("e2e") or item.get_closest_marker("sim"):
+        if item.get_closest_marker("e2e") or item.get_closest_marker("sim") or item.get_closest_marker("cli"):
             continue
         fixtures = getattr(item, "_fixtureinfo", None)
-        defs = [d for name in (fixtures.names_closure if fixtures else ()) for d in fixtures.name2fixturedefs.get(name, ())]
-        if _builds_scenes(getattr(item, "function", None)) or any(_builds_scenes(d.func) for d in defs):
+        funcs = [getattr(item, "function", None)] + [
+            d.func for name in (fixtures.names_closure if fixtures else ()) for d in fixtures.name2fixturedefs.get(name, ())]
+        if any(_calls(f, SIM_CALLS) for f in funcs):
             item.add_marker(pytest.mark.sim)
+        elif any(_calls(f, CLI_CALLS) for f in funcs):
+            item.add_marker(pytest.mark.cli)
         else:
             item.add_marker(pytest.mark.unit)
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
