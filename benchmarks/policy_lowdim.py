@@ -156,6 +156,19 @@ _EPISODE_SUCCESSES = re.compile(r"'successes': \[([^\]]*)\]")
 _FLAG = re.compile(r"True|False")
 
 
+def same_training(a: dict, b: dict) -> bool:
+    """Whether two training configs are the same run's: equal but for where the run and its
+    dataset are (a workdir given relative from one folder and absolute from another is the same
+    workdir; the run's name is in both paths already)."""
+    def placeless(c: dict) -> dict:
+        c = json.loads(json.dumps(c))
+        c.pop("output_dir", None)
+        c.get("dataset", {}).pop("root", None)
+        return c
+
+    return placeless(a) == placeless(b)
+
+
 def parse_log(log: Path) -> dict:
     """Evaluations (step -> success %, and step -> per-rollout success in seed order) and the
     median update / data-loading seconds per step."""
@@ -582,7 +595,7 @@ def run_sets(a: PolicyLowdimConfig) -> dict:
         config = json.loads(json.dumps(train_config(t, spec.horizon_steps, env_dim, root, f"local/{run}", out, a)))
         done_steps = trained_steps(out)
         trained = done_steps >= a.steps
-        if done_steps and cfg_file.exists() and json.loads(cfg_file.read_text()) != config:
+        if done_steps and cfg_file.exists() and not same_training(json.loads(cfg_file.read_text()), config):
             # a run of other settings (e.g. --steps) must not be reported or resumed as this one
             raise SystemExit(f"{out} was trained with another configuration than {cfg_file} would now hold "
                              f"(steps, evaluation or data); delete {out} to retrain it, or pass the flags it used")

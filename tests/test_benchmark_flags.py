@@ -113,6 +113,16 @@ def test_policy_lowdim_makes_more_hd_as_a_second_block_continuing_the_first(tmp_
     assert plan.mix_args("td_small_hd_best") == ("td", 1, [best], 8, "seeded")
 
 
+def test_a_training_is_the_same_whatever_the_workdir_is_spelled():
+    _load(BENCHMARKS / "policy_lowdim.py")
+    pl = sys.modules["bench_policy_lowdim"]
+    a = {"steps": 10, "output_dir": "runs/t/train/x", "dataset": {"repo_id": "local/x", "root": "runs/t/mix/x"}}
+    b = {"steps": 10, "output_dir": "/work/exp/runs/t/train/x", "dataset": {"repo_id": "local/x", "root": "/w/runs/t/mix/x"}}
+    assert pl.same_training(a, b) and a["output_dir"] == "runs/t/train/x"  # the configs are not changed
+    assert not pl.same_training(a, {**b, "steps": 20})
+    assert not pl.same_training(a, {**b, "dataset": {"repo_id": "local/y", "root": "runs/t/mix/x"}})
+
+
 def test_executability_rows_subset_and_its_verdict():
     """``--rows`` picks rows by name or prefix, refuses unknown ones and a run without the
     reference; the verdict covers only the HD rules that ran and names the others."""
