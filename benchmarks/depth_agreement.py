@@ -65,6 +65,7 @@ def main() -> None:
     from lerobot_precise_labels.labelling.gripper_model import panda_gripper_model
     from lerobot_precise_labels.labelling.identity import model_explained
     from lerobot_precise_labels.labelling.observe import fuse_tool_points
+    from lerobot_precise_labels.labelling.rig_correction import self_calibration_sample
     from lerobot_precise_labels.labelling.self_calibration import (
         SelfCalibrationConfig,
         apply_corrections,
@@ -72,7 +73,6 @@ def main() -> None:
     )
     from lerobot_precise_labels.labelling.surface_agreement import episode_agreement, surface_agreement
     from lerobot_precise_labels.labelling.tracker import GripperTracker
-    from lerobot_precise_labels.labelling.transform import self_calibration_sample
     from lerobot_precise_labels.sim.rig_model import CalibrationErrorConfig, RigDegrader, RigModelConfig
 
     cfg = LabellerConfig()

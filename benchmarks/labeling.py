@@ -113,6 +113,7 @@ def main() -> None:
                 anchor_views.append(list(dataset_camera_frames(ds, e)))
                 anchor_poses.append(pose_matrices(state[lo:hi]))
 
+    from lerobot_precise_labels.labelling.rig_correction import ANCHOR_NOISE_STREAM, self_calibration_sample
     from lerobot_precise_labels.labelling.self_calibration import (
         SelfCalibrationConfig,
         anchored,
@@ -120,7 +121,6 @@ def main() -> None:
         self_calibrate,
         world_anchor,
     )
-    from lerobot_precise_labels.labelling.transform import ANCHOR_NOISE_STREAM, self_calibration_sample
     from lerobot_precise_labels.sim.rig_model import CalibrationErrorConfig, RigDegrader, RigModelConfig
 
     def fit_anchor(rig: RigModelConfig, corrections):

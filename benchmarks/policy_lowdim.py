@@ -22,7 +22,7 @@ from different scene seeds; evaluation scenes are a third set), ``convert``, ``l
 curve; the last evaluation is the row's result), all logged to ``<workdir>/train/<run>.log``
 so ``lerobot-precise-labels report`` reads them too. Two trainings run at a time, each on one
 torch thread. Every stage is skipped when its output exists, so an interrupted run resumes; an
-interrupted training resumes from its last checkpoint (one per evaluation).
+interrupted training resumes from its last checkpoint (every 2,000 steps and at each evaluation).
 
 Output: JSON with success rates and Wilson 95% intervals per set, each set's outcome per
 evaluation scene (``success_by_scene``, seed order), HD/TD ratios, whether each comparison the
@@ -75,6 +75,9 @@ from lerobot_precise_labels.training import NORMALIZATION_MAPPING
 TASK_DEFAULTS = {t: asdict(f.policy) for t, f in all_task_facts().items() if f.policy is not None}
 
 
+# a checkpoint at least this often (and at every evaluation): a training killed with the session
+# resumes from at most this many steps back, not from its last evaluation
+SAVE_EVERY_STEPS = 2000
 LABEL_ACCURACY_KEYS = ("position_error_mm", "rotation_error_deg", "gripper_command_agreement", "flagged_frames")
 
 
@@ -142,7 +145,7 @@ def train_config(task: str, horizon_steps: int, env_dim: int, dataset_root: Path
         },
         "output_dir": str(output_dir), "job_name": output_dir.name, "seed": a.seed + 1000,
         "batch_size": 64, "num_workers": 0, "steps": a.steps, "env_eval_freq": a.eval_every,
-        "save_freq": a.eval_every, "log_freq": 100, "save_checkpoint": True, "wandb": {"enable": False},
+        "save_freq": min(a.eval_every, SAVE_EVERY_STEPS), "log_freq": 100, "save_checkpoint": True, "wandb": {"enable": False},
     }
 
 
@@ -159,10 +162,11 @@ _FLAG = re.compile(r"True|False")
 def same_training(a: dict, b: dict) -> bool:
     """Whether two training configs are the same run's: equal but for where the run and its
     dataset are (a workdir given relative from one folder and absolute from another is the same
-    workdir; the run's name is in both paths already)."""
+    workdir; the run's name is in both paths already) and how often it is saved."""
     def placeless(c: dict) -> dict:
         c = json.loads(json.dumps(c))
         c.pop("output_dir", None)
+        c.pop("save_freq", None)  # how often it is saved does not change what is trained
         c.get("dataset", {}).pop("root", None)
         return c
 
@@ -602,7 +606,7 @@ def run_sets(a: PolicyLowdimConfig) -> dict:
         cfg_file.write_text(json.dumps(config, indent=1))
         train_log = work / "train" / f"{run}.log"
         if not trained:
-            if done_steps:  # an interrupted training goes on from its last checkpoint (saved at every evaluation)
+            if done_steps:  # an interrupted training goes on from its last checkpoint (SAVE_EVERY_STEPS)
                 cmd = [_bin("lerobot-train"), f"--config_path={out / 'checkpoints' / 'last' / 'pretrained_model' / 'train_config.json'}",
                        "--resume=true"]
             else:

@@ -166,7 +166,9 @@ def main(argv: list[str] | None = None) -> None:
         SUBCOMMANDS[name](rest)
     except draccus.utils.ParsingError as e:
         sys.exit(f"lerobot-precise-labels {name}: error: {parsing_error_message(e)}")
-    except (FileExistsError, ValueError, KeyError, RuntimeError, OSError) as e:
+    except KeyError as e:  # its str() quotes the message
+        sys.exit(f"lerobot-precise-labels {name}: error: {e.args[0] if e.args else e}")
+    except (FileExistsError, ValueError, RuntimeError, OSError) as e:
         sys.exit(f"lerobot-precise-labels {name}: error: {e}")
 
 

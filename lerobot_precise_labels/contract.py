@@ -57,6 +57,14 @@ STATE_SOURCE_CODES = {"proprioception": 0, "ground_truth_placeholder": 1, "estim
 AUDIT_TRUE_STATE = "audit.true_state"
 AUDIT_COMMANDED_ACTION = "audit.commanded_action"
 RAW_STATE = "label.raw_state"  # written by `label`: the tracker's pose + opening before the temporal smoothers
+# the per-frame quality columns `label` adds: name -> (dtype, what it means)
+QUALITY_FEATURES = {
+    "label.fitness": ("float32", "fraction of the tool's points explained by the fitted model"),
+    "label.rmse_m": ("float32", "RMS distance of the explained points to the model (m)"),
+    "label.num_points": ("int64", "tool points fused from all cameras"),
+    "label.reinitialised": ("int64", "1 if global registration ran on this frame"),
+    "label.flagged": ("int64", "1 if no trustworthy fit: the label repeats the nearest good frame"),
+}
 
 # files this package writes beside LeRobot's meta/
 SIDECAR = "meta/precise_labels.json"  # provenance: source, role, robot, rig, labelling record

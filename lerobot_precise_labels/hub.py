@@ -129,11 +129,13 @@ def card_description(root: Path) -> str:
 
 
 def push_dataset(cfg: PushConfig) -> dict:
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
     if not (cfg.root / "meta" / "info.json").exists():
         raise FileNotFoundError(f"{cfg.root}: not a LeRobot dataset (no meta/info.json)")
     check_hub_access(cfg.timeout_s)
+    from lerobot.datasets.lerobot_dataset import (
+        LeRobotDataset,  # after the checks: a refusal comes in seconds
+    )
+
     tags = ["lerobot-precise-labels", "robosuite", "simulation"]
     if read_sidecar(cfg.root).labelled:
         tags.append("estimated-actions")

@@ -120,6 +120,7 @@ def test_a_training_is_the_same_whatever_the_workdir_is_spelled():
     b = {"steps": 10, "output_dir": "/work/exp/runs/t/train/x", "dataset": {"repo_id": "local/x", "root": "/w/runs/t/mix/x"}}
     assert pl.same_training(a, b) and a["output_dir"] == "runs/t/train/x"  # the configs are not changed
     assert not pl.same_training(a, {**b, "steps": 20})
+    assert pl.same_training({**a, "save_freq": 12000}, {**b, "save_freq": 2000})
     assert not pl.same_training(a, {**b, "dataset": {"repo_id": "local/y", "root": "runs/t/mix/x"}})
 
 

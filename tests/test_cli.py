@@ -81,7 +81,7 @@ def test_every_command_reads_a_config_file(tmp_path):
         cls = command.config_class()
         try:
             default = cls()
-        except (ValueError, TypeError):  # a config whose defaults need a flag (e.g. a required path)
+        except (ValueError, TypeError, FileNotFoundError):  # defaults that need a flag (e.g. an input file)
             continue
         path = tmp_path / f"{name}.yaml"
         with open(path, "w") as f:

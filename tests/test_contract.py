@@ -11,6 +11,8 @@ import pytest
 
 LEAF_PACKAGES = ["lerobot_precise_labels", "lerobot_precise_labels.contract", "lerobot_precise_labels.cli",
                  "lerobot_precise_labels.labelling", "lerobot_precise_labels.labelling.transform",
+                 "lerobot_precise_labels.labelling.rig_correction", "lerobot_precise_labels.labelling.run_summary",
+                 "lerobot_precise_labels.labelling.poses_from", "lerobot_precise_labels.labelling.dataset_io",
                  "lerobot_precise_labels.labelling.evaluate", "lerobot_precise_labels.labelling.rig_calibration",
                  "lerobot_precise_labels.labelling.tracker", "lerobot_precise_labels.labelling.video_frames",
                  "lerobot_precise_labels.mixing", "lerobot_precise_labels.mixing.mix", "lerobot_precise_labels.hub",
@@ -104,7 +106,9 @@ LAYERS = (
 )
 # lower -> higher imports allowed inside a function, each with its reason
 LAZY_UPWARD = {("labelling.rules.ilc", "sim.free_space"),  # the ilc rule simulates the robot's arm
-               ("labelling.transform", "sim.robot_check"),  # a joint-state anchor, --check_robot: the robot's kinematics
+               ("labelling.transform", "sim.robot_check"),  # --check_robot: the robot's kinematics
+               ("labelling.rig_correction", "sim.robot_check"),  # a joint-state anchor: the robot's kinematics
+               ("labelling.run_summary", "sim.robot_check"),  # --check_robot's verdicts, said
                ("labelling.transform", "sim.task_facts")}  # --check_robot: the task whose scene places the robot
 
 

@@ -621,12 +621,12 @@ def test_a_camera_whose_depth_disagrees_is_named_and_its_frames_flagged(episode)
     from dataclasses import asdict, replace
 
     from lerobot_precise_labels.labelling.identity import DepthAgreementConfig
-    from lerobot_precise_labels.labelling.surface_agreement import SurfaceAgreementConfig
-    from lerobot_precise_labels.labelling.transform import (
+    from lerobot_precise_labels.labelling.run_summary import (
         depth_disagreement,
         depth_disagreement_text,
         episode_summary,
     )
+    from lerobot_precise_labels.labelling.surface_agreement import SurfaceAgreementConfig
 
     _, frames, truth, _ = episode
     clean = label_episode(frames[:40])
@@ -670,12 +670,12 @@ def test_a_camera_that_puts_the_table_elsewhere_flags_its_episode_and_is_named(e
     from dataclasses import asdict, replace
 
     from lerobot_precise_labels.labelling.identity import DepthAgreementConfig
-    from lerobot_precise_labels.labelling.surface_agreement import SurfaceAgreementConfig
-    from lerobot_precise_labels.labelling.transform import (
+    from lerobot_precise_labels.labelling.run_summary import (
         episode_summary,
         surface_disagreement,
         surface_disagreement_text,
     )
+    from lerobot_precise_labels.labelling.surface_agreement import SurfaceAgreementConfig
 
     _, frames, _, _ = episode
     clean = label_episode(frames[:60])

@@ -123,7 +123,8 @@ def test_recorded_dataset_is_calibrated_then_labelled(recorded):
     out = root.parent / "recorded_labelled"
     cfg = LabelConfig(input_root=root, output_root=out)
     label_dataset(cfg, show_progress=False)
-    assert cfg.labeller.self_calibration.enabled is None  # the user's config is resolved, not changed
+    # the user's config is resolved into a new one, not changed
+    assert cfg.labeller.self_calibration.enabled is None and cfg.labeller.tool_rgba is None
     # a recording without ground truth is self-calibrated by default (the sidecar keeps the result)
     labelling = json.loads((out / "meta" / "precise_labels.json").read_text())["labelling"]
     assert labelling["labeller"]["self_calibration"]["enabled"] is True and "self_calibration" in labelling

@@ -23,6 +23,7 @@ from __future__ import annotations
 import functools
 
 from lerobot_precise_labels.compat import verbose
+from lerobot_precise_labels.compat.after_import import cancel, when_imported
 
 CHECKED_LEROBOT_VERSIONS = ("0.6.1",)
 # module -> how it imported tqdm ("module": ``import tqdm``; "class": ``from tqdm import tqdm``)
@@ -59,36 +60,56 @@ class _QuietTqdmModule:
         return getattr(self._module, name)
 
 
-def install() -> None:
-    """Silence the bars (idempotent; a no-op under ``--verbose=true`` or another LeRobot)."""
-    if verbose() or _ORIGINAL:
-        return
-    import importlib
-
-    import datasets
-    import lerobot
-
+def _quiet_datasets(datasets) -> None:
     datasets.disable_progress_bars()
     _ORIGINAL["datasets"] = True
-    if lerobot.__version__ not in CHECKED_LEROBOT_VERSIONS:
+
+
+def _checked() -> bool:
+    import lerobot
+
+    return lerobot.__version__ in CHECKED_LEROBOT_VERSIONS
+
+
+def _quiet_bars(module, kind: str) -> None:
+    if not _checked():
+        return  # unchecked internals: LeRobot's bars stay as they are
+    original = module.tqdm
+    _ORIGINAL[module.__name__] = original
+    module.tqdm = _QuietTqdmModule(original) if kind == "module" else functools.partial(original, disable=True)
+
+
+def _restoring_suppress(io_utils) -> None:
+    if not _checked():
         return
-    for name, kind in HOOKED_MODULES.items():
-        module = importlib.import_module(name)
-        original = module.tqdm
-        _ORIGINAL[name] = original
-        module.tqdm = _QuietTqdmModule(original) if kind == "module" else functools.partial(original, disable=True)
-    io_utils = importlib.import_module(SUPPRESS_MODULE)
     _ORIGINAL[SUPPRESS_MODULE] = io_utils.SuppressProgressBars
     io_utils.SuppressProgressBars = RestoringSuppressProgressBars
+
+
+_INSTALLED: list[bool] = []
+
+
+def install() -> None:
+    """Silence the bars (idempotent; a no-op under ``--verbose=true`` or another LeRobot). Each
+    patch runs when its module is imported (compat/after_import.py): installing costs nothing
+    in a command that never reads a dataset."""
+    if verbose() or _INSTALLED:
+        return
+    _INSTALLED.append(True)
+    when_imported("datasets", _quiet_datasets)
+    for name, kind in HOOKED_MODULES.items():
+        when_imported(name, functools.partial(_quiet_bars, kind=kind))
+    when_imported(SUPPRESS_MODULE, _restoring_suppress)
 
 
 def uninstall() -> None:
     import importlib
 
-    import datasets
-
+    _INSTALLED.clear()
+    for name in ("datasets", SUPPRESS_MODULE, *HOOKED_MODULES):
+        cancel(name)
     if _ORIGINAL.pop("datasets", None):
-        datasets.enable_progress_bars()
+        importlib.import_module("datasets").enable_progress_bars()
     if SUPPRESS_MODULE in _ORIGINAL:
         importlib.import_module(SUPPRESS_MODULE).SuppressProgressBars = _ORIGINAL.pop(SUPPRESS_MODULE)
     for name in list(_ORIGINAL):

@@ -67,6 +67,8 @@ class ConvertConfig:
 
     def __post_init__(self):
         self.input, self.output_root = Path(self.input), Path(self.output_root)
+        if not self.input.is_file():  # before the simulator and LeRobot are loaded
+            raise FileNotFoundError(f"{self.input}: no such file")
         if self.role not in ROLE_CODES:
             raise ValueError(f"--role must be one of {sorted(ROLE_CODES)}, got {self.role!r}")
         if self.depth_codec not in ("lossless", "lossy"):

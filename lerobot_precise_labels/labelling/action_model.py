@@ -79,8 +79,6 @@ class TdEpisode:
 def read_td_episodes(root: Path, repo_id: str | None = None) -> list[TdEpisode]:
     """Realised poses and commanded setpoints of every episode; refuses data whose actions are
     not commands (HD, relabelled or estimated), naming the dataset and what is wrong."""
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
     from lerobot_precise_labels.contract import (
         ACTION_KEY,
         ROLE_CODES,
@@ -90,8 +88,10 @@ def read_td_episodes(root: Path, repo_id: str | None = None) -> list[TdEpisode]:
     )
 
     root = Path(root)
-    if not (root / "meta" / "info.json").exists():
+    if not (root / "meta" / "info.json").exists():  # before LeRobot is imported: a refusal in seconds
         raise ValueError(f"{root}: not a LeRobot dataset (no meta/info.json)")
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
     features = json.loads((root / "meta" / "info.json").read_text())["features"]
     for key in (STATE_KEY, ACTION_KEY):
         if key not in features:

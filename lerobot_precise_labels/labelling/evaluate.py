@@ -65,10 +65,10 @@ def _columns(dataset) -> dict[str, np.ndarray]:
 
 
 def evaluate(root: Path) -> tuple[dict, dict]:
+    if not (Path(root) / "meta" / "info.json").exists():  # before LeRobot is imported: a refusal in seconds
+        raise FileNotFoundError(f"{root}: not a LeRobot dataset (no meta/info.json)")
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    if not (Path(root) / "meta" / "info.json").exists():
-        raise FileNotFoundError(f"{root}: not a LeRobot dataset (no meta/info.json)")
     dataset = LeRobotDataset(f"local/{Path(root).name}", root=root)
     if AUDIT_TRUE_STATE not in dataset.meta.features:
         return evaluate_without_truth(dataset, root)

@@ -116,9 +116,9 @@ def select_episodes(total: int, count: int, seed: int, stream: int, pick: str = 
     return sorted(int(i) for i in rng.choice(total, size=count, replace=False))
 
 
-def _open_source(root: Path, role: str, require_labelled: bool, images: bool = True):
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
+def _check_source(root: Path, role: str, require_labelled: bool):
+    """A source's files, sidecar, role and environment state, checked without LeRobot (a refusal
+    comes in seconds); its sidecar."""
     from lerobot_precise_labels.io.local_dataset import DatasetFilesError, check_local_dataset
 
     try:
@@ -145,6 +145,13 @@ def _open_source(root: Path, role: str, require_labelled: bool, images: bool = T
         check_environment_state(json.loads((root / "meta" / "info.json").read_text()).get("features", {}), root)
     except DatasetLayoutError as e:
         raise MixError(f"{role.upper()} source {e}") from e
+    return sidecar
+
+
+def _open_source(root: Path, role: str, require_labelled: bool, images: bool = True):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    sidecar = _check_source(root, role, require_labelled)
     dataset = LeRobotDataset(sidecar.repo_id or f"local/{root.name}", root=root)
     needed = [STATE_KEY, ACTION_KEY, *(rgb_key(c) for c in POLICY_CAMERAS if images)]
     if not images:
@@ -222,6 +229,13 @@ def _check_compatible(parts: list[tuple[str, Path, object]], images: bool) -> No
 
 @releases_writer_lock(lambda cfg: cfg.output_root)
 def mix(cfg: MixConfig, show_progress: bool = True) -> dict:
+    out = cfg.output_root
+    refuse_existing(out)
+    # every source checked before LeRobot is imported: a refusal comes in seconds
+    for role, roots in (("td", [cfg.td_root] if cfg.td_episodes else []),
+                        ("hd", cfg.hd_roots() if cfg.hd_episodes else [])):
+        for root in roots:
+            _check_source(root, role, cfg.require_labelled_hd)
     from lerobot.datasets.dataset_tools import (
         delete_episodes,
         merge_datasets,
@@ -230,8 +244,6 @@ def mix(cfg: MixConfig, show_progress: bool = True) -> dict:
     )
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    out = cfg.output_root
-    refuse_existing(out)
     repo_id = cfg.repo_id or f"local/{out.name}"
     sources = []  # (key, root, dataset, sidecar, picked episodes); key: the role, "hd_2"... for further HD roots
     left_out = 0  # HD episodes the robot cannot follow (--hd_robot_feasible)

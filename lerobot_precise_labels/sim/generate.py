@@ -51,7 +51,10 @@ class GenerateConfig:
     continue_from: Path | None = None
 
     def __post_init__(self):
+        from lerobot_precise_labels.sim.task_facts import task_facts
+
         self.output = Path(self.output)
+        task_facts(self.task)  # KeyError naming the known tasks, before the simulator is loaded
         if self.continue_from is not None:
             self.continue_from = Path(self.continue_from)
             if self.continue_from.resolve() == self.output.resolve():
