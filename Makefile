@@ -23,9 +23,13 @@ system-deps:
 	@if dpkg -s $(DEBIAN_PACKAGES) >/dev/null 2>&1; then echo "system packages present"; else \
 		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $(DEBIAN_PACKAGES); fi
 
+# Bytecode compiled at install: where PYTHONDONTWRITEBYTECODE is set (as on this project's
+# machines) Python never caches it, and every command would compile torch, LeRobot and Open3D
+# from source at each start (an import of the three: 17 s of CPU without, 10.6 s with).
 venv:
 	@$(UV) --version >/dev/null 2>&1 || $(PYTHON) -m pip install -q uv
-	$(UV) sync --frozen $(UV_PYTHON)
+	$(UV) sync --frozen --compile-bytecode $(UV_PYTHON)
+	@$(RUN) python -m compileall -q lerobot_precise_labels benchmarks >/dev/null
 
 quickstart: setup
 	@start=$$(date +%s); \

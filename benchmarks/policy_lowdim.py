@@ -535,6 +535,14 @@ def run_sets(a: PolicyLowdimConfig) -> dict:
     rule_flags = {"next_pose_1": ["--labeller.action.type=next_pose", "--labeller.action.frames=1"],
                   best: [f"--labeller.action.type={best}"] + ([f"--labeller.action.model={model}"] if fitted else [])}
 
+    def label_block(prefix: str, dest: Path, into: dict) -> None:
+        """Label one converted HD block with the best rule and score it (``eval-labels``) into ``into``."""
+        once(f"{prefix}.label.{best}", dest, cli + ["label", f"--input_root={work / prefix}", f"--output_root={dest}",
+                                                   "--workers=2", *rule_flags[best]])
+        accuracy_json = dest / "meta" / "label_accuracy.json"
+        once(f"{prefix}.eval_labels", accuracy_json, cli + ["eval-labels", f"--root={dest}", "--json=true"])
+        into.update(json.loads(accuracy_json.read_text()))
+
     def hd_data() -> None:
         hd_block("hd", plan.hd_blocks[0], [])
         if fitted:
@@ -543,9 +551,7 @@ def run_sets(a: PolicyLowdimConfig) -> dict:
         # the best rule's `label` run tracks the tool; the next_pose_1 labels reuse its poses
         # (`label --poses_from`), so the two datasets hold the same estimated poses and differ only
         # in their actions, and the tracking is paid once
-        once(f"hd.label.{best}", labelled["best"], cli + ["label", f"--input_root={work / 'hd'}",
-                                                          f"--output_root={labelled['best']}", "--workers=2",
-                                                          *rule_flags[best]])
+        label_block("hd", labelled["best"], accuracy)
         if "hd_next_pose_1" in chosen:
             once("hd.label.next_pose_1", labelled["next_pose_1"],
                  cli + ["label", f"--input_root={work / 'hd'}", f"--output_root={labelled['next_pose_1']}",
@@ -555,20 +561,12 @@ def run_sets(a: PolicyLowdimConfig) -> dict:
                                                                     "--oracle=true",
                                                                     f"--output_root={labelled['best_oracle']}",
                                                                     *rule_flags[best]])
-        accuracy_json = labelled["best"] / "meta" / "label_accuracy.json"
-        once("hd.eval_labels", accuracy_json, cli + ["eval-labels", f"--root={labelled['best']}", "--json=true"])
-        accuracy.update(json.loads(accuracy_json.read_text()))
 
     def hd_more_data() -> None:
         """The second block: the demonstrations after the first file's, labelled by the same rule."""
         hd_ready.result()  # it continues the first block's file (and its action model)
         hd_block("hd_more", plan.hd_blocks[1], [f"--continue_from={work / 'hd.hdf5'}"])
-        more = labelled["best_more"]
-        once(f"hd_more.label.{best}", more, cli + ["label", f"--input_root={work / 'hd_more'}",
-                                                   f"--output_root={more}", "--workers=2", *rule_flags[best]])
-        accuracy_json = more / "meta" / "label_accuracy.json"
-        once("hd_more.eval_labels", accuracy_json, cli + ["eval-labels", f"--root={more}", "--json=true"])
-        accuracy_more.update(json.loads(accuracy_json.read_text()))
+        label_block("hd_more", labelled["best_more"], accuracy_more)
 
     accuracy_more: dict = {}
 

@@ -601,7 +601,53 @@ def test_a_tool_painted_like_the_cube_is_right_or_flagged_in_every_frame(tmp_pat
     report = colour_report(labels)
     assert report.suspicious and len(report.frames) >= 10 and report.frames[0] < 10, report
     assert report.cameras and report.largest_voxels >= 60, report
-    assert "a second object of the tool's colour" in report.text("episode 0") and "colour-check" in report.text("e")
+    assert "a second object of the tool's colour" in report.text("episode 0") and "check-colour" in report.text("e")
+    # and `label` says it before tracking, from 8 sampled frames: the cube before the grasp
+    import contextlib
+    import io
+
+    from lerobot_precise_labels.labelling.transform import LabelConfig, plan_labelling
+
+    said = io.StringIO()
+    with contextlib.redirect_stderr(said):
+        plan = plan_labelling(LabelConfig(input_root=d / "hd", output_root=d / "red_labelled",
+                                          labeller=LabellerConfig(tool_rgba=(1.0, 0.0, 0.0, 1.0))))
+    scan = plan.sidecar.labelling["colour_scan"]
+    assert scan["suspicious_episodes"] == [0] and scan["episodes"][0]["second_object_frames"][0] == 0, scan
+    assert "label: before tracking, the tool's colour rgba=(1.0, 0.0, 0.0, 1.0) is not the tool's alone: episode 0: " \
+           "a second object of the tool's colour" in said.getvalue(), said.getvalue()
+    assert not (d / "red_labelled").exists()  # planned only: nothing written where the dataset goes
+
+
+def test_the_colour_scan_before_tracking_says_what_a_clean_still_or_absent_colour_shows(episode):
+    """The scan `label` runs before tracking (sampled frames, segmented, not registered): a clean
+    episode shows the tool alone and moving; the same views frozen over 10 s are called static;
+    a colour that is nowhere is refused, naming the dataset, the colour and the frames sampled."""
+    from lerobot_precise_labels.labelling.colour_scan import ColourScanConfig, scan_colour
+
+    ds, frames, _, _ = episode
+    cfg = ColourScanConfig(episodes=3, frames_per_episode=8)
+
+    def views_of(_e, rows):
+        return [frames[r] for r in rows]
+
+    clean = scan_colour(views_of, [FRAMES], 20.0, LabellerConfig(), cfg, ["a", "b", "c", "d"])
+    assert [e.episode for e in clean.episodes] == [0] and len(clean.episodes[0].frames) == 8
+    assert clean.episodes[0].frames[0] == 0 and clean.episodes[0].frames[-1] == FRAMES - 1
+    assert min(clean.episodes[0].tool_points) >= 60 and clean.warning() is None, clean.to_record()
+    # 80 frames at 20 fps span 4 s: too short to call still views static; 200 frames (10 s) are not
+    frozen = scan_colour(lambda _e, rows: [frames[0]] * len(rows), [FRAMES], 20.0, LabellerConfig(), cfg, [])
+    assert not frozen.suspicious
+    frozen = scan_colour(lambda _e, rows: [frames[0]] * len(rows), [200, 200], 20.0, LabellerConfig(), cfg, [])
+    assert [e.episode for e in frozen.suspicious] == [0, 1]
+    assert "stays within 1 cm over frames 0-199" in frozen.warning(), frozen.warning()
+    with pytest.raises(LabellingError, match=r"^mydata: the tool's colour rgba=\(0\.0, 0\.0, 1\.0, 1\.0\) is in none "
+                                             r"of the 8 frames sampled from episodes \[0\] \(at most \d+ points"):
+        scan_colour(views_of, [FRAMES], 20.0, LabellerConfig(tool_rgba=(0.0, 0.0, 1.0, 1.0)), cfg, [], where="mydata")
+    assert ColourScanConfig(episodes=3).sampled_episodes(10) == [0, 4, 9]
+    assert ColourScanConfig(episodes=0).sampled_episodes(10) == []
+    with pytest.raises(ValueError, match="--colour_scan"):
+        ColourScanConfig(frames_per_episode=1)
 
 
 def test_an_already_labelled_input_is_refused_before_any_work(lift_td_hd, tmp_path):

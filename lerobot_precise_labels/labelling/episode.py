@@ -382,8 +382,8 @@ class ColourElsewhere:
         if self.static:
             said.append(f"the cluster of the tool's colour never moved more than {STATIC_CLUSTER_M * 100:.0f} cm")
         return (f"{episode_name}: " + "; ".join(said) + ". The frames where the fit is not the gripper are flagged "
-                "(the identity check); check that nothing else in view has the tool's colour "
-                "(`lerobot-precise-labels colour-check`, --labeller.tool_rgba)")
+                "(the identity check); check that nothing else in view has the tool's colour (look at those "
+                "frames; --labeller.tool_rgba; simulated scenes: `lerobot-precise-labels check-colour`)")
 
 
 def colour_report(record) -> ColourElsewhere:

@@ -36,6 +36,7 @@ from lerobot_precise_labels.contract import (
     Sidecar,
     write_sidecar,
 )
+from lerobot_precise_labels.labelling.colour_scan import ColourScanConfig, scan_colour
 from lerobot_precise_labels.labelling.dataset_io import SimulatedRig, episode_rows, open_dataset, seen_through
 from lerobot_precise_labels.labelling.episode import (
     LabellerConfig,
@@ -88,6 +89,10 @@ class LabelConfig:
     # affects tracking must equal the one recorded there; a difference is refused, not ignored.
     poses_from: Path | None = None
     labeller: LabellerConfig = field(default_factory=LabellerConfig)
+    # before tracking, a few frames of a few episodes are segmented: a colour found nowhere is
+    # refused, and a second object of the tool's colour or a cluster that never moves is said
+    # (labelling/colour_scan.py)
+    colour_scan: ColourScanConfig = field(default_factory=ColourScanConfig)
     # a robot (e.g. "panda"): once labelled, every episode's tool poses are checked on that robot's
     # model in the dataset's task scene, as `check-robot` does (sim/robot_check.py), and written
     # with the labels: label.robot_* columns, a verdict per episode in the sidecar (robot_check)
@@ -108,6 +113,11 @@ class LabelConfig:
         if self.check_robot is not None:
             from lerobot_precise_labels.sim.robot_check import robosuite_robot_name
 
+            if str(self.check_robot).lower().endswith(".xml"):
+                raise ValueError(f"--check_robot={self.check_robot}: label checks a robosuite arm by name; a robot's "
+                                 "own MJCF file needs its tool site and joint limits: label, then run `check-robot "
+                                 f"--check.robot={self.check_robot} --check.tool_site=... "
+                                 "--check.velocity_limits_rad_s=[...]` on the result")
             try:
                 robosuite_robot_name(self.check_robot)
             except KeyError as e:
@@ -322,11 +332,19 @@ def plan_labelling(cfg: LabelConfig, sensor: SimulatedRig | None = None) -> Labe
     if cfg.oracle:
         if AUDIT_TRUE_STATE not in dataset.meta.features:
             raise LabellingError(f"{cfg.input_root}: --oracle=true needs the ground truth column {AUDIT_TRUE_STATE}")
-    elif cfg.poses_from is None:
+    frames = [len(episode_rows(dataset, e)) for e in range(dataset.meta.total_episodes)]
+    scan = None
+    if not cfg.oracle and cfg.poses_from is None:
         next(dataset_camera_frames(dataset, 0, [0]))  # fail fast: depth, calibration, units
         if labeller.self_calibration.enabled and labeller.self_calibration.anchor_root is not None:
             anchor_ds = anchor_dataset(dataset, labeller)  # a wrong anchor fails before any output exists
-    frames = [len(episode_rows(dataset, e)) for e in range(dataset.meta.total_episodes)]
+        from lerobot_precise_labels.labelling.rig_calibration import dataset_cameras
+
+        scan = scan_colour(lambda e, rows: seen_through(dataset_camera_frames(dataset, e, rows), sensor, e),
+                           frames, float(dataset.fps), labeller, cfg.colour_scan,
+                           list(dataset_cameras(dataset.meta.features)), where=str(cfg.input_root))
+        if warning := scan.warning():
+            print(f"label: {warning}", file=sys.stderr)
     reused = check_poses_from(cfg, labeller, frames) if cfg.poses_from is not None else None
     job_record = {"input_root": str(cfg.input_root.resolve()), "labeller": labeller.to_record(), "oracle": cfg.oracle}
     if sensor is not None and sensor.enabled:
@@ -355,6 +373,8 @@ def plan_labelling(cfg: LabelConfig, sensor: SimulatedRig | None = None) -> Labe
                                  "action_rule": labeller.action.to_record(), "source_dataset": str(cfg.input_root.resolve())}
     if calibration is not None:
         labelling["self_calibration"] = calibration
+    if scan is not None:
+        labelling["colour_scan"] = scan.to_record()
     if "simulated_sensor" in job_record:  # the views were degraded as a real rig's would be
         labelling["simulated_sensor"] = job_record["simulated_sensor"]
     if reused is not None:
