@@ -59,6 +59,76 @@ def test_the_pandas_own_demonstration_is_feasible_with_margins(panda_lift):
     assert m.joints_rad.shape == (len(state), 7)
 
 
+def _panda_as_a_users_mjcf(path):
+    """The lift scene with the Panda, saved as the MJCF file a user would bring, with the names a
+    user gives on the command line: the tool site, the arm's 7 joints, the gripper's body."""
+    import mujoco
+
+    from lerobot_precise_labels.sim.factory import make_env
+    from lerobot_precise_labels.sim.ground_truth import GRIP_SITE
+    from lerobot_precise_labels.sim.robots import (
+        JOINT_ACCELERATION_LIMITS_RAD_S2,
+        JOINT_VELOCITY_LIMITS_RAD_S,
+    )
+
+    env = make_env("lift", "panda", render=False)
+    try:
+        model = env.sim.model._model
+        mujoco.mj_saveLastXML(str(path), model)  # the XML robosuite's scene was compiled from
+        r = env.robots[0]
+        body = int(model.site_bodyid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, GRIP_SITE)])
+        while mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, int(model.body_parentid[body])).startswith("gripper0"):
+            body = int(model.body_parentid[body])
+        return dict(robot=str(path), tool_site=GRIP_SITE, joints=list(r.robot_joints), home_rad=list(r.init_qpos),
+                    velocity_limits_rad_s=list(JOINT_VELOCITY_LIMITS_RAD_S["panda"]),
+                    acceleration_limits_rad_s2=list(JOINT_ACCELERATION_LIMITS_RAD_S2["panda"]),
+                    gripper_body=mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, body))
+    finally:
+        env.close()
+
+
+def test_a_users_mjcf_file_gives_the_margins_of_the_same_robot_by_name(panda_lift, tmp_path):
+    """A robot of one's own as an MJCF file: the Panda's scene saved as a file gives, frame for
+    frame, the margins of robosuite's Panda by name (same kinematics, limits and posture), and its
+    arm links are checked against the file's fixed bodies; a file without what the check needs is
+    refused by name before any work."""
+    from lerobot_precise_labels.sim.robot_check import check_states, robot_model
+
+    state, named = panda_lift
+    mine = _panda_as_a_users_mjcf(tmp_path / "my_arm.xml")
+    cfg = RobotCheckConfig(**mine)
+    model = robot_model(None, cfg)
+    assert len(model.arm_geoms) > 5 and len(model.fixed_geoms) > 0  # the links, and the table
+    a, b = check_trajectory(named, state, 20.0, RobotCheckConfig()), check_trajectory(model, state, 20.0, cfg)
+    for key in ("residual_mm", "residual_deg", "limit_margin_deg", "speed_ratio", "accel_ratio", "sigma_min"):
+        np.testing.assert_allclose(getattr(b, key), getattr(a, key), rtol=1e-6, atol=1e-6, err_msg=key)
+    assert not b.collision.any() and np.abs(b.joints_rad - a.joints_rad).max() < 1e-6
+    # out of reach in the file's world as in the scene's, caught at the same frame
+    far = state.copy()
+    far[START:, 0] += 0.6
+    assert verdict(check_trajectory(model, far, 20.0, cfg), cfg).first_infeasible_frame == START
+    _, record = check_states(state, np.zeros(len(state), int), 20.0, None, cfg)
+    assert record["robot"] == str(tmp_path / "my_arm.xml") and record["feasible_episodes"] == 1, record
+    # the arm pushed into the table is a collision: the file's fixed bodies are the scene
+    low = state.copy()
+    low[START:, 2] = 0.70  # 10 cm under the table top (0.8 m): the hand is in the table
+    assert check_trajectory(model, low, 20.0, cfg).collision[START:].any()
+    for change, says in (({"tool_site": None}, "needs --check.tool_site"),
+                         ({"velocity_limits_rad_s": None}, "needs --check.velocity_limits_rad_s"),
+                         ({"robot": str(tmp_path / "none.xml")}, "no such MJCF file")):
+        with pytest.raises(ValueError, match=says):
+            RobotCheckConfig(**{**mine, **change})
+    for change, says in (({"velocity_limits_rad_s": [2.0] * 6}, r"6 values for 7 arm joints"),
+                         ({"tool_site": "tip"}, r"no site named 'tip'"),
+                         ({"joints": None}, r"joints .* have no range|values for")):
+        with pytest.raises(RobotCheckError, match=says):
+            robot_model(None, RobotCheckConfig(**{**mine, **change}))
+    with pytest.raises(ValueError, match="--check.tool_site describes a robot's own MJCF file"):
+        RobotCheckConfig(robot="panda", tool_site="x")
+    with pytest.raises(RobotCheckError, match="give --task"):
+        robot_model(None, RobotCheckConfig())
+
+
 def test_a_scene_shifted_out_of_reach_is_caught_where_it_starts(panda_lift):
     state, model = panda_lift
     far = state.copy()
@@ -123,6 +193,14 @@ def test_check_robot_writes_columns_and_verdicts_and_refuses_bad_input(lift_td_h
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
     with pytest.raises(RobotCheckError, match="--output_root is required"):
         CheckRobotConfig(root=lift_td_hd["td"])
+    # the same robot as a user's MJCF file: the same verdicts, the file named as the robot
+    mine = _panda_as_a_users_mjcf(tmp_path / "my_arm.xml")
+    result = check_robot(CheckRobotConfig(root=lift_td_hd["td"], output_root=tmp_path / "mjcf_checked",
+                                          check=RobotCheckConfig(**mine)))
+    assert result["feasible_episodes"] == 3 and result["robot"] == str(tmp_path / "my_arm.xml"), result
+    theirs = LeRobotDataset("local/mjcf_checked", root=tmp_path / "mjcf_checked").hf_dataset.with_format("numpy")
+    np.testing.assert_allclose(np.asarray(theirs["label.robot_residual_mm"]), np.asarray(table["label.robot_residual_mm"]),
+                               atol=1e-4)
 
 
 def test_eval_labels_reports_the_robot_check_of_a_checked_dataset(lift_td_hd, tmp_path):

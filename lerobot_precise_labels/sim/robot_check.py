@@ -43,7 +43,7 @@ from lerobot_precise_labels.sim.robots import (
 
 @dataclass
 class RobotCheckConfig:
-    """``check-robot`` / ``--robot_check.*``: the robot and the bounds of a feasible frame."""
+    """``check-robot`` / ``--check.*``: the robot and the bounds of a feasible frame."""
 
     robot: str = "panda"
     # what a frame may leave: a labelled pose the robot reaches within these is followed
@@ -61,15 +61,51 @@ class RobotCheckConfig:
     ik_iterations: int = 30
     ik_damping: float = 1e-4
     nullspace_gain: float = 0.1  # per iteration, the share of the way back to the home posture
+    # a robot of your own: ``robot`` is the path of its MJCF file (.xml). The file's world frame is
+    # the cameras' world (the file places the base; its bodies that no joint moves are the scene an
+    # arm link must not touch); the tool is the site ``tool_site``; the arm is ``joints`` (default:
+    # every hinge and slide joint, in the file's order), at rest at ``home_rad`` (default: the
+    # file's keyframe "home", else its reference posture qpos0)
+    tool_site: str | None = None
+    joints: list[str] | None = None
+    home_rad: list[float] | None = None
+    velocity_limits_rad_s: list[float] | None = None  # required with a file: no datasheet is known
+    acceleration_limits_rad_s2: list[float] | None = None  # none: the acceleration is not checked
+    # the body carrying the gripper: its subtree holds objects, so it is not checked for collisions
+    # (default: the tool site's body)
+    gripper_body: str | None = None
+
+    @property
+    def mjcf(self) -> Path | None:
+        """The robot's MJCF file, when ``robot`` names one (else a robosuite arm by name)."""
+        return Path(self.robot) if str(self.robot).lower().endswith(".xml") else None
 
     def __post_init__(self):
+        if self.mjcf is not None:
+            if not self.mjcf.is_file():
+                raise ValueError(f"--check.robot={self.robot}: no such MJCF file")
+            if not self.tool_site:
+                raise ValueError(f"--check.robot={self.robot}: a robot's own MJCF file needs "
+                                 "--check.tool_site (the site at the tool's frame, as the labels give it)")
+            if not self.velocity_limits_rad_s or min(self.velocity_limits_rad_s) <= 0:
+                raise ValueError(f"--check.robot={self.robot}: a robot's own MJCF file needs "
+                                 "--check.velocity_limits_rad_s, one positive limit per arm joint (its datasheet's)")
+            if self.acceleration_limits_rad_s2 is not None and min(self.acceleration_limits_rad_s2) <= 0:
+                raise ValueError("--check.acceleration_limits_rad_s2 must be positive")
+        else:
+            given = [k for k in ("tool_site", "joints", "home_rad", "velocity_limits_rad_s",
+                                 "acceleration_limits_rad_s2", "gripper_body") if getattr(self, k) is not None]
+            if given:  # never ignored: they describe a file, and robosuite's arms carry their own
+                raise ValueError(f"--check.{given[0]} describes a robot's own MJCF file; with "
+                                 f"--check.robot={self.robot} (a robosuite arm) the model's own is used")
+            robosuite_robot_name(self.robot)  # KeyError naming the robots
         for name in ("max_residual_mm", "max_residual_deg", "max_speed_ratio", "max_accel_ratio"):
             if not getattr(self, name) > 0:
-                raise ValueError(f"--robot_check.{name} must be > 0, got {getattr(self, name)}")
+                raise ValueError(f"--check.{name} must be > 0, got {getattr(self, name)}")
         if self.accel_window_frames < 1:
-            raise ValueError(f"--robot_check.accel_window_frames must be >= 1, got {self.accel_window_frames}")
+            raise ValueError(f"--check.accel_window_frames must be >= 1, got {self.accel_window_frames}")
         if self.ik_iterations < 1 or not 0 <= self.nullspace_gain <= 1:
-            raise ValueError("--robot_check.ik_iterations must be >= 1 and nullspace_gain in [0, 1]")
+            raise ValueError("--check.ik_iterations must be >= 1 and nullspace_gain in [0, 1]")
 
 
 @dataclass
@@ -173,6 +209,72 @@ class RobotModel:
             env.close()
         self._jacp, self._jacr = np.zeros((3, self.model.nv)), np.zeros((3, self.model.nv))
 
+    @classmethod
+    def from_mjcf(cls, cfg: RobotCheckConfig) -> RobotModel:
+        """A robot's own MJCF file (``cfg.mjcf``), its tool at ``cfg.tool_site``: see RobotCheckConfig."""
+        import mujoco
+
+        def named(kind, name: str, what: str) -> int:
+            i = mujoco.mj_name2id(model, kind, name)
+            if i < 0:
+                raise RobotCheckError(f"{cfg.mjcf}: no {what} named {name!r}")
+            return i
+
+        try:
+            model = mujoco.MjModel.from_xml_path(str(cfg.mjcf))
+        except ValueError as e:  # MuJoCo's parser names the line
+            raise RobotCheckError(f"{cfg.mjcf}: not a MuJoCo model MuJoCo can load ({e})") from None
+        self = cls.__new__(cls)
+        self._mj, self.model, self.data = mujoco, model, mujoco.MjData(model)
+        arm_types = (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE)
+        joints = ([named(mujoco.mjtObj.mjOBJ_JOINT, j, "joint") for j in cfg.joints] if cfg.joints else
+                  [j for j in range(model.njnt) if model.jnt_type[j] in arm_types])
+        if not joints or any(model.jnt_type[j] not in arm_types for j in joints):
+            raise RobotCheckError(f"{cfg.mjcf}: the arm needs hinge or slide joints (--check.joints)")
+        if not all(model.jnt_limited[j] for j in joints):
+            free = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in joints if not model.jnt_limited[j]]
+            raise RobotCheckError(f"{cfg.mjcf}: joints {free} have no range: a joint-limit margin needs one")
+        if len(cfg.velocity_limits_rad_s) != len(joints):
+            raise RobotCheckError(f"--check.velocity_limits_rad_s: {len(cfg.velocity_limits_rad_s)} values for "
+                                  f"{len(joints)} arm joints of {cfg.mjcf}")
+        accel = cfg.acceleration_limits_rad_s2
+        if accel is not None and len(accel) != len(joints):
+            raise RobotCheckError(f"--check.acceleration_limits_rad_s2: {len(accel)} values for {len(joints)} joints")
+        self.qpos_addr = np.asarray(model.jnt_qposadr[joints], dtype=int)
+        self.dof_addr = np.asarray(model.jnt_dofadr[joints], dtype=int)
+        self.site = named(mujoco.mjtObj.mjOBJ_SITE, cfg.tool_site, "site")
+        key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, "home")
+        self.data.qpos[:] = model.key_qpos[key] if key >= 0 else model.qpos0
+        if cfg.home_rad is not None:
+            if len(cfg.home_rad) != len(joints):
+                raise RobotCheckError(f"--check.home_rad: {len(cfg.home_rad)} values for {len(joints)} joints")
+            self.data.qpos[self.qpos_addr] = cfg.home_rad
+        self.home = self.data.qpos[self.qpos_addr].astype(np.float64).copy()
+        self.lo, self.hi = model.jnt_range[joints, 0].copy(), model.jnt_range[joints, 1].copy()
+        self.velocity_limits = np.asarray(cfg.velocity_limits_rad_s, dtype=np.float64)
+        self.acceleration_limits = None if accel is None else np.asarray(accel, dtype=np.float64)
+
+        def subtree(root: int) -> set[int]:
+            out = {root}
+            for b in range(root + 1, model.nbody):  # MuJoCo numbers a body after its parent
+                if int(model.body_parentid[b]) in out:
+                    out.add(b)
+            return out
+
+        moved = set().union(*(subtree(int(model.jnt_bodyid[j])) for j in range(model.njnt)))
+        arm = set().union(*(subtree(int(model.jnt_bodyid[j])) for j in joints))
+        gripper = subtree(named(mujoco.mjtObj.mjOBJ_BODY, cfg.gripper_body, "body") if cfg.gripper_body
+                          else int(model.site_bodyid[self.site]))
+        base = int(model.body_parentid[model.jnt_bodyid[joints[0]]])
+        own_base = subtree(base) if base > 0 else set()  # the arm's fixed base is the robot's, not the scene's
+        collides = model.geom_contype | model.geom_conaffinity
+        self.arm_geoms = np.array([g for g in range(model.ngeom) if collides[g] and
+                                   int(model.geom_bodyid[g]) in arm - gripper], dtype=int)
+        self.fixed_geoms = np.array([g for g in range(model.ngeom) if collides[g] and
+                                     int(model.geom_bodyid[g]) not in moved | own_base], dtype=int)
+        self._jacp, self._jacr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
+        return self
+
     def _root(self, body: int) -> int:
         """The body carrying ``body``'s free joint, if any (a moving object), else -1."""
         while body > 0:
@@ -207,6 +309,16 @@ class RobotModel:
             np.isin(g1, self.fixed_geoms) | np.isin(g2, self.fixed_geoms)
         pen = self.data.contact.dist[:self.data.ncon] < -1e-3  # touching by more than a millimetre
         return bool(np.any(arm & fixed & pen))
+
+
+def robot_model(task: str | None, check: RobotCheckConfig) -> RobotModel:
+    """``check.robot``'s model: a robosuite arm placed in ``task``'s scene, or a robot's own MJCF file."""
+    if check.mjcf is not None:
+        return RobotModel.from_mjcf(check)
+    if task is None:
+        raise RobotCheckError(f"--check.robot={check.robot}: a robosuite arm is placed by the task's scene; "
+                              "give --task (or the robot's own MJCF file, whose world frame is the cameras')")
+    return RobotModel(task, check.robot)
 
 
 def check_trajectory(model: RobotModel, state: np.ndarray, fps: float, cfg: RobotCheckConfig,
@@ -286,7 +398,6 @@ class CheckRobotConfig:
             raise RobotCheckError("--output_root is required: check-robot writes a new dataset with the "
                                   "label.robot_* columns (the input is never modified)")
         self.output_root = Path(self.output_root)
-        robosuite_robot_name(self.check.robot)  # KeyError naming the robots
 
 
 def _open_checked(cfg: CheckRobotConfig):
@@ -309,6 +420,8 @@ def _open_checked(cfg: CheckRobotConfig):
         raise RobotCheckError(f"{info}: already checked (columns {', '.join(taken)}); check its input instead")
     sidecar = read_sidecar(cfg.root)
     task = cfg.task or sidecar.task
+    if task is None and cfg.check.mjcf is not None:  # the file places the robot
+        return meta, sidecar, None, float(meta.get("fps", 20))
     if task is None:
         raise RobotCheckError(f"{cfg.root}: the dataset records no task (meta/precise_labels.json); give --task")
     try:
@@ -392,13 +505,13 @@ def robot_check_summary(record: dict) -> dict:
             "infeasible": infeasible}
 
 
-def check_states(state: np.ndarray, episode: np.ndarray, fps: float, task: str, check: RobotCheckConfig,
+def check_states(state: np.ndarray, episode: np.ndarray, fps: float, task: str | None, check: RobotCheckConfig,
                  plots: Path | None = None, progress=None) -> tuple[dict[str, np.ndarray], dict]:
     """Every episode's margins of (N, 10) labelled tool states on ``check.robot`` placed in
     ``task``'s scene: the label.robot_* columns (N, 1) and the sidecar's record (per-episode
     verdicts); a picture per infeasible episode under ``plots``. Shared by ``check-robot`` and
     ``label --check_robot``."""
-    model = RobotModel(task, check.robot)
+    model = robot_model(task, check)
     columns = {k: np.zeros((len(state), 1), np.float32 if d == "float32" else np.int64)
                for k, (d, _, _) in ROBOT_COLUMNS.items()}
     verdicts = {}
