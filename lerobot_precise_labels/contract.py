@@ -188,6 +188,7 @@ class Sidecar:
     frames: int | None = None
     labelling: dict | None = None
     mix: dict | None = None
+    contract_version: int | None = None  # the layout it was written in (:data:`CONTRACT_VERSION`)
     extra: dict = field(default_factory=dict)
 
     @classmethod
@@ -215,7 +216,8 @@ class Sidecar:
 
 
 def read_sidecar(root: Path | str) -> Sidecar:
-    """The dataset's :data:`SIDECAR` (an empty record for a dataset this package did not write)."""
+    """The dataset's :data:`SIDECAR` (an empty record for a dataset this package did not write),
+    in today's layout whatever version wrote it (:func:`upgrade_sidecar`)."""
     path = Path(root) / SIDECAR
     if not path.exists():
         return Sidecar()
@@ -225,11 +227,91 @@ def read_sidecar(root: Path | str) -> Sidecar:
         raise ValueError(f"{path}: not valid JSON ({e})") from e
     if not isinstance(record, dict):
         raise ValueError(f"{path}: not a JSON object")
-    return Sidecar.from_dict(record)
+    return Sidecar.from_dict(upgrade_sidecar(record, str(path)))
 
 
 def write_sidecar(root: Path | str, sidecar: Sidecar) -> None:
-    (Path(root) / SIDECAR).write_text(json.dumps(sidecar.to_dict(), indent=1, default=str))
+    record = {**sidecar.to_dict(), "contract_version": CONTRACT_VERSION}
+    (Path(root) / SIDECAR).write_text(json.dumps(record, indent=1, default=str))
+
+
+# -- the one upgrade path: a record of an earlier layout read as today's ------------------------
+# 1: every sidecar written before the version field (its labeller record in any of the forms
+#    that datasets labelled since 2026-12 carry); 2: today's, stamped by write_sidecar.
+CONTRACT_VERSION = 2
+
+
+def upgrade_sidecar(record: dict, where: str = SIDECAR) -> dict:
+    """``record`` (a sidecar's JSON) in today's layout: each version's step in turn. A record of a
+    newer version than this package reads is refused (its meaning may have changed)."""
+    version = record.get("contract_version", 1)
+    if not isinstance(version, int) or version < 1:
+        raise ValueError(f"{where}: contract_version must be a positive integer, got {version!r}")
+    if version > CONTRACT_VERSION:
+        raise ValueError(f"{where}: written by a newer lerobot-precise-labels (contract version {version}; this "
+                         f"one reads 1 to {CONTRACT_VERSION}): upgrade the package")
+    out = dict(record)
+    if version < 2 and isinstance(out.get("labelling"), dict) and isinstance(out["labelling"].get("labeller"), dict):
+        out["labelling"] = {**out["labelling"], "labeller": upgrade_labeller_record(out["labelling"]["labeller"])}
+    out["contract_version"] = CONTRACT_VERSION
+    return out
+
+
+def upgrade_labeller_record(record: dict) -> dict:
+    """A labelling run's labeller record (``LabellerConfig.to_record``) of any earlier form in
+    today's: every setting a record states is kept; one added since takes the value that made the
+    record's labels (the feature was not there: off, 1 frame, 0); a setting the record lacks and
+    that has no such value takes today's default when the config is built. Idempotent."""
+    d = dict(record)
+    d["tracker"] = upgrade_tracker_record(d.get("tracker", {}))
+    d.setdefault("points", {})  # before the points settings: the then fixed values, today's defaults
+    # a record holds the resolved choice; one without it had no self-calibration
+    d["self_calibration"] = {"enabled": False, **d.get("self_calibration", {})}
+    # labelled before the identity, depth-agreement and surface-agreement checks: none made its labels
+    for check in ("identity", "depth_agreement", "surface_agreement"):
+        d.setdefault(check, {"enabled": False})
+    # the simulated rig model once sat in the labeller's config (now the labelling record's
+    # "simulated_sensor"): not a labeller setting
+    d.pop("rig", None)
+    d.pop("depth_noise", None)
+    # before the smoothers, the noise-aware gripper rule and its travel test
+    d.setdefault("opening_smoothing_frames", 1)
+    d.setdefault("gripper_noise_multiple", 0.0)
+    d.setdefault("gripper_event_travel_m", 0.0)
+    d.setdefault("pose_smoothing", {"window_frames": 1})
+    if isinstance(d.get("action"), dict):
+        d["action"] = upgrade_rule_record(d["action"])
+    return d
+
+
+def upgrade_tracker_record(record: dict) -> dict:
+    """The tracker's record (``TrackerConfig.to_record``) of any earlier form in today's nested one."""
+    d = dict(record)
+    if "icp" not in d and "icp_max_iterations" in d:  # flat record: {icp_max_iterations, global_voxel_m, ...}
+        d = {"icp": {"max_correspondence_m": d.pop("icp_max_correspondence_m"),
+                     "max_iterations": d.pop("icp_max_iterations"), "max_points": d.pop("icp_max_points"),
+                     "huber_m": d.pop("huber_m"), "opening_damping": d.pop("opening_damping")},
+             "opening": {"min_finger_points": d.pop("min_finger_points"),
+                         "truncation_m": d.pop("opening_truncation_m")},
+             "global_registration": {"voxel_m": d.pop("global_voxel_m"),
+                                     "ransac_iterations": d.pop("ransac_iterations"), "seed": d.pop("seed")},
+             **d}
+    if isinstance(d.get("global_registration"), dict):
+        glob = dict(d["global_registration"])
+        for part in ("normal", "feature"):  # before the neighbourhoods were objects: flat fields
+            if f"{part}_radius_voxels" in glob:
+                glob[f"{part}s"] = {"radius_voxels": glob.pop(f"{part}_radius_voxels"),
+                                    "max_nn": glob.pop(f"{part}_max_nn")}
+        d["global_registration"] = glob
+    return d
+
+
+def upgrade_rule_record(record: dict) -> dict:
+    """An action rule's record of any earlier form in today's."""
+    d = dict(record)
+    # before the release lead: one lead (2 frames by default then) served both directions
+    d.setdefault("gripper_release_lead_frames", d.get("gripper_lead_frames", 2))
+    return d
 
 
 def calibration_entry(K: np.ndarray, height_px: int, width_px: int, *, camera_to_world=None,

@@ -48,7 +48,7 @@ def test_sidecar_reader(tmp_path):
     scene = {"env_kwargs": {"tool_rgba": [1, 0, 1, 1]}}
     write_sidecar(tmp_path, Sidecar(role="hd", robot="iiwa", scene_env_args=scene))
     assert json.loads((tmp_path / SIDECAR).read_text()) == {"role": "hd", "robot": "iiwa", "labelled": False,
-                                                            "scene_env_args": scene}
+                                                            "scene_env_args": scene, "contract_version": 2}
     back = read_sidecar(tmp_path)
     assert (back.role, back.robot, back.recorded_tool_rgba) == ("hd", "iiwa", (1, 0, 1, 1))
     # keys a newer version wrote survive a read and a write
@@ -59,6 +59,64 @@ def test_sidecar_reader(tmp_path):
     assert json.loads((tmp_path / SIDECAR).read_text())["future_key"] == {"a": 1}
     (tmp_path / SIDECAR).write_text("{not json")
     with pytest.raises(ValueError, match="precise_labels.json"):
+        read_sidecar(tmp_path)
+
+
+def test_a_sidecar_of_any_earlier_layout_reads_as_todays_and_a_newer_one_is_refused(tmp_path):
+    """One upgrade path: a sidecar from before the version field (version 1), whose labeller record
+    is flat, lacks the checks and smoothers and carries the old rig model, reads as today's record
+    of the settings that made its labels, and builds the same labeller as today's record; a sidecar
+    of a newer layout is refused with what to do."""
+    from dataclasses import replace
+
+    from lerobot_precise_labels.contract import (
+        CONTRACT_VERSION,
+        SIDECAR,
+        read_sidecar,
+        upgrade_labeller_record,
+        upgrade_sidecar,
+        write_sidecar,
+    )
+    from lerobot_precise_labels.labelling.episode import LabellerConfig
+    from lerobot_precise_labels.labelling.identity import IdentityCheckConfig
+    from lerobot_precise_labels.labelling.smoothing import PoseSmoothingConfig
+    from lerobot_precise_labels.labelling.tracker import GlobalRegistration, TrackerConfig
+
+    today = json.loads(json.dumps(LabellerConfig().to_record()))
+    old = {k: v for k, v in today.items() if k not in ("points", "identity", "depth_agreement", "surface_agreement",
+                                                        "opening_smoothing_frames", "pose_smoothing",
+                                                        "gripper_noise_multiple", "gripper_event_travel_m",
+                                                        "self_calibration")}
+    old["tracker"] = {"icp_max_correspondence_m": 0.008, "icp_max_iterations": 30, "icp_max_points": 2000,
+                      "opening_damping": 1e-3, "huber_m": 0.0005, "min_finger_points": 20,
+                      "opening_truncation_m": 0.005, "min_tool_points": 60, "fitness_min": 0.9, "rmse_max_m": 0.003,
+                      "grid_cell_m": 0.001, "global_voxel_m": 0.005, "ransac_iterations": 100000, "seed": 0}
+    old["rig"] = {"depth_noise": "kinect"}
+    old["action"] = {k: v for k, v in old["action"].items() if k != "gripper_release_lead_frames"}
+    (tmp_path / "meta").mkdir()
+    (tmp_path / SIDECAR).write_text(json.dumps({"role": "hd", "labelled": True, "labelling": {"labeller": old}}))
+    back = read_sidecar(tmp_path)
+    assert back.contract_version == CONTRACT_VERSION == 2 and back.extra == {}
+    record = back.labelling["labeller"]
+    assert record["identity"] == {"enabled": False} and record["pose_smoothing"] == {"window_frames": 1}
+    assert record["self_calibration"] == {"enabled": False} and "rig" not in record
+    assert record["tracker"]["global_registration"]["ransac_iterations"] == 100000
+    assert record["action"]["gripper_release_lead_frames"] == old["action"].get("gripper_lead_frames", 2)
+    built = LabellerConfig.from_record(record)
+    assert built == LabellerConfig.from_record(old)  # the one path, whichever door it is entered by
+    assert built.identity == IdentityCheckConfig(enabled=False) and built.pose_smoothing == PoseSmoothingConfig(1)
+    assert built.tracker == TrackerConfig(global_registration=GlobalRegistration(ransac_iterations=100000))
+    assert upgrade_labeller_record(record) == record and upgrade_sidecar(upgrade_sidecar({"labelling": {
+        "labeller": old}})) == upgrade_sidecar({"labelling": {"labeller": old}})  # idempotent
+    assert LabellerConfig.from_record(today) == LabellerConfig()  # today's record: unchanged
+    write_sidecar(tmp_path, replace(back, role="td"))
+    assert json.loads((tmp_path / SIDECAR).read_text())["contract_version"] == 2
+    (tmp_path / SIDECAR).write_text(json.dumps({"role": "td", "contract_version": 3}))
+    with pytest.raises(ValueError, match=r"precise_labels.json: written by a newer lerobot-precise-labels \(contract "
+                                         r"version 3; this one reads 1 to 2\): upgrade the package"):
+        read_sidecar(tmp_path)
+    (tmp_path / SIDECAR).write_text(json.dumps({"contract_version": "2"}))
+    with pytest.raises(ValueError, match="contract_version must be a positive integer"):
         read_sidecar(tmp_path)
 
 

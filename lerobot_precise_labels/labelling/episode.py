@@ -32,6 +32,7 @@ from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
 import numpy as np
 
 from lerobot_precise_labels.checks import require_at_least
+from lerobot_precise_labels.contract import upgrade_labeller_record
 from lerobot_precise_labels.geometry import rot6d_from_matrix
 from lerobot_precise_labels.labelling.gripper_model import MAX_OPENING_M, panda_gripper_model
 from lerobot_precise_labels.labelling.identity import (
@@ -144,29 +145,18 @@ class LabellerConfig:
 
     @classmethod
     def from_record(cls, record: dict) -> LabellerConfig:
-        """Inverse of :meth:`to_record`."""
-        d = dict(record)
+        """Inverse of :meth:`to_record`, for a record of any earlier form (the contract's one
+        upgrade path, :func:`~lerobot_precise_labels.contract.upgrade_labeller_record`)."""
+        d = upgrade_labeller_record(record)
         d["tracker"] = TrackerConfig.from_record(d["tracker"])
-        d["points"] = ToolPointsConfig(**d.get("points", {}))  # older records: the then fixed values
-        # a record holds the resolved choice; one without it had no self-calibration
-        d["self_calibration"] = SelfCalibrationConfig(**{"enabled": False, **d.get("self_calibration", {})})
-        # datasets labelled before the identity check: what made their labels had none
-        d["identity"] = IdentityCheckConfig(**d["identity"]) if "identity" in d else IdentityCheckConfig(enabled=False)
-        d["depth_agreement"] = (DepthAgreementConfig(**d["depth_agreement"]) if "depth_agreement" in d
-                                else DepthAgreementConfig(enabled=False))
-        d["surface_agreement"] = (SurfaceAgreementConfig(**d["surface_agreement"]) if "surface_agreement" in d
-                                  else SurfaceAgreementConfig(enabled=False))
-        # records from when the labeller's config carried the simulated rig model (now the
-        # labelling record's "simulated_sensor", sim/rig_model.py): not a labeller setting
-        d.pop("rig", None)
-        d.pop("depth_noise", None)
+        d["points"] = ToolPointsConfig(**d["points"])
+        d["self_calibration"] = SelfCalibrationConfig(**d["self_calibration"])
+        d["identity"] = IdentityCheckConfig(**d["identity"])
+        d["depth_agreement"] = DepthAgreementConfig(**d["depth_agreement"])
+        d["surface_agreement"] = SurfaceAgreementConfig(**d["surface_agreement"])
         d["tool_rgba"] = None if d.get("tool_rgba") is None else tuple(d["tool_rgba"])
         d["action"] = rule_from_record(d["action"])
-        # records from before the smoothers and the noise-aware gripper rule: what made their labels
-        d.setdefault("opening_smoothing_frames", 1)
-        d.setdefault("gripper_noise_multiple", 0.0)
-        d.setdefault("gripper_event_travel_m", 0.0)  # and before the travel test
-        d["pose_smoothing"] = PoseSmoothingConfig(**d.get("pose_smoothing", {"window_frames": 1}))
+        d["pose_smoothing"] = PoseSmoothingConfig(**d["pose_smoothing"])
         return cls(**d)
 
     @property

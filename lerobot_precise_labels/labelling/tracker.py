@@ -24,6 +24,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from lerobot_precise_labels.contract import upgrade_tracker_record
 from lerobot_precise_labels.labelling.gripper_model import MAX_OPENING_M, GripperModel
 from lerobot_precise_labels.labelling.nearest_grid import NearestSampleGrid
 from lerobot_precise_labels.lazy import lazy_module
@@ -242,26 +243,13 @@ class TrackerConfig:
 
     @classmethod
     def from_record(cls, record: dict) -> TrackerConfig:
-        """Inverse of :meth:`to_record`; also reads the flat records of datasets labelled before
-        the nested configs: the values they state are kept, the fields they lack (added since,
-        e.g. the ICP stopping steps) take today's defaults."""
-        d = dict(record)
-        if "icp" not in d:  # flat record: {icp_max_iterations, global_voxel_m, ...}
-            d = {"icp": {"max_correspondence_m": d.pop("icp_max_correspondence_m"),
-                         "max_iterations": d.pop("icp_max_iterations"), "max_points": d.pop("icp_max_points"),
-                         "huber_m": d.pop("huber_m"), "opening_damping": d.pop("opening_damping")},
-                 "opening": {"min_finger_points": d.pop("min_finger_points"),
-                             "truncation_m": d.pop("opening_truncation_m")},
-                 "global_registration": {"voxel_m": d.pop("global_voxel_m"),
-                                         "ransac_iterations": d.pop("ransac_iterations"), "seed": d.pop("seed")},
-                 **d}
+        """Inverse of :meth:`to_record`, for a record of any earlier form (flat records of datasets
+        labelled before the nested configs: :func:`~lerobot_precise_labels.contract.upgrade_tracker_record`);
+        the fields a record lacks (added since, e.g. the ICP stopping steps) take today's defaults."""
+        d = upgrade_tracker_record(record)  # the contract's one upgrade path
         opening = dict(d.pop("opening"))
         opening["refine_steps_m"] = tuple(opening.get("refine_steps_m", OpeningSearch.refine_steps_m))
         glob = dict(d.pop("global_registration"))
-        for part in ("normal", "feature"):  # records before the neighbourhoods were objects: flat fields
-            if f"{part}_radius_voxels" in glob:
-                glob[f"{part}s"] = {"radius_voxels": glob.pop(f"{part}_radius_voxels"),
-                                    "max_nn": glob.pop(f"{part}_max_nn")}
         for part, kind in (("normals", NormalsSearch), ("features", FeatureSearch)):
             if part in glob:
                 glob[part] = kind(**glob[part])

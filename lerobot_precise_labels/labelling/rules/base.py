@@ -20,6 +20,7 @@ import draccus
 import numpy as np
 
 from lerobot_precise_labels.checks import require_at_least
+from lerobot_precise_labels.contract import upgrade_rule_record
 
 if TYPE_CHECKING:
     from lerobot_precise_labels.labelling.rules.window import WindowFilter
@@ -133,8 +134,7 @@ def rule_from_record(record: dict) -> ActionRuleConfig:
         raise ValueError(f"unknown action rule {name!r} (known: {', '.join(sorted(known))})")
     cls = known[name]
     record.pop("model_content", None)
-    # records from before the release lead: one lead served both directions
-    record.setdefault("gripper_release_lead_frames", record.get("gripper_lead_frames", 2))
+    record = upgrade_rule_record(record)  # the contract's one upgrade path
     fields = cls.__dataclass_fields__
     return cls(**{k: v for k, v in record.items() if k in fields})
 
