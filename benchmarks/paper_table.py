@@ -415,12 +415,19 @@ def new_report_path(report_dir: Path, date: str) -> Path:
     return path
 
 
+def _declared_task(filename: str) -> str:
+    """The task a ``<task or alias>_table.md`` declaration is for (``coffee_table.md``: coffee_d1)."""
+    from policy_lowdim import canonical_task
+
+    return canonical_task(filename.removesuffix("_table.md"))
+
+
 def write_report(a: PaperTableConfig, argv: list[str]) -> Path:
     now = datetime.now(UTC)
     cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
                 if line.startswith("model name")), platform.processor()) if Path("/proc/cpuinfo").exists() else ""
     predeclared = sorted(p.name for p in Path("docs/predeclared").glob("*_table.md")
-                         if p.name.split("_table")[0] in a.task_list())
+                         if _declared_task(p.name) in a.task_list())
     doc = {"benchmark": "paper_table", "date": now.strftime("%Y-%m-%d"), "written_utc": now.isoformat(timespec="seconds"),
            "command": " ".join(["python benchmarks/paper_table.py", *argv]), "commit": _git("rev-parse", "HEAD"),
            "dirty": bool(_git("status", "--porcelain", "--untracked-files=no")),

@@ -175,3 +175,18 @@ def test_the_report_carries_the_latest_executability_reference(tmp_path):
     assert "| stack | 5 | 5/5 [0.80, 1.00] | 2/5 [0.20, 1.00] | 4/5 [0.60, 1.00] / 3/5 [0.40, 1.00] |" in text
     assert "| coffee_d1 | - | not in that report | | |" in text
     assert "(2026-12-24-executability.json)" in text
+
+
+def test_a_declaration_belongs_to_its_task_by_id_or_alias():
+    """``docs/predeclared/<name>_table.md`` governs the task that ``<name>`` names, an alias
+    included (``coffee_table.md`` is coffee_d1's), so the report links every task's declaration."""
+    sys.path.insert(0, str(BENCHMARKS))
+    try:
+        import paper_table
+    finally:
+        sys.path.remove(str(BENCHMARKS))
+    assert [paper_table._declared_task(f) for f in ("coffee_table.md", "stack_table.md", "threading_table.md",
+                                                    "three_piece_assembly_table.md")] == [
+        "coffee_d1", "stack", "threading_d0", "three_piece_assembly_d0"]
+    declared = {paper_table._declared_task(p.name) for p in (ROOT / "docs" / "predeclared").glob("*_table.md")}
+    assert declared >= {"coffee_d1", "stack", "threading_d0", "three_piece_assembly_d0"}, declared
