@@ -489,10 +489,17 @@ def test_explicit_tool_colour_is_never_replaced(lift_td_hd, tmp_path):
 
     recorded = plan_labelling(LabelConfig(input_root=lift_td_hd["hd"], output_root=tmp_path / "a"))
     assert recorded.labeller.tool_rgba is not None  # the dataset's own paint
-    explicit = plan_labelling(LabelConfig(input_root=lift_td_hd["hd"], output_root=tmp_path / "b",
-                                          labeller=LabellerConfig(tool_rgba=(0.0, 0.0, 1.0, 1.0))))
+    from lerobot_precise_labels.labelling.colour_scan import ColourScanConfig
+
+    blue = LabellerConfig(tool_rgba=(0.0, 0.0, 1.0, 1.0))  # a paint no lift scene has
+    explicit = plan_labelling(LabelConfig(input_root=lift_td_hd["hd"], output_root=tmp_path / "b", labeller=blue,
+                                          colour_scan=ColourScanConfig(episodes=0)))
     assert explicit.labeller.tool_rgba == (0.0, 0.0, 1.0, 1.0)
     assert tuple(explicit.sidecar.labelling["labeller"]["tool_rgba"]) == (0.0, 0.0, 1.0, 1.0)
+    # with the scan before tracking (the default) that paint is refused, never replaced by the recorded one
+    with pytest.raises(LabellingError, match=r"the tool's colour rgba=\(0\.0, 0\.0, 1\.0, 1\.0\) is in none of the 24 "
+                                             r"frames sampled from episodes \[0, 1, 2\]"):
+        plan_labelling(LabelConfig(input_root=lift_td_hd["hd"], output_root=tmp_path / "c", labeller=blue))
 
 
 def test_axes_acquisition_finds_the_pose_without_ransac(episode):
