@@ -652,8 +652,12 @@ def run_sets(a: PolicyLowdimConfig) -> dict:
                 "heldout": heldout}
 
 
+    # the sets without HD first: a set waiting for the HD data holds a worker, and would keep a
+    # TD-only set behind it from training meanwhile (--parallel=1 left a core idle for hours)
+    order = sorted(chosen, key=lambda s: SETS[s].hd is not None)
     with ThreadPoolExecutor(max_workers=a.parallel) as pool:
-        results = dict(zip(chosen, pool.map(arm, chosen), strict=False))
+        finished = dict(zip(order, pool.map(arm, order), strict=False))
+    results = {name: finished[name] for name in chosen}
     data_pool.shutdown()
 
     def contrast(rx: dict, ry: dict) -> dict:
